@@ -1,0 +1,289 @@
+//! Stacks of 2-D maps in numpy's `.npy` / `.npz`, the formats predictions and ground truth are
+//! exchanged in.
+//!
+//! Ground truth (`monoba export-gt`): an `.npz` with `data`, float32 `[N, H, W]`, one map per
+//! split line. When the split mixes image sizes (the Eigen split has five: 375x1242, 370x1224,
+//! 374x1238, 376x1241, 375x1241), maps are zero-padded at the bottom and right to the largest
+//! size and `shapes`, int32 `[N, 2]` = (height, width), gives each true size: numpy reads map
+//! `i` as `data[i, :h, :w]`, and 0 means "no ground truth" there anyway. (monodepth2 writes a
+//! ragged object array instead, which numpy can only read with `allow_pickle=True`.)
+//!
+//! Predictions: `.npy` or `.npz`, float32 or float64, `[N, H, W]`, `[N, 1, H, W]` or one `[H, W]`;
+//! in an `.npz` the array named `data`, `pred`, `disp` or `depth`, or the only array.
+
+use std::fs::File;
+use std::io::BufWriter;
+use std::path::{Path, PathBuf};
+
+use ndarray::{s, Array2, Array3, ArrayD, IxDyn};
+use ndarray_npy::{NpzReader, NpzWriter, ReadNpyExt, WriteNpyExt};
+
+use crate::{DepthMap, EvalError, Result};
+
+/// Names an `.npz` may give its stack of maps, in the order they are looked for.
+pub const ARRAY_NAMES: [&str; 4] = ["data", "pred", "disp", "depth"];
+
+fn bad(path: &Path, message: impl Into<String>) -> EvalError {
+    EvalError::BadArray {
+        path: path.to_path_buf(),
+        message: message.into(),
+    }
+}
+
+fn read_err(path: &Path, e: impl std::fmt::Display) -> EvalError {
+    EvalError::Read {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    }
+}
+
+/// Splits an `[N, H, W]`, `[N, 1, H, W]` or `[H, W]` array into maps.
+fn to_maps(path: &Path, array: ArrayD<f32>) -> Result<Vec<DepthMap>> {
+    let shape = array.shape().to_vec();
+    let (n, h, w) = match shape.as_slice() {
+        [h, w] => (1, *h, *w),
+        [n, h, w] => (*n, *h, *w),
+        [n, 1, h, w] => (*n, *h, *w),
+        other => {
+            return Err(bad(
+                path,
+                format!("expected shape [N, H, W], [N, 1, H, W] or [H, W], found {other:?}"),
+            ))
+        }
+    };
+    if h == 0 || w == 0 {
+        return Err(bad(path, format!("empty maps of shape {shape:?}")));
+    }
+    let flat = array
+        .to_shape(IxDyn(&[n, h, w]))
+        .map_err(|e| bad(path, e.to_string()))?
+        .to_owned();
+    Ok((0..n)
+        .map(|i| DepthMap {
+            height: h,
+            width: w,
+            data: flat.slice(s![i, .., ..]).iter().copied().collect(),
+        })
+        .collect())
+}
+
+fn read_npy_any(path: &Path) -> Result<ArrayD<f32>> {
+    let open = || File::open(path).map_err(|e| read_err(path, e));
+    match ArrayD::<f32>::read_npy(open()?) {
+        Ok(a) => Ok(a),
+        Err(e32) => match ArrayD::<f64>::read_npy(open()?) {
+            Ok(a) => Ok(a.mapv(|v| v as f32)),
+            Err(_) => Err(bad(path, format!("not a float32/float64 .npy array: {e32}"))),
+        },
+    }
+}
+
+fn npz_array(path: &Path, npz: &mut NpzReader<File>, name: &str) -> Result<ArrayD<f32>> {
+    match npz.by_name::<ndarray::OwnedRepr<f32>, IxDyn>(name) {
+        Ok(a) => Ok(a),
+        Err(e32) => match npz.by_name::<ndarray::OwnedRepr<f64>, IxDyn>(name) {
+            Ok(a) => Ok(a.mapv(|v| v as f32)),
+            Err(_) => Err(bad(
+                path,
+                format!(
+                    "array `{name}` is not a float32/float64 array ({e32}); an object array of \
+                     ragged maps (monodepth2's gt_depths.npz) cannot be read: re-export the \
+                     ground truth with `monoba export-gt`"
+                ),
+            )),
+        },
+    }
+}
+
+/// Reads a stack of maps from `.npy` or `.npz` (module docs); honours `shapes` in an `.npz`.
+pub fn read_maps(path: &Path) -> Result<Vec<DepthMap>> {
+    let ext = path.extension().and_then(|e| e.to_str()).unwrap_or("");
+    match ext {
+        "npy" => to_maps(path, read_npy_any(path)?),
+        "npz" => {
+            let file = File::open(path).map_err(|e| read_err(path, e))?;
+            let mut npz = NpzReader::new(file).map_err(|e| bad(path, format!("not an .npz archive: {e}")))?;
+            let names: Vec<String> = npz
+                .names()
+                .map_err(|e| bad(path, e.to_string()))?
+                .into_iter()
+                .map(|n| n.trim_end_matches(".npy").to_string())
+                .collect();
+            let name = ARRAY_NAMES
+                .iter()
+                .find(|n| names.iter().any(|m| m == *n))
+                .map(|n| n.to_string())
+                .or_else(|| (names.len() == 1).then(|| names[0].clone()))
+                .ok_or_else(|| {
+                    bad(
+                        path,
+                        format!("no array named {ARRAY_NAMES:?} and not exactly one array: found {names:?}"),
+                    )
+                })?;
+            let mut maps = to_maps(path, npz_array(path, &mut npz, &name)?)?;
+            if names.iter().any(|n| n == "shapes") {
+                let shapes: ArrayD<i32> = npz
+                    .by_name("shapes")
+                    .map_err(|e| bad(path, format!("`shapes` is not int32: {e}")))?;
+                if shapes.shape() != [maps.len(), 2] {
+                    return Err(bad(
+                        path,
+                        format!("`shapes` has shape {:?}, expected [{}, 2]", shapes.shape(), maps.len()),
+                    ));
+                }
+                for (i, map) in maps.iter_mut().enumerate() {
+                    let (h, w) = (shapes[[i, 0]], shapes[[i, 1]]);
+                    if h <= 0 || w <= 0 || h as usize > map.height || w as usize > map.width {
+                        return Err(bad(
+                            path,
+                            format!("`shapes[{i}]` = ({h}, {w}) does not fit the {}x{} data", map.height, map.width),
+                        ));
+                    }
+                    *map = crop_top_left(map, h as usize, w as usize);
+                }
+            }
+            Ok(maps)
+        }
+        other => Err(bad(path, format!("expected a .npy or .npz file, found extension `{other}`"))),
+    }
+}
+
+fn crop_top_left(map: &DepthMap, height: usize, width: usize) -> DepthMap {
+    if map.height == height && map.width == width {
+        return map.clone();
+    }
+    let mut data = Vec::with_capacity(height * width);
+    for r in 0..height {
+        data.extend_from_slice(&map.data[r * map.width..r * map.width + width]);
+    }
+    DepthMap { height, width, data }
+}
+
+/// A sibling temporary path, so a write is atomic by rename and an existing file survives a
+/// failed write.
+pub fn temp_path_for(path: &Path) -> PathBuf {
+    let mut name = path.file_name().unwrap_or_default().to_os_string();
+    name.push(format!(".tmp{}", std::process::id()));
+    path.with_file_name(name)
+}
+
+fn write_atomically(path: &Path, write: impl FnOnce(&Path) -> std::result::Result<(), String>) -> Result<()> {
+    let tmp = temp_path_for(path);
+    let result = write(&tmp).and_then(|()| std::fs::rename(&tmp, path).map_err(|e| e.to_string()));
+    if let Err(message) = result {
+        let _ = std::fs::remove_file(&tmp);
+        return Err(EvalError::Write {
+            path: path.to_path_buf(),
+            message,
+        });
+    }
+    Ok(())
+}
+
+/// Stacks maps into `[N, Hmax, Wmax]`, zero-padded, with their true shapes.
+fn stack(maps: &[DepthMap]) -> (Array3<f32>, Array2<i32>) {
+    let h = maps.iter().map(|m| m.height).max().unwrap_or(0);
+    let w = maps.iter().map(|m| m.width).max().unwrap_or(0);
+    let mut data = Array3::<f32>::zeros((maps.len(), h, w));
+    let mut shapes = Array2::<i32>::zeros((maps.len(), 2));
+    for (i, m) in maps.iter().enumerate() {
+        let view = ndarray::ArrayView2::from_shape((m.height, m.width), &m.data).expect("map data matches its size");
+        data.slice_mut(s![i, ..m.height, ..m.width]).assign(&view);
+        shapes[[i, 0]] = m.height as i32;
+        shapes[[i, 1]] = m.width as i32;
+    }
+    (data, shapes)
+}
+
+/// Writes ground truth as a compressed `.npz` (`data`, and `shapes` when sizes differ),
+/// atomically.
+pub fn write_gt_npz(path: &Path, maps: &[DepthMap]) -> Result<()> {
+    let (data, shapes) = stack(maps);
+    let ragged = maps.iter().any(|m| m.height != data.dim().1 || m.width != data.dim().2);
+    write_atomically(path, |tmp| {
+        let file = File::create(tmp).map_err(|e| e.to_string())?;
+        let mut npz = NpzWriter::new_compressed(BufWriter::new(file));
+        npz.add_array("data", &data).map_err(|e| e.to_string())?;
+        if ragged {
+            npz.add_array("shapes", &shapes).map_err(|e| e.to_string())?;
+        }
+        npz.finish().map_err(|e| e.to_string())?;
+        Ok(())
+    })
+}
+
+/// Writes maps of one size as a float32 `[N, H, W]` `.npy`, atomically.
+pub fn write_maps_npy(path: &Path, maps: &[DepthMap]) -> Result<()> {
+    let (data, _) = stack(maps);
+    if maps.iter().any(|m| m.height != data.dim().1 || m.width != data.dim().2) {
+        return Err(EvalError::Write {
+            path: path.to_path_buf(),
+            message: "maps of different sizes cannot share one .npy; use .npz".to_string(),
+        });
+    }
+    write_atomically(path, |tmp| {
+        let file = File::create(tmp).map_err(|e| e.to_string())?;
+        data.write_npy(BufWriter::new(file)).map_err(|e| e.to_string())
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn m(h: usize, w: usize, start: f32) -> DepthMap {
+        DepthMap {
+            height: h,
+            width: w,
+            data: (0..h * w).map(|i| start + i as f32).collect(),
+        }
+    }
+
+    #[test]
+    fn ragged_ground_truth_round_trips_through_npz() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("gt.npz");
+        let maps = vec![m(2, 3, 1.0), m(3, 2, 10.0), m(3, 3, 20.0)];
+        write_gt_npz(&path, &maps).unwrap();
+        assert_eq!(read_maps(&path).unwrap(), maps);
+        // Uniform sizes: no `shapes` needed, and an .npy works as well.
+        let same = vec![m(2, 3, 1.0), m(2, 3, 7.0)];
+        write_gt_npz(&path, &same).unwrap();
+        assert_eq!(read_maps(&path).unwrap(), same);
+        let npy = dir.path().join("pred.npy");
+        write_maps_npy(&npy, &same).unwrap();
+        assert_eq!(read_maps(&npy).unwrap(), same);
+        assert!(write_maps_npy(&npy, &maps).is_err());
+    }
+
+    #[test]
+    fn wrong_rank_and_corrupt_files_are_clear_errors() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("pred.npy");
+        ndarray::Array1::<f32>::zeros(5).write_npy(File::create(&path).unwrap()).unwrap();
+        let msg = read_maps(&path).unwrap_err().to_string();
+        assert!(msg.contains("pred.npy") && msg.contains("[5]"), "{msg}");
+        ndarray::Array4::<f32>::zeros((2, 3, 4, 5)).write_npy(File::create(&path).unwrap()).unwrap();
+        let msg = read_maps(&path).unwrap_err().to_string();
+        assert!(msg.contains("[2, 3, 4, 5]"), "{msg}");
+        std::fs::write(&path, b"garbage").unwrap();
+        let msg = read_maps(&path).unwrap_err().to_string();
+        assert!(msg.contains("pred.npy") && msg.contains("float32"), "{msg}");
+        let npz = dir.path().join("pred.npz");
+        std::fs::write(&npz, b"PK garbage").unwrap();
+        assert!(read_maps(&npz).unwrap_err().to_string().contains("not an .npz"));
+        let txt = dir.path().join("pred.txt");
+        assert!(read_maps(&txt).unwrap_err().to_string().contains("`txt`"));
+    }
+
+    #[test]
+    fn f64_and_nchw_predictions_are_accepted() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("pred.npy");
+        let a = ndarray::Array4::<f64>::from_shape_fn((2, 1, 2, 2), |(n, _, y, x)| (n * 4 + y * 2 + x) as f64);
+        a.write_npy(File::create(&path).unwrap()).unwrap();
+        let maps = read_maps(&path).unwrap();
+        assert_eq!(maps.len(), 2);
+        assert_eq!(maps[1].data, vec![4.0, 5.0, 6.0, 7.0]);
+    }
+}

@@ -1,0 +1,444 @@
+//! KITTI Eigen-split depth evaluation, as monodepth2's `evaluate_depth.py`:
+//!
+//! 1. resize each prediction to its ground truth's size bilinearly (OpenCV semantics; the
+//!    disparity is resized, then inverted, by default);
+//! 2. mask `min_depth < gt < max_depth` (1e-3, 80 m) and the Garg crop (rows
+//!    0.40810811–0.99189189, cols 0.03594771–0.96405229 of the GT size, truncated to integers);
+//! 3. scale by a fixed factor, then per image by `median(gt) / median(pred)` (median scaling);
+//! 4. clamp to `[min_depth, max_depth]`;
+//! 5. abs_rel, sq_rel, rmse, rmse_log, δ < 1.25, 1.25², 1.25³ per image, averaged over images.
+//!
+//! Medians follow numpy (the mean of the two middle values for an even count).
+
+use rayon::prelude::*;
+use serde::Serialize;
+
+use crate::resize::bilinear;
+use crate::{DepthMap, EvalError, Result};
+
+/// Garg et al. (2016) crop as fractions of the GT height and width (monodepth2
+/// `evaluate_depth.py`): top, bottom, left, right.
+pub const GARG_CROP: [f64; 4] = [0.40810811, 0.99189189, 0.03594771, 0.96405229];
+/// Eigen et al. (2014) crop (monodepth's `evaluation_utils`): top, bottom, left, right.
+pub const EIGEN_CROP: [f64; 4] = [0.3324324, 0.91351351, 0.0359477, 0.96405229];
+/// Depth bounds of the KITTI protocol, metres (monodepth2 `MIN_DEPTH`, `MAX_DEPTH`).
+pub const KITTI_MIN_DEPTH: f64 = 1e-3;
+pub const KITTI_MAX_DEPTH: f64 = 80.0;
+
+/// What the prediction maps hold.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize)]
+pub enum PredKind {
+    /// Inverse depth (any scale): resized, then inverted (monodepth2).
+    #[default]
+    Disparity,
+    /// Depth (any scale): resized as depth.
+    Depth,
+}
+
+/// Which crop of the GT frame is evaluated.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize)]
+pub enum Crop {
+    /// Garg et al. crop: the one every Eigen-split number since 2016 uses.
+    #[default]
+    Garg,
+    /// Eigen et al. crop.
+    Eigen,
+    /// The whole frame.
+    Full,
+}
+
+impl Crop {
+    /// (top, bottom, left, right) in pixels for a GT size, as `np.array([...]).astype(np.int32)`.
+    pub fn bounds(self, height: usize, width: usize) -> (usize, usize, usize, usize) {
+        let f = match self {
+            Crop::Garg => GARG_CROP,
+            Crop::Eigen => EIGEN_CROP,
+            Crop::Full => return (0, height, 0, width),
+        };
+        let (h, w) = (height as f64, width as f64);
+        ((f[0] * h) as usize, (f[1] * h) as usize, (f[2] * w) as usize, (f[3] * w) as usize)
+    }
+}
+
+/// How predictions are brought to metric scale.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub enum Scaling {
+    /// Per-image `median(gt) / median(pred)` (monocular methods; the default).
+    Median,
+    /// One fixed factor for every image (stereo-trained methods use 5.4).
+    Fixed(f64),
+    /// The predictions are metric already.
+    None,
+}
+
+/// Options of the protocol; [`DepthEvalOptions::default`] is the published one.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct DepthEvalOptions {
+    pub pred_kind: PredKind,
+    pub min_depth: f64,
+    pub max_depth: f64,
+    pub crop: Crop,
+    pub scaling: Scaling,
+}
+
+impl Default for DepthEvalOptions {
+    fn default() -> Self {
+        Self {
+            pred_kind: PredKind::Disparity,
+            min_depth: KITTI_MIN_DEPTH,
+            max_depth: KITTI_MAX_DEPTH,
+            crop: Crop::Garg,
+            scaling: Scaling::Median,
+        }
+    }
+}
+
+impl DepthEvalOptions {
+    /// Checks the option values once, before any work.
+    pub fn validate(&self) -> Result<()> {
+        let bad = |name, value: f64, reason: &str| EvalError::BadOption {
+            name,
+            value: value.to_string(),
+            reason: reason.to_string(),
+        };
+        if !(self.min_depth.is_finite() && self.min_depth > 0.0) {
+            return Err(bad("min_depth", self.min_depth, "must be a positive number"));
+        }
+        if !(self.max_depth.is_finite() && self.max_depth > self.min_depth) {
+            return Err(bad("max_depth", self.max_depth, "must be finite and above min_depth"));
+        }
+        if let Scaling::Fixed(f) = self.scaling {
+            if !(f.is_finite() && f > 0.0) {
+                return Err(bad("scale factor", f, "must be a positive number"));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// The seven standard metrics.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
+pub struct DepthMetrics {
+    pub abs_rel: f64,
+    pub sq_rel: f64,
+    pub rmse: f64,
+    pub rmse_log: f64,
+    pub a1: f64,
+    pub a2: f64,
+    pub a3: f64,
+}
+
+impl DepthMetrics {
+    /// Column names, in the order of the published tables.
+    pub const NAMES: [&'static str; 7] = ["abs_rel", "sq_rel", "rmse", "rmse_log", "a1", "a2", "a3"];
+
+    pub fn values(&self) -> [f64; 7] {
+        [self.abs_rel, self.sq_rel, self.rmse, self.rmse_log, self.a1, self.a2, self.a3]
+    }
+
+    /// monodepth2 `compute_errors` on paired valid pixels (f64 accumulation).
+    pub fn compute(gt: &[f64], pred: &[f64]) -> Self {
+        let n = gt.len() as f64;
+        let mut m = Self::default();
+        let (mut se, mut sle) = (0.0, 0.0);
+        for (&g, &p) in gt.iter().zip(pred) {
+            let thresh = (g / p).max(p / g);
+            m.a1 += f64::from(thresh < 1.25);
+            m.a2 += f64::from(thresh < 1.25 * 1.25);
+            m.a3 += f64::from(thresh < 1.25 * 1.25 * 1.25);
+            let d = g - p;
+            se += d * d;
+            let dl = g.ln() - p.ln();
+            sle += dl * dl;
+            m.abs_rel += d.abs() / g;
+            m.sq_rel += d * d / g;
+        }
+        m.a1 /= n;
+        m.a2 /= n;
+        m.a3 /= n;
+        m.abs_rel /= n;
+        m.sq_rel /= n;
+        m.rmse = (se / n).sqrt();
+        m.rmse_log = (sle / n).sqrt();
+        m
+    }
+
+    /// The mean over images.
+    pub fn mean(all: &[Self]) -> Self {
+        let n = all.len() as f64;
+        let mut sum = [0.0; 7];
+        for m in all {
+            for (s, v) in sum.iter_mut().zip(m.values()) {
+                *s += v;
+            }
+        }
+        let v = sum.map(|s| s / n);
+        Self {
+            abs_rel: v[0],
+            sq_rel: v[1],
+            rmse: v[2],
+            rmse_log: v[3],
+            a1: v[4],
+            a2: v[5],
+            a3: v[6],
+        }
+    }
+}
+
+/// numpy's median of a non-empty slice (sorts it).
+pub fn median(values: &mut [f64]) -> f64 {
+    values.sort_unstable_by(f64::total_cmp);
+    let n = values.len();
+    if n % 2 == 1 {
+        values[n / 2]
+    } else {
+        0.5 * (values[n / 2 - 1] + values[n / 2])
+    }
+}
+
+/// The result of one image.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct ImageResult {
+    pub metrics: DepthMetrics,
+    /// The median-scaling ratio applied (1 without median scaling).
+    pub scale_ratio: f64,
+    pub valid_pixels: usize,
+}
+
+/// The result over a split.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct DepthReport {
+    pub options: DepthEvalOptions,
+    pub images: usize,
+    pub mean: DepthMetrics,
+    /// Median of the per-image ratios, and the std of `ratios / median` (monodepth2's print).
+    pub ratio_median: Option<f64>,
+    pub ratio_std: Option<f64>,
+    pub per_image: Vec<ImageResult>,
+}
+
+/// Evaluates one image; `index` is for error messages.
+pub fn evaluate_image(
+    index: usize,
+    gt: &DepthMap,
+    pred: &DepthMap,
+    options: &DepthEvalOptions,
+) -> Result<ImageResult> {
+    let resized = bilinear(pred, gt.height, gt.width);
+    let (top, bottom, left, right) = options.crop.bounds(gt.height, gt.width);
+    let mut g = Vec::new();
+    let mut p = Vec::new();
+    for r in top..bottom.min(gt.height) {
+        for c in left..right.min(gt.width) {
+            let i = r * gt.width + c;
+            let d = gt.data[i] as f64;
+            if d > options.min_depth && d < options.max_depth {
+                g.push(d);
+                let v = resized.data[i] as f64;
+                p.push(match options.pred_kind {
+                    PredKind::Disparity => 1.0 / v,
+                    PredKind::Depth => v,
+                });
+            }
+        }
+    }
+    if g.is_empty() {
+        return Err(EvalError::EmptyMask { index });
+    }
+    if let Scaling::Fixed(f) = options.scaling {
+        p.iter_mut().for_each(|v| *v *= f);
+    }
+    let scale_ratio = match options.scaling {
+        Scaling::Median => {
+            let ratio = median(&mut g.clone()) / median(&mut p.clone());
+            p.iter_mut().for_each(|v| *v *= ratio);
+            ratio
+        }
+        _ => 1.0,
+    };
+    for v in &mut p {
+        // `pred[pred < MIN] = MIN; pred[pred > MAX] = MAX` (NaN stays NaN, as in numpy).
+        if *v < options.min_depth {
+            *v = options.min_depth;
+        } else if *v > options.max_depth {
+            *v = options.max_depth;
+        }
+    }
+    Ok(ImageResult {
+        metrics: DepthMetrics::compute(&g, &p),
+        scale_ratio,
+        valid_pixels: g.len(),
+    })
+}
+
+/// Evaluates a split: one prediction per ground-truth map, in order (parallel over images).
+pub fn evaluate(gt: &[DepthMap], pred: &[DepthMap], options: &DepthEvalOptions) -> Result<DepthReport> {
+    options.validate()?;
+    if gt.len() != pred.len() {
+        return Err(EvalError::Mismatch(format!(
+            "{} predictions for {} ground-truth maps: they must pair up one to one, in split order",
+            pred.len(),
+            gt.len()
+        )));
+    }
+    if gt.is_empty() {
+        return Err(EvalError::Mismatch("no ground-truth maps to evaluate".to_string()));
+    }
+    let per_image = gt
+        .par_iter()
+        .zip(pred)
+        .enumerate()
+        .map(|(i, (g, p))| evaluate_image(i, g, p, options))
+        .collect::<Result<Vec<_>>>()?;
+    let metrics: Vec<DepthMetrics> = per_image.iter().map(|r| r.metrics).collect();
+    let (ratio_median, ratio_std) = if options.scaling == Scaling::Median {
+        let mut ratios: Vec<f64> = per_image.iter().map(|r| r.scale_ratio).collect();
+        let med = median(&mut ratios);
+        let normalised: Vec<f64> = ratios.iter().map(|r| r / med).collect();
+        let mean = normalised.iter().sum::<f64>() / normalised.len() as f64;
+        let var = normalised.iter().map(|r| (r - mean).powi(2)).sum::<f64>() / normalised.len() as f64;
+        (Some(med), Some(var.sqrt()))
+    } else {
+        (None, None)
+    };
+    Ok(DepthReport {
+        options: *options,
+        images: gt.len(),
+        mean: DepthMetrics::mean(&metrics),
+        ratio_median,
+        ratio_std,
+        per_image,
+    })
+}
+
+impl DepthReport {
+    /// A monodepth2-style table.
+    pub fn table(&self) -> String {
+        let mut s = String::new();
+        if let (Some(m), Some(sd)) = (self.ratio_median, self.ratio_std) {
+            s.push_str(&format!(" Scaling ratios | med: {m:0.3} | std: {sd:0.3}\n"));
+        }
+        s.push_str(&format!(" Images: {}\n", self.images));
+        s.push('\n');
+        for name in DepthMetrics::NAMES {
+            s.push_str(&format!("{:>8} | ", name));
+        }
+        s.push('\n');
+        for v in self.mean.values() {
+            s.push_str(&format!("{v:>8.3} | "));
+        }
+        s.push('\n');
+        s
+    }
+
+    /// A LaTeX table row: `& 0.139 & 1.057 & ... \\`.
+    pub fn latex_row(&self) -> String {
+        let mut s = String::new();
+        for v in self.mean.values() {
+            s.push_str(&format!("& {v:.3} "));
+        }
+        s.push_str("\\\\");
+        s
+    }
+
+    /// JSON with the means, the options and the per-image results.
+    pub fn to_json(&self) -> String {
+        serde_json::to_string_pretty(self).expect("report serialises")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn constant(h: usize, w: usize, v: f32) -> DepthMap {
+        DepthMap {
+            height: h,
+            width: w,
+            data: vec![v; h * w],
+        }
+    }
+
+    #[test]
+    fn garg_crop_of_the_kitti_frame() {
+        // 0.40810811 * 375 = 153.04, 0.99189189 * 375 = 371.96, 0.03594771 * 1242 = 44.65,
+        // 0.96405229 * 1242 = 1197.35: truncated by astype(np.int32).
+        assert_eq!(Crop::Garg.bounds(375, 1242), (153, 371, 44, 1197));
+        assert_eq!(Crop::Full.bounds(3, 4), (0, 3, 0, 4));
+    }
+
+    #[test]
+    fn metrics_by_hand() {
+        // gt = [1, 2, 4], pred = [2, 2, 2]:
+        // abs_rel = (1/1 + 0 + 2/4) / 3 = 0.5; sq_rel = (1/1 + 0 + 4/4) / 3 = 2/3;
+        // rmse = sqrt((1 + 0 + 4) / 3); rmse_log = sqrt(((ln 1 - ln 2)^2 + 0 + (ln 4 - ln 2)^2)/3)
+        //      = ln 2 * sqrt(2/3); thresh = [2, 1, 2]: a1 = a2 = 1/3 (2 > 1.5625), a3 = 1 (2 < 1.953)?
+        // 1.25^3 = 1.953125 < 2, so a3 = 1/3 as well.
+        let m = DepthMetrics::compute(&[1.0, 2.0, 4.0], &[2.0, 2.0, 2.0]);
+        assert!((m.abs_rel - 0.5).abs() < 1e-12);
+        assert!((m.sq_rel - 2.0 / 3.0).abs() < 1e-12);
+        assert!((m.rmse - (5.0f64 / 3.0).sqrt()).abs() < 1e-12);
+        assert!((m.rmse_log - 2f64.ln() * (2.0f64 / 3.0).sqrt()).abs() < 1e-12);
+        assert_eq!((m.a1, m.a2, m.a3), (1.0 / 3.0, 1.0 / 3.0, 1.0 / 3.0));
+        // pred = 1.5 * gt: thresh = 1.5 everywhere: a1 = 0, a2 = a3 = 1, abs_rel = 0.5.
+        let m = DepthMetrics::compute(&[1.0, 3.0], &[1.5, 4.5]);
+        assert_eq!((m.a1, m.a2, m.a3), (0.0, 1.0, 1.0));
+        assert!((m.abs_rel - 0.5).abs() < 1e-12);
+    }
+
+    #[test]
+    fn median_scaling_removes_any_global_scale() {
+        // GT: a ramp of depths on the cropped rows; prediction = disparity of GT / 7.
+        let (h, w) = (40, 60);
+        let gt = DepthMap {
+            height: h,
+            width: w,
+            data: (0..h * w).map(|i| 2.0 + (i % w) as f32).collect(),
+        };
+        let pred = DepthMap {
+            height: h,
+            width: w,
+            data: gt.data.iter().map(|d| 7.0 / d).collect(),
+        };
+        let r = evaluate(&[gt.clone()], &[pred], &DepthEvalOptions::default()).unwrap();
+        assert!(r.mean.abs_rel < 1e-6, "{:?}", r.mean);
+        assert_eq!(r.mean.a1, 1.0);
+        // ratio = median(gt) / median(1/(7/gt)) = 1/7 ... prediction depth = gt / 7.
+        assert!((r.ratio_median.unwrap() - 7.0).abs() < 1e-4);
+        assert!(r.ratio_std.unwrap() < 1e-9);
+        // A constant prediction: after median scaling pred = median(gt) everywhere.
+        let r = evaluate(&[gt.clone()], &[constant(h, w, 0.1)], &DepthEvalOptions::default()).unwrap();
+        let (t, b, l, rr) = Crop::Garg.bounds(h, w);
+        let g: Vec<f64> = (t..b).flat_map(|_| (l..rr).map(|c| 2.0 + c as f64)).collect();
+        let med = median(&mut g.clone());
+        let abs_rel = g.iter().map(|d| (d - med).abs() / d).sum::<f64>() / g.len() as f64;
+        assert!((r.mean.abs_rel - abs_rel).abs() < 1e-9, "{} vs {abs_rel}", r.mean.abs_rel);
+    }
+
+    #[test]
+    fn clamping_and_masking_follow_the_protocol() {
+        // gt 100 m is masked out (>= 80); a prediction of 200 m with no scaling clamps to 80.
+        let gt = DepthMap { height: 1, width: 2, data: vec![100.0, 40.0] };
+        let pred = DepthMap { height: 1, width: 2, data: vec![1.0, 200.0] };
+        let opts = DepthEvalOptions {
+            pred_kind: PredKind::Depth,
+            crop: Crop::Full,
+            scaling: Scaling::None,
+            ..Default::default()
+        };
+        let r = evaluate(&[gt], &[pred], &opts).unwrap();
+        assert_eq!(r.per_image[0].valid_pixels, 1);
+        assert!((r.mean.abs_rel - 1.0).abs() < 1e-12, "(80 - 40) / 40 = 1");
+    }
+
+    #[test]
+    fn count_mismatch_and_bad_options_compute_nothing() {
+        let g = constant(10, 10, 5.0);
+        let err = evaluate(&[g.clone(), g.clone()], &[g.clone()], &DepthEvalOptions::default()).unwrap_err();
+        assert!(err.to_string().contains("1 predictions for 2"), "{err}");
+        let opts = DepthEvalOptions { max_depth: 0.0, ..Default::default() };
+        assert!(evaluate(&[g.clone()], &[g.clone()], &opts).unwrap_err().to_string().contains("max_depth"));
+        let opts = DepthEvalOptions { scaling: Scaling::Fixed(f64::NAN), ..Default::default() };
+        assert!(evaluate(&[g.clone()], &[g], &opts).unwrap_err().to_string().contains("scale factor"));
+    }
+}

@@ -1,0 +1,71 @@
+//! Typed errors that name the file, line and key at fault.
+
+use std::path::PathBuf;
+
+/// Every failure of this crate names the file it concerns.
+#[derive(Debug, thiserror::Error)]
+pub enum KittiError {
+    /// The file could not be opened or read.
+    #[error("cannot read {}: {source}", path.display())]
+    Io {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    /// A calibration key that the format requires is absent.
+    #[error("{}: missing key `{key}`", path.display())]
+    MissingKey { path: PathBuf, key: String },
+    /// A value that should be a number is not one.
+    #[error("{}:{line}: key `{key}`: `{value}` is not a number", path.display())]
+    BadNumber {
+        path: PathBuf,
+        line: usize,
+        key: String,
+        value: String,
+    },
+    /// A key holds the wrong number of values.
+    #[error("{}:{line}: key `{key}` has {found} values, expected {expected}", path.display())]
+    WrongCount {
+        path: PathBuf,
+        line: usize,
+        key: String,
+        found: usize,
+        expected: usize,
+    },
+    /// A line that does not follow the file's grammar.
+    #[error("{}:{line}: {message}", path.display())]
+    BadLine {
+        path: PathBuf,
+        line: usize,
+        message: String,
+    },
+    /// A velodyne scan whose size is not a whole number of points.
+    #[error(
+        "{}: {len} bytes is not a multiple of 16 (a point is x, y, z, reflectance as float32): truncated or not a velodyne scan",
+        path.display()
+    )]
+    TruncatedScan { path: PathBuf, len: u64 },
+    /// A file that a split line or a drive layout refers to does not exist.
+    #[error("{}: missing file{}", path.display(), context.as_deref().map(|c| format!(" ({c})")).unwrap_or_default())]
+    MissingFile {
+        path: PathBuf,
+        context: Option<String>,
+    },
+    /// An image that cannot be decoded or has the wrong pixel format.
+    #[error("{}: {message}", path.display())]
+    BadImage { path: PathBuf, message: String },
+}
+
+impl KittiError {
+    pub(crate) fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
+        let path = path.into();
+        if source.kind() == std::io::ErrorKind::NotFound {
+            KittiError::MissingFile {
+                path,
+                context: None,
+            }
+        } else {
+            KittiError::Io { path, source }
+        }
+    }
+}

@@ -1,0 +1,220 @@
+//! Ground-truth depth maps from velodyne scans, exactly as the published Eigen protocol
+//! (monodepth2 `kitti_utils.generate_depth_map`, itself from Godard et al.'s monodepth), and the
+//! KITTI depth-benchmark PNGs.
+//!
+//! Convention: a point `X` (velodyne frame, homogeneous) goes to pixels by
+//! `[u w, v w, w] = P_rect_0N · R_rect_00 · [R|T] · X`; it is stored at column `round(u) − 1`,
+//! row `round(v) − 1`, with NumPy's round-half-to-even. The `− 1` is the protocol's (it treats
+//! KITTI's projection as 1-based); we keep it because every published Eigen number uses it. The
+//! map size is `S_rect_0N` (width, height). Points with velodyne `x < 0` (behind the sensor) are
+//! dropped before projection.
+
+use std::path::Path;
+
+use crate::calib::Calibration;
+use crate::{KittiError, Result};
+
+/// A dense row-major `f32` map; 0 means "no measurement".
+#[derive(Debug, Clone, PartialEq)]
+pub struct DepthMap {
+    pub height: usize,
+    pub width: usize,
+    pub data: Vec<f32>,
+}
+
+impl DepthMap {
+    pub fn zeros(height: usize, width: usize) -> Self {
+        Self {
+            height,
+            width,
+            data: vec![0.0; height * width],
+        }
+    }
+
+    pub fn get(&self, row: usize, col: usize) -> f32 {
+        self.data[row * self.width + col]
+    }
+
+    /// Number of pixels with a measurement (> 0).
+    pub fn valid_count(&self) -> usize {
+        self.data.iter().filter(|&&d| d > 0.0).count()
+    }
+}
+
+/// What a ground-truth pixel holds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum DepthSource {
+    /// The velodyne `x` coordinate: monodepth2's `vel_depth=True`, used by every published Eigen
+    /// number (`export_gt_depth.py`).
+    #[default]
+    LidarX,
+    /// The third homogeneous coordinate of `P_rect · R_rect_00 · [R|T] · X`: rectified camera z
+    /// plus `P_rect[2, 3]` (2.7 mm for KITTI's camera 2).
+    CameraZ,
+}
+
+/// How several points landing on one pixel are resolved.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum DuplicateRule {
+    /// Bit-compatible with monodepth2: every pixel first takes the *last* point written to it;
+    /// then points are grouped by the linear index `row · (W − 1) + col − 1` (its `sub2ind`,
+    /// off by one: monodepth2 issue #506) and, for every group of two or more, the pixel of the
+    /// group's first point takes the group's minimum depth. Since `(r, W−1)` and `(r+1, 0)` share
+    /// that index, a few pixels on the image border get a neighbour's depth.
+    #[default]
+    Monodepth2,
+    /// The nearest point per pixel (index `row · W + col`), the rule monodepth2 meant.
+    Nearest,
+}
+
+/// Options of [`lidar_depth_map`]; the defaults reproduce the published protocol.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct GtDepthOptions {
+    /// The colour camera: 2 (left) or 3 (right).
+    pub camera: usize,
+    pub depth: DepthSource,
+    pub duplicates: DuplicateRule,
+}
+
+impl Default for GtDepthOptions {
+    fn default() -> Self {
+        Self {
+            camera: 2,
+            depth: DepthSource::LidarX,
+            duplicates: DuplicateRule::Monodepth2,
+        }
+    }
+}
+
+/// A point that passed the protocol's filters, in file order.
+#[derive(Debug, Clone, Copy)]
+struct Hit {
+    row: usize,
+    col: usize,
+    depth: f64,
+}
+
+/// Projects a scan into a depth map of the size `S_rect_0N`, by the published protocol (module
+/// docs). Arithmetic in f64, as NumPy does after `np.dot` with the float64 calibration.
+pub fn lidar_depth_map(
+    calibration: &Calibration,
+    points: &[[f32; 4]],
+    options: &GtDepthOptions,
+) -> DepthMap {
+    let (height, width) = calibration
+        .cam_to_cam
+        .camera(options.camera)
+        .rect_height_width();
+    let p = calibration.image_from_velo(options.camera);
+    let hits = points.iter().filter_map(|pt| {
+        let (x, y, z) = (pt[0] as f64, pt[1] as f64, pt[2] as f64);
+        // `velo[velo[:, 0] >= 0, :]`
+        if !(x >= 0.0) {
+            return None;
+        }
+        let uw = p[(0, 0)] * x + p[(0, 1)] * y + p[(0, 2)] * z + p[(0, 3)];
+        let vw = p[(1, 0)] * x + p[(1, 1)] * y + p[(1, 2)] * z + p[(1, 3)];
+        let w = p[(2, 0)] * x + p[(2, 1)] * y + p[(2, 2)] * z + p[(2, 3)];
+        let col = (uw / w).round_ties_even() - 1.0;
+        let row = (vw / w).round_ties_even() - 1.0;
+        // Comparisons with NaN are false, as in NumPy, so a point with w = 0 is dropped.
+        if col >= 0.0 && row >= 0.0 && col < width as f64 && row < height as f64 {
+            let depth = match options.depth {
+                DepthSource::LidarX => x,
+                DepthSource::CameraZ => w,
+            };
+            Some(Hit {
+                row: row as usize,
+                col: col as usize,
+                depth,
+            })
+        } else {
+            None
+        }
+    });
+    let mut map = DepthMap::zeros(height, width);
+    match options.duplicates {
+        DuplicateRule::Nearest => {
+            let mut best = vec![f64::INFINITY; height * width];
+            for h in hits {
+                let i = h.row * width + h.col;
+                best[i] = best[i].min(h.depth);
+            }
+            for (d, b) in map.data.iter_mut().zip(best) {
+                if b.is_finite() {
+                    *d = b as f32;
+                }
+            }
+        }
+        DuplicateRule::Monodepth2 => {
+            let hits: Vec<Hit> = hits.collect();
+            // `depth[rows, cols] = values`: the last write wins.
+            let mut plain = vec![0.0f64; height * width];
+            for h in &hits {
+                plain[h.row * width + h.col] = h.depth;
+            }
+            // `sub2ind` = row * (W - 1) + col - 1, which ranges over -1 ..= H * (W - 1) - 1:
+            // shifted by one it indexes a vector of H * (W - 1) + 1 slots.
+            let slots = height * (width.max(1) - 1) + 1;
+            let mut count = vec![0u32; slots];
+            let mut first = vec![u32::MAX; slots];
+            let mut min = vec![f64::INFINITY; slots];
+            for (n, h) in hits.iter().enumerate() {
+                let key = h.row * (width - 1) + h.col; // sub2ind + 1
+                count[key] += 1;
+                if first[key] == u32::MAX {
+                    first[key] = n as u32;
+                }
+                min[key] = min[key].min(h.depth);
+            }
+            for key in 0..slots {
+                if count[key] > 1 {
+                    let h = hits[first[key] as usize];
+                    plain[h.row * width + h.col] = min[key];
+                }
+            }
+            for (d, v) in map.data.iter_mut().zip(plain) {
+                *d = v as f32;
+            }
+        }
+    }
+    // `depth[depth < 0] = 0`
+    for d in &mut map.data {
+        if *d < 0.0 {
+            *d = 0.0;
+        }
+    }
+    map
+}
+
+/// Depth-benchmark scale: a uint16 PNG value of 256 is one metre (KITTI depth devkit
+/// `readme.txt`); 0 means no measurement.
+pub const BENCHMARK_DEPTH_SCALE: f32 = 256.0;
+
+/// Reads a KITTI depth-benchmark ground-truth PNG (`proj_depth/groundtruth/image_02/*.png`,
+/// uint16 / 256).
+pub fn read_benchmark_depth(path: &Path) -> Result<DepthMap> {
+    let reader = image::ImageReader::open(path).map_err(|e| KittiError::io(path, e))?;
+    let img = reader.decode().map_err(|e| KittiError::BadImage {
+        path: path.to_path_buf(),
+        message: format!("cannot decode: {e}"),
+    })?;
+    let image::DynamicImage::ImageLuma16(img) = img else {
+        return Err(KittiError::BadImage {
+            path: path.to_path_buf(),
+            message: format!(
+                "expected a 16-bit greyscale PNG (KITTI depth benchmark), found {:?}",
+                img.color()
+            ),
+        });
+    };
+    Ok(DepthMap {
+        height: img.height() as usize,
+        width: img.width() as usize,
+        data: img
+            .as_raw()
+            .iter()
+            .map(|&v| v as f32 / BENCHMARK_DEPTH_SCALE)
+            .collect(),
+    })
+}
