@@ -1,1 +1,42 @@
-fn main() {}
+//! `monoba`: unsupervised monocular depth and ego-motion, from data preparation to evaluation.
+//!
+//! A thin layer over the libraries: each subcommand module turns flags into library options,
+//! calls the library, and prints. Errors carry context (anyhow) and exit with status 1; usage
+//! errors exit with 2 (clap).
+
+mod cmd;
+
+use clap::{Parser, Subcommand};
+
+#[derive(Parser)]
+#[command(name = "monoba", version, about = "Unsupervised monocular depth and ego-motion (Zhou et al. 2018), in Rust")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Project velodyne scans (or read benchmark PNGs) into ground-truth depth for a split.
+    ExportGt(cmd::export_gt::Args),
+    /// Evaluate depth predictions on the KITTI Eigen split protocol.
+    Eval(cmd::eval::Args),
+    /// Evaluate depth predictions on Make3D (the protocol of monodepth2 issue #89).
+    EvalMake3d(cmd::eval_make3d::Args),
+    /// Evaluate poses: SfMLearner's 5-frame snippet ATE or monodepth2's chained tracks.
+    EvalPose(cmd::eval_pose::Args),
+}
+
+fn main() {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::ExportGt(a) => cmd::export_gt::run(a),
+        Command::Eval(a) => cmd::eval::run(a),
+        Command::EvalMake3d(a) => cmd::eval_make3d::run(a),
+        Command::EvalPose(a) => cmd::eval_pose::run(a),
+    };
+    if let Err(e) = result {
+        eprintln!("error: {e:#}");
+        std::process::exit(1);
+    }
+}

@@ -13,7 +13,7 @@
 use rayon::prelude::*;
 use serde::Serialize;
 
-use crate::resize::bilinear;
+use crate::resize::BilinearSampler;
 use crate::{DepthMap, EvalError, Result};
 
 /// Garg et al. (2016) crop as fractions of the GT height and width (monodepth2
@@ -185,14 +185,16 @@ impl DepthMetrics {
     }
 }
 
-/// numpy's median of a non-empty slice (sorts it).
+/// numpy's median of a non-empty slice (reorders it; linear-time selection).
 pub fn median(values: &mut [f64]) -> f64 {
-    values.sort_unstable_by(f64::total_cmp);
     let n = values.len();
+    let (lower, mid, _) = values.select_nth_unstable_by(n / 2, f64::total_cmp);
+    let mid = *mid;
     if n % 2 == 1 {
-        values[n / 2]
+        mid
     } else {
-        0.5 * (values[n / 2 - 1] + values[n / 2])
+        let below = lower.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        0.5 * (below + mid)
     }
 }
 
@@ -224,7 +226,9 @@ pub fn evaluate_image(
     pred: &DepthMap,
     options: &DepthEvalOptions,
 ) -> Result<ImageResult> {
-    let resized = bilinear(pred, gt.height, gt.width);
+    // Only the GT pixels are needed: sample the resized prediction there (same arithmetic as
+    // resizing the whole frame).
+    let sampler = BilinearSampler::new(pred.height, pred.width, gt.height, gt.width);
     let (top, bottom, left, right) = options.crop.bounds(gt.height, gt.width);
     let mut g = Vec::new();
     let mut p = Vec::new();
@@ -234,7 +238,7 @@ pub fn evaluate_image(
             let d = gt.data[i] as f64;
             if d > options.min_depth && d < options.max_depth {
                 g.push(d);
-                let v = resized.data[i] as f64;
+                let v = sampler.sample(pred, r, c) as f64;
                 p.push(match options.pred_kind {
                     PredKind::Disparity => 1.0 / v,
                     PredKind::Depth => v,

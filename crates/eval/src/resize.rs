@@ -29,23 +29,46 @@ fn linear_taps(src: usize, dst: usize) -> Vec<(usize, usize, f32)> {
         .collect()
 }
 
+/// `cv2.resize` with `INTER_LINEAR` from a `src_height x src_width` map to
+/// `height x width`, evaluated one destination pixel at a time, so an evaluation that needs a
+/// few thousand GT pixels does not resize the whole frame.
+#[derive(Debug, Clone)]
+pub struct BilinearSampler {
+    xs: Vec<(usize, usize, f32)>,
+    ys: Vec<(usize, usize, f32)>,
+}
+
+impl BilinearSampler {
+    pub fn new(src_height: usize, src_width: usize, height: usize, width: usize) -> Self {
+        Self {
+            xs: linear_taps(src_width, width),
+            ys: linear_taps(src_height, height),
+        }
+    }
+
+    /// The resized value at destination (`row`, `col`); `src` must have the size given to `new`.
+    #[inline]
+    pub fn sample(&self, src: &DepthMap, row: usize, col: usize) -> f32 {
+        let (y0, y1, wy) = self.ys[row];
+        let (x0, x1, wx) = self.xs[col];
+        let r0 = &src.data[y0 * src.width..(y0 + 1) * src.width];
+        let r1 = &src.data[y1 * src.width..(y1 + 1) * src.width];
+        let top = r0[x0] + (r0[x1] - r0[x0]) * wx;
+        let bottom = r1[x0] + (r1[x1] - r1[x0]) * wx;
+        top + (bottom - top) * wy
+    }
+}
+
 /// `cv2.resize(src, (width, height))` with the default `INTER_LINEAR`.
 pub fn bilinear(src: &DepthMap, height: usize, width: usize) -> DepthMap {
     if src.height == height && src.width == width {
         return src.clone();
     }
-    let xs = linear_taps(src.width, width);
-    let ys = linear_taps(src.height, height);
-    let mut data = Vec::with_capacity(height * width);
-    for &(y0, y1, wy) in &ys {
-        let r0 = &src.data[y0 * src.width..(y0 + 1) * src.width];
-        let r1 = &src.data[y1 * src.width..(y1 + 1) * src.width];
-        for &(x0, x1, wx) in &xs {
-            let top = r0[x0] + (r0[x1] - r0[x0]) * wx;
-            let bottom = r1[x0] + (r1[x1] - r1[x0]) * wx;
-            data.push(top + (bottom - top) * wy);
-        }
-    }
+    let sampler = BilinearSampler::new(src.height, src.width, height, width);
+    let data = (0..height)
+        .flat_map(|r| (0..width).map(move |c| (r, c)))
+        .map(|(r, c)| sampler.sample(src, r, c))
+        .collect();
     DepthMap {
         height,
         width,

@@ -148,40 +148,38 @@ pub fn lidar_depth_map(
         }
         DuplicateRule::Monodepth2 => {
             let hits: Vec<Hit> = hits.collect();
-            // `depth[rows, cols] = values`: the last write wins.
-            let mut plain = vec![0.0f64; height * width];
-            for h in &hits {
-                plain[h.row * width + h.col] = h.depth;
-            }
-            // `sub2ind` = row * (W - 1) + col - 1, which ranges over -1 ..= H * (W - 1) - 1:
-            // shifted by one it indexes a vector of H * (W - 1) + 1 slots.
+            // `sub2ind` = row * (W - 1) + col - 1 ranges over -1 ..= H * (W - 1) - 1: shifted by
+            // one it indexes H * (W - 1) + 1 slots. `first[key]` is the first hit with that key;
+            // keys seen twice or more collect their minimum in `group_min` (a few thousand of the
+            // ~20k hits of a KITTI scan, so a map beats a dense array).
             let slots = height * (width.max(1) - 1) + 1;
-            let mut count = vec![0u32; slots];
             let mut first = vec![u32::MAX; slots];
-            let mut min = vec![f64::INFINITY; slots];
+            let mut group_min: std::collections::HashMap<usize, f64> = Default::default();
             for (n, h) in hits.iter().enumerate() {
+                // `depth[rows, cols] = values`: the last write wins.
+                map.data[h.row * width + h.col] = h.depth as f32;
                 let key = h.row * (width - 1) + h.col; // sub2ind + 1
-                count[key] += 1;
-                if first[key] == u32::MAX {
-                    first[key] = n as u32;
-                }
-                min[key] = min[key].min(h.depth);
-            }
-            for key in 0..slots {
-                if count[key] > 1 {
-                    let h = hits[first[key] as usize];
-                    plain[h.row * width + h.col] = min[key];
+                match first[key] {
+                    u32::MAX => first[key] = n as u32,
+                    f => {
+                        let m = group_min.entry(key).or_insert(hits[f as usize].depth);
+                        *m = m.min(h.depth);
+                    }
                 }
             }
-            for (d, v) in map.data.iter_mut().zip(plain) {
-                *d = v as f32;
+            // The pixel of each group's first point takes the group minimum.
+            for (key, min) in group_min {
+                let h = hits[first[key] as usize];
+                map.data[h.row * width + h.col] = min as f32;
             }
         }
     }
-    // `depth[depth < 0] = 0`
-    for d in &mut map.data {
-        if *d < 0.0 {
-            *d = 0.0;
+    // `depth[depth < 0] = 0` (lidar x is never negative after the `x >= 0` filter).
+    if options.depth == DepthSource::CameraZ {
+        for d in &mut map.data {
+            if *d < 0.0 {
+                *d = 0.0;
+            }
         }
     }
     map
@@ -217,4 +215,67 @@ pub fn read_benchmark_depth(path: &Path) -> Result<DepthMap> {
             .map(|&v| v as f32 / BENCHMARK_DEPTH_SCALE)
             .collect(),
     })
+}
+
+/// Where the ground truth of a split comes from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum GtSource {
+    /// Velodyne scans projected by [`lidar_depth_map`] (the Eigen protocol).
+    #[default]
+    Velodyne,
+    /// The KITTI depth-benchmark PNGs (`eigen_benchmark` split), merged into the raw tree.
+    Benchmark,
+}
+
+/// One ground-truth map per split line, in order, from a KITTI raw tree at `root`. Every input
+/// file is checked before any work, so a missing scan is reported (with its split line) at once.
+/// Each line's own camera is used (`l` → 2, `r` → 3; monodepth2 always uses 2, which is the same
+/// for the Eigen split, whose lines are all `l`). Parallel over frames; `on_frame` is called
+/// once per finished frame (for a progress bar).
+pub fn export_split(
+    root: &Path,
+    split: &crate::splits::SplitList,
+    source: GtSource,
+    options: &GtDepthOptions,
+    on_frame: &(dyn Fn() + Sync),
+) -> Result<Vec<DepthMap>> {
+    use rayon::prelude::*;
+    use std::collections::HashMap;
+
+    let files = split.check_files(|e| {
+        let drive = e.drive_in(root);
+        Ok(match source {
+            GtSource::Velodyne => drive.velodyne(e.frame),
+            GtSource::Benchmark => drive.benchmark_depth(e.side.camera(), e.frame),
+        })
+    })?;
+    let mut calibrations: HashMap<String, Calibration> = HashMap::new();
+    if source == GtSource::Velodyne {
+        for e in &split.entries {
+            if !calibrations.contains_key(&e.date) {
+                let calib = Calibration::from_date_dir(&root.join(&e.date))?;
+                calibrations.insert(e.date.clone(), calib);
+            }
+        }
+    }
+    split
+        .entries
+        .par_iter()
+        .zip(files.par_iter())
+        .map(|(entry, file)| {
+            let map = match source {
+                GtSource::Velodyne => {
+                    let points = crate::velodyne::read_scan(file)?;
+                    let opts = GtDepthOptions {
+                        camera: entry.side.camera(),
+                        ..*options
+                    };
+                    lidar_depth_map(&calibrations[&entry.date], &points, &opts)
+                }
+                GtSource::Benchmark => read_benchmark_depth(file)?,
+            };
+            on_frame();
+            Ok(map)
+        })
+        .collect()
 }

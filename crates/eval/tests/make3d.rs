@@ -1,0 +1,129 @@
+//! The Make3D protocol on `.mat` files written here by a minimal MATLAB v5 writer.
+
+use std::path::Path;
+
+use monoba_eval::make3d::{evaluate, read_make3d_depth, GRID_SHAPE, GT_ROWS};
+use monoba_eval::DepthMap;
+
+/// Writes a MATLAB v5 file with one uncompressed double array (MAT-File Format, MathWorks,
+/// "Level 5 MAT-File Format": 128-byte header, then a miMATRIX element with array flags,
+/// dimensions, name and real part, each sub-element padded to 8 bytes). `data` is column-major.
+fn write_mat(path: &Path, name: &str, dims: &[usize], data: &[f64]) {
+    fn element(kind: u32, payload: &[u8]) -> Vec<u8> {
+        let mut v = Vec::new();
+        v.extend_from_slice(&kind.to_le_bytes());
+        v.extend_from_slice(&(payload.len() as u32).to_le_bytes());
+        v.extend_from_slice(payload);
+        while v.len() % 8 != 0 {
+            v.push(0);
+        }
+        v
+    }
+    const MI_INT8: u32 = 1;
+    const MI_INT32: u32 = 5;
+    const MI_UINT32: u32 = 6;
+    const MI_DOUBLE: u32 = 9;
+    const MI_MATRIX: u32 = 14;
+    const MX_DOUBLE_CLASS: u32 = 6;
+    let mut body = Vec::new();
+    let flags: Vec<u8> = [MX_DOUBLE_CLASS, 0].iter().flat_map(|v: &u32| v.to_le_bytes()).collect();
+    body.extend(element(MI_UINT32, &flags));
+    let d: Vec<u8> = dims.iter().flat_map(|&v| (v as i32).to_le_bytes()).collect();
+    body.extend(element(MI_INT32, &d));
+    body.extend(element(MI_INT8, name.as_bytes()));
+    let r: Vec<u8> = data.iter().flat_map(|v| v.to_le_bytes()).collect();
+    body.extend(element(MI_DOUBLE, &r));
+    let mut file = vec![b' '; 116];
+    let text = b"MATLAB 5.0 MAT-file, written by monoba tests";
+    file[..text.len()].copy_from_slice(text);
+    file.extend_from_slice(&[0u8; 8]);
+    file.extend_from_slice(&0x0100u16.to_le_bytes());
+    file.extend_from_slice(b"IM");
+    file.extend(element(MI_MATRIX, &body));
+    std::fs::write(path, file).unwrap();
+}
+
+/// A 55x305x4 grid whose plane 3 (depth) is `depth(r, c)`, column-major.
+fn grid(depth: impl Fn(usize, usize) -> f64) -> Vec<f64> {
+    let (rows, cols) = GRID_SHAPE;
+    let mut v = vec![0.0; rows * cols * 4];
+    for c in 0..cols {
+        for r in 0..rows {
+            v[3 * rows * cols + c * rows + r] = depth(r, c);
+            v[c * rows + r] = -1.0; // planes 0..2 hold x, y, z: never read
+        }
+    }
+    v
+}
+
+fn depth_fn(r: usize, c: usize) -> f64 {
+    // 0 and >= 70 appear and must be masked out.
+    match (r + c) % 50 {
+        0 => 0.0,
+        1 => 75.0,
+        k => 2.0 + k as f64,
+    }
+}
+
+#[test]
+fn position3dgrid_plane_3_is_read_row_major() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("depth_sph_corr-10.21op2-p-015t000.mat");
+    write_mat(&path, "Position3DGrid", &[55, 305, 4], &grid(depth_fn));
+    let map = read_make3d_depth(&path).unwrap();
+    assert_eq!((map.height, map.width), (55, 305));
+    for (r, c) in [(0, 0), (17, 3), (54, 304), (30, 100)] {
+        assert_eq!(map.get(r, c) as f64, depth_fn(r, c), "({r}, {c})");
+    }
+}
+
+#[test]
+fn exact_prediction_scores_zero_and_constant_scores_its_derived_error() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("a.mat");
+    write_mat(&path, "Position3DGrid", &[55, 305, 4], &grid(depth_fn));
+    let gt = read_make3d_depth(&path).unwrap();
+    // A prediction at 2x the cropped size, 3x the depth: nearest resizing picks rows 2y,
+    // cols 2x, median scaling removes the 3.
+    let (h, w) = (21 * 2, 305 * 2);
+    let pred = DepthMap {
+        height: h,
+        width: w,
+        data: (0..h * w)
+            .map(|i| 3.0 * depth_fn(GT_ROWS.start + (i / w) / 2, (i % w) / 2) as f32)
+            .collect(),
+    };
+    let m = evaluate(&[gt.clone()], &[pred]).unwrap();
+    assert!(m.abs_rel < 1e-6 && m.rmse < 1e-4 && m.rmse_log10 < 1e-6, "{m:?}");
+    // Constant prediction: after scaling it equals median(gt) on the masked pixels.
+    let constant = DepthMap { height: 5, width: 5, data: vec![1.0; 25] };
+    let m = evaluate(&[gt], &[constant]).unwrap();
+    let mut g: Vec<f64> = GT_ROWS
+        .flat_map(|r| (0..305).map(move |c| depth_fn(r, c)))
+        .filter(|&d| d > 0.0 && d < 70.0)
+        .collect();
+    g.sort_by(f64::total_cmp);
+    let n = g.len();
+    let med = if n % 2 == 1 { g[n / 2] } else { 0.5 * (g[n / 2 - 1] + g[n / 2]) };
+    let abs_rel = g.iter().map(|d| (d - med).abs() / d).sum::<f64>() / n as f64;
+    let rmse_log10 = (g.iter().map(|d| (d.log10() - med.log10()).powi(2)).sum::<f64>() / n as f64).sqrt();
+    assert!((m.abs_rel - abs_rel).abs() < 1e-6, "{} vs {abs_rel}", m.abs_rel);
+    assert!((m.rmse_log10 - rmse_log10).abs() < 1e-6);
+}
+
+#[test]
+fn corrupt_or_wrong_mat_files_are_clear_errors() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("broken.mat");
+    std::fs::write(&path, b"MATLAB 5.0 MAT-file, but truncated").unwrap();
+    let msg = read_make3d_depth(&path).unwrap_err().to_string();
+    assert!(msg.contains("broken.mat") && msg.contains(".mat"), "{msg}");
+    write_mat(&path, "Other", &[2, 2], &[1.0, 2.0, 3.0, 4.0]);
+    let msg = read_make3d_depth(&path).unwrap_err().to_string();
+    assert!(msg.contains("Position3DGrid"), "{msg}");
+    write_mat(&path, "Position3DGrid", &[2, 2], &[1.0, 2.0, 3.0, 4.0]);
+    let msg = read_make3d_depth(&path).unwrap_err().to_string();
+    assert!(msg.contains("[2, 2]"), "{msg}");
+    let msg = read_make3d_depth(&dir.path().join("missing.mat")).unwrap_err().to_string();
+    assert!(msg.contains("missing.mat"), "{msg}");
+}

@@ -1,0 +1,129 @@
+//! Pose protocols on the real KITTI odometry trajectories in `../shared/data/kitti_odometry_poses`.
+
+use monoba_eval::pose::{
+    compute_ate, monodepth2_ate, pairwise_from_global, read_kitti_poses, sfmlearner_ate,
+    snippet_positions, SNIPPET_LENGTH,
+};
+use nalgebra::{Matrix4, Vector3};
+
+fn trajectory(seq: &str) -> Option<Vec<Matrix4<f64>>> {
+    let Some(dir) = monoba_kitti::shared_data_dir() else {
+        eprintln!("SKIP: ../shared/data not found (set MONOBA_SHARED_DATA)");
+        return None;
+    };
+    Some(read_kitti_poses(&dir.join("kitti_odometry_poses").join(format!("{seq}.txt"))).unwrap())
+}
+
+fn scale_translation(poses: &[Matrix4<f64>], k: f64) -> Vec<Matrix4<f64>> {
+    poses
+        .iter()
+        .map(|p| {
+            let mut q = *p;
+            for r in 0..3 {
+                q[(r, 3)] *= k;
+            }
+            q
+        })
+        .collect()
+}
+
+#[test]
+fn ground_truth_against_itself_and_scaled_is_zero() {
+    let Some(gt) = trajectory("09") else { return };
+    assert_eq!(gt.len(), 1591);
+    let r = sfmlearner_ate(&gt, &gt).unwrap();
+    assert_eq!(r.snippets, 1591 - 4);
+    assert!(r.mean < 1e-12, "{}", r.mean);
+    for k in [0.1, 3.7] {
+        let r = sfmlearner_ate(&gt, &scale_translation(&gt, k)).unwrap();
+        assert!(r.mean < 1e-9, "k = {k}: {}", r.mean);
+        let pairwise = pairwise_from_global(&scale_translation(&gt, k));
+        let r = monodepth2_ate(&gt, &pairwise).unwrap();
+        assert_eq!(r.snippets, 1590);
+        assert!(r.mean < 1e-9, "k = {k}: {}", r.mean);
+    }
+    // A real error is not zero: sequence 10's motion scored against sequence 09's.
+    let Some(other) = trajectory("10") else { return };
+    let n = other.len().min(gt.len());
+    let r = sfmlearner_ate(&gt[..n], &other[..n]).unwrap();
+    assert!(r.mean > 0.01, "{}", r.mean);
+}
+
+#[test]
+fn a_known_perturbation_gives_its_known_error() {
+    // Perturb the last position of every snippet by e ⟂ g_4, |e| = eps. With g_0 = 0 the
+    // offset is zero; Σ g·p = G (= Σ|g|²) since g_4·e = 0, Σ|p|² = G + E (E = eps²), so
+    // s = G / (G + E) and the error vector is (s − 1) g + s e, whose squared sum is
+    // E²G/(G+E)² + G²E/(G+E)² = GE/(G+E). ATE = √(GE/(G+E)) / 5.
+    let Some(gt) = trajectory("09") else { return };
+    let eps = 0.05;
+    let mut checked = 0;
+    for start in (0..=gt.len() - SNIPPET_LENGTH).step_by(7) {
+        let g = snippet_positions(&gt, start, SNIPPET_LENGTH);
+        let last = g[4];
+        if last.norm() < 0.5 {
+            continue; // the car stands still: no perpendicular direction worth testing
+        }
+        let e = last.cross(&Vector3::y()).normalize() * eps;
+        let mut p = g.clone();
+        p[4] += e;
+        let big_g: f64 = g.iter().map(|v| v.norm_squared()).sum();
+        let big_e = eps * eps;
+        let expected = (big_g * big_e / (big_g + big_e)).sqrt() / 5.0;
+        let ate = compute_ate(&g, &p);
+        assert!((ate - expected).abs() < 1e-12, "snippet {start}: {ate} vs {expected}");
+        checked += 1;
+    }
+    assert!(checked > 100, "{checked}");
+}
+
+#[test]
+fn ate_is_not_an_rmse() {
+    // gt = (0,0,0), (1,0,0); pred = (0,0,0), (0,1,0): s = 0 / 1 = 0, errors = (0, (−1, 0, 0)),
+    // √(Σ err²) / N = 1 / 2, whereas an RMSE would be √(1/2).
+    let gt = [Vector3::zeros(), Vector3::x()];
+    let pred = [Vector3::zeros(), Vector3::y()];
+    assert_eq!(compute_ate(&gt, &pred), 0.5);
+}
+
+#[test]
+fn mismatched_lengths_are_errors() {
+    let Some(gt) = trajectory("04") else { return };
+    let msg = sfmlearner_ate(&gt, &gt[..10]).unwrap_err().to_string();
+    assert!(msg.contains("10 predicted poses"), "{msg}");
+    let msg = monodepth2_ate(&gt, &pairwise_from_global(&gt[..20])).unwrap_err().to_string();
+    assert!(msg.contains("19 pairwise"), "{msg}");
+}
+
+#[test]
+fn bad_pose_files_name_the_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("pred.txt");
+    std::fs::write(&path, "1 0 0 0 0 1 0 0 0 0 1 0\n1 0 0 0 0 1 0 0 0 0 1\n").unwrap();
+    let msg = read_kitti_poses(&path).unwrap_err().to_string();
+    assert!(msg.contains("pred.txt:2") && msg.contains("11 numbers"), "{msg}");
+    std::fs::write(&path, "1 0 0 0 0 1 0 0 0 0 1 nan\n").unwrap();
+    assert!(read_kitti_poses(&path).unwrap_err().to_string().contains("pred.txt:1"));
+    std::fs::write(&path, "0.1 1 2 3 0 0 0 x\n").unwrap();
+    let msg = monoba_eval::pose::read_tum(&path).unwrap_err().to_string();
+    assert!(msg.contains("`x`"), "{msg}");
+}
+
+#[test]
+fn tum_snippets_round_trip() {
+    use monoba_eval::pose::{format_tum, read_tum, sfmlearner_ate_snippets, TumPose};
+    let Some(gt) = trajectory("09") else { return };
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("000100.txt");
+    let first_inv = gt[100].try_inverse().unwrap();
+    let poses: Vec<TumPose> = (0..5)
+        .map(|j| TumPose { timestamp: 10.0 + 0.1 * j as f64, pose: first_inv * gt[100 + j] })
+        .collect();
+    std::fs::write(&path, format_tum(&poses)).unwrap();
+    let back = read_tum(&path).unwrap();
+    for (a, b) in poses.iter().zip(&back) {
+        assert!((a.pose - b.pose).abs().max() < 1e-6);
+    }
+    let r = sfmlearner_ate_snippets(&[(back.clone(), back)], 0.01).unwrap();
+    assert!(r.mean < 1e-12);
+}
