@@ -125,7 +125,10 @@ def main():
     ap.add_argument("--pred", required=True)
     ap.add_argument("--out-gt")
     ap.add_argument("--repeat", type=int, default=1)
+    ap.add_argument("--single-thread", action="store_true", help="cv2.setNumThreads(1), for a like-for-like benchmark")
     a = ap.parse_args()
+    if a.single_thread:
+        cv2.setNumThreads(1)
     lines = [l.split() for l in open(a.split).read().splitlines() if l.strip()]
     t0 = time.perf_counter()
     for _ in range(a.repeat):

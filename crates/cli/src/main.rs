@@ -9,7 +9,11 @@ mod cmd;
 use clap::{Parser, Subcommand};
 
 #[derive(Parser)]
-#[command(name = "monoba", version, about = "Unsupervised monocular depth and ego-motion (Zhou et al. 2018), in Rust")]
+#[command(
+    name = "monoba",
+    version,
+    about = "Unsupervised monocular depth and ego-motion (Zhou et al. 2018), in Rust"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,

@@ -49,7 +49,11 @@ fn ground_truth_and_metrics_match_the_numpy_reference() {
          np.save('{}', np.stack([d * (1 + 0.05 * i) for i in range(20)]))\n",
         pred.display()
     );
-    assert!(Command::new("python3").args(["-c", &script]).status().unwrap().success());
+    assert!(Command::new("python3")
+        .args(["-c", &script])
+        .status()
+        .unwrap()
+        .success());
     let raw = data.join("kitti_raw_sample");
     let gt = dir.path().join("gt.npz");
     let ours = monoba()
@@ -61,7 +65,11 @@ fn ground_truth_and_metrics_match_the_numpy_reference() {
         .arg(&gt)
         .output()
         .unwrap();
-    assert!(ours.status.success(), "{}", String::from_utf8_lossy(&ours.stderr));
+    assert!(
+        ours.status.success(),
+        "{}",
+        String::from_utf8_lossy(&ours.stderr)
+    );
     let json_path = dir.path().join("report.json");
     let eval = monoba()
         .arg("eval")
@@ -73,9 +81,16 @@ fn ground_truth_and_metrics_match_the_numpy_reference() {
         .arg(&json_path)
         .output()
         .unwrap();
-    assert!(eval.status.success(), "{}", String::from_utf8_lossy(&eval.stderr));
+    assert!(
+        eval.status.success(),
+        "{}",
+        String::from_utf8_lossy(&eval.stderr)
+    );
     let stdout = String::from_utf8_lossy(&eval.stdout);
-    assert!(stdout.contains("abs_rel") && stdout.contains("LaTeX: &"), "{stdout}");
+    assert!(
+        stdout.contains("abs_rel") && stdout.contains("LaTeX: &"),
+        "{stdout}"
+    );
 
     let ref_gt = dir.path().join("ref_gt.npz");
     let reference = Command::new("python3")
@@ -90,7 +105,11 @@ fn ground_truth_and_metrics_match_the_numpy_reference() {
         .arg(&ref_gt)
         .output()
         .unwrap();
-    assert!(reference.status.success(), "{}", String::from_utf8_lossy(&reference.stderr));
+    assert!(
+        reference.status.success(),
+        "{}",
+        String::from_utf8_lossy(&reference.stderr)
+    );
     let reference: serde_json::Value = serde_json::from_slice(&reference.stdout).unwrap();
 
     let a = monoba_eval::arrays::read_maps(&gt).unwrap();
@@ -111,7 +130,10 @@ fn ground_truth_and_metrics_match_the_numpy_reference() {
     for (ours, theirs) in [("ratio_median", "ratio_median"), ("ratio_std", "ratio_std")] {
         let o = report[ours].as_f64().unwrap();
         let t = reference[theirs].as_f64().unwrap();
-        assert!((o - t).abs() <= METRIC_RELATIVE_TOLERANCE * t.abs(), "{ours}: {o} vs {t}");
+        assert!(
+            (o - t).abs() <= METRIC_RELATIVE_TOLERANCE * t.abs(),
+            "{ours}: {o} vs {t}"
+        );
     }
 }
 
@@ -120,17 +142,31 @@ fn bad_inputs_give_clear_errors_and_keep_existing_files() {
     let dir = tempfile::tempdir().unwrap();
     let gt = dir.path().join("gt.npz");
     let maps = vec![
-        monoba_eval::DepthMap { height: 4, width: 4, data: vec![5.0; 16] };
+        monoba_eval::DepthMap {
+            height: 4,
+            width: 4,
+            data: vec![5.0; 16]
+        };
         3
     ];
     monoba_eval::arrays::write_gt_npz(&gt, &maps).unwrap();
     let pred = dir.path().join("pred.npy");
     monoba_eval::arrays::write_maps_npy(&pred, &maps[..2]).unwrap();
-    let out = monoba().arg("eval").arg("--gt").arg(&gt).arg("--pred").arg(&pred).output().unwrap();
+    let out = monoba()
+        .arg("eval")
+        .arg("--gt")
+        .arg(&gt)
+        .arg("--pred")
+        .arg(&pred)
+        .output()
+        .unwrap();
     assert_eq!(out.status.code(), Some(1));
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("2 predictions for 3"), "{err}");
-    assert!(!String::from_utf8_lossy(&out.stdout).contains("abs_rel"), "nothing is computed");
+    assert!(
+        !String::from_utf8_lossy(&out.stdout).contains("abs_rel"),
+        "nothing is computed"
+    );
 
     let out = monoba()
         .args(["eval", "--max-depth=-1", "--gt"])
@@ -157,6 +193,9 @@ fn bad_inputs_give_clear_errors_and_keep_existing_files() {
         .unwrap();
     assert_eq!(out.status.code(), Some(1));
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains("0000000069.bin") && err.contains("line 1"), "{err}");
+    assert!(
+        err.contains("0000000069.bin") && err.contains("line 1"),
+        "{err}"
+    );
     assert_eq!(std::fs::read(&gt).unwrap(), before);
 }

@@ -73,7 +73,10 @@ fn read_npy_any(path: &Path) -> Result<ArrayD<f32>> {
         Ok(a) => Ok(a),
         Err(e32) => match ArrayD::<f64>::read_npy(open()?) {
             Ok(a) => Ok(a.mapv(|v| v as f32)),
-            Err(_) => Err(bad(path, format!("not a float32/float64 .npy array: {e32}"))),
+            Err(_) => Err(bad(
+                path,
+                format!("not a float32/float64 .npy array: {e32}"),
+            )),
         },
     }
 }
@@ -102,7 +105,8 @@ pub fn read_maps(path: &Path) -> Result<Vec<DepthMap>> {
         "npy" => to_maps(path, read_npy_any(path)?),
         "npz" => {
             let file = File::open(path).map_err(|e| read_err(path, e))?;
-            let mut npz = NpzReader::new(file).map_err(|e| bad(path, format!("not an .npz archive: {e}")))?;
+            let mut npz =
+                NpzReader::new(file).map_err(|e| bad(path, format!("not an .npz archive: {e}")))?;
             let names: Vec<String> = npz
                 .names()
                 .map_err(|e| bad(path, e.to_string()))?
@@ -128,7 +132,11 @@ pub fn read_maps(path: &Path) -> Result<Vec<DepthMap>> {
                 if shapes.shape() != [maps.len(), 2] {
                     return Err(bad(
                         path,
-                        format!("`shapes` has shape {:?}, expected [{}, 2]", shapes.shape(), maps.len()),
+                        format!(
+                            "`shapes` has shape {:?}, expected [{}, 2]",
+                            shapes.shape(),
+                            maps.len()
+                        ),
                     ));
                 }
                 for (i, map) in maps.iter_mut().enumerate() {
@@ -136,7 +144,10 @@ pub fn read_maps(path: &Path) -> Result<Vec<DepthMap>> {
                     if h <= 0 || w <= 0 || h as usize > map.height || w as usize > map.width {
                         return Err(bad(
                             path,
-                            format!("`shapes[{i}]` = ({h}, {w}) does not fit the {}x{} data", map.height, map.width),
+                            format!(
+                                "`shapes[{i}]` = ({h}, {w}) does not fit the {}x{} data",
+                                map.height, map.width
+                            ),
                         ));
                     }
                     *map = crop_top_left(map, h as usize, w as usize);
@@ -144,7 +155,10 @@ pub fn read_maps(path: &Path) -> Result<Vec<DepthMap>> {
             }
             Ok(maps)
         }
-        other => Err(bad(path, format!("expected a .npy or .npz file, found extension `{other}`"))),
+        other => Err(bad(
+            path,
+            format!("expected a .npy or .npz file, found extension `{other}`"),
+        )),
     }
 }
 
@@ -156,7 +170,11 @@ fn crop_top_left(map: &DepthMap, height: usize, width: usize) -> DepthMap {
     for r in 0..height {
         data.extend_from_slice(&map.data[r * map.width..r * map.width + width]);
     }
-    DepthMap { height, width, data }
+    DepthMap {
+        height,
+        width,
+        data,
+    }
 }
 
 /// A sibling temporary path, so a write is atomic by rename and an existing file survives a
@@ -167,7 +185,10 @@ pub fn temp_path_for(path: &Path) -> PathBuf {
     path.with_file_name(name)
 }
 
-fn write_atomically(path: &Path, write: impl FnOnce(&Path) -> std::result::Result<(), String>) -> Result<()> {
+fn write_atomically(
+    path: &Path,
+    write: impl FnOnce(&Path) -> std::result::Result<(), String>,
+) -> Result<()> {
     let tmp = temp_path_for(path);
     let result = write(&tmp).and_then(|()| std::fs::rename(&tmp, path).map_err(|e| e.to_string()));
     if let Err(message) = result {
@@ -187,7 +208,8 @@ fn stack(maps: &[DepthMap]) -> (Array3<f32>, Array2<i32>) {
     let mut data = Array3::<f32>::zeros((maps.len(), h, w));
     let mut shapes = Array2::<i32>::zeros((maps.len(), 2));
     for (i, m) in maps.iter().enumerate() {
-        let view = ndarray::ArrayView2::from_shape((m.height, m.width), &m.data).expect("map data matches its size");
+        let view = ndarray::ArrayView2::from_shape((m.height, m.width), &m.data)
+            .expect("map data matches its size");
         data.slice_mut(s![i, ..m.height, ..m.width]).assign(&view);
         shapes[[i, 0]] = m.height as i32;
         shapes[[i, 1]] = m.width as i32;
@@ -199,13 +221,16 @@ fn stack(maps: &[DepthMap]) -> (Array3<f32>, Array2<i32>) {
 /// atomically.
 pub fn write_gt_npz(path: &Path, maps: &[DepthMap]) -> Result<()> {
     let (data, shapes) = stack(maps);
-    let ragged = maps.iter().any(|m| m.height != data.dim().1 || m.width != data.dim().2);
+    let ragged = maps
+        .iter()
+        .any(|m| m.height != data.dim().1 || m.width != data.dim().2);
     write_atomically(path, |tmp| {
         let file = File::create(tmp).map_err(|e| e.to_string())?;
         let mut npz = NpzWriter::new_compressed(BufWriter::new(file));
         npz.add_array("data", &data).map_err(|e| e.to_string())?;
         if ragged {
-            npz.add_array("shapes", &shapes).map_err(|e| e.to_string())?;
+            npz.add_array("shapes", &shapes)
+                .map_err(|e| e.to_string())?;
         }
         npz.finish().map_err(|e| e.to_string())?;
         Ok(())
@@ -215,7 +240,10 @@ pub fn write_gt_npz(path: &Path, maps: &[DepthMap]) -> Result<()> {
 /// Writes maps of one size as a float32 `[N, H, W]` `.npy`, atomically.
 pub fn write_maps_npy(path: &Path, maps: &[DepthMap]) -> Result<()> {
     let (data, _) = stack(maps);
-    if maps.iter().any(|m| m.height != data.dim().1 || m.width != data.dim().2) {
+    if maps
+        .iter()
+        .any(|m| m.height != data.dim().1 || m.width != data.dim().2)
+    {
         return Err(EvalError::Write {
             path: path.to_path_buf(),
             message: "maps of different sizes cannot share one .npy; use .npz".to_string(),
@@ -223,7 +251,8 @@ pub fn write_maps_npy(path: &Path, maps: &[DepthMap]) -> Result<()> {
     }
     write_atomically(path, |tmp| {
         let file = File::create(tmp).map_err(|e| e.to_string())?;
-        data.write_npy(BufWriter::new(file)).map_err(|e| e.to_string())
+        data.write_npy(BufWriter::new(file))
+            .map_err(|e| e.to_string())
     })
 }
 
@@ -260,10 +289,14 @@ mod tests {
     fn wrong_rank_and_corrupt_files_are_clear_errors() {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("pred.npy");
-        ndarray::Array1::<f32>::zeros(5).write_npy(File::create(&path).unwrap()).unwrap();
+        ndarray::Array1::<f32>::zeros(5)
+            .write_npy(File::create(&path).unwrap())
+            .unwrap();
         let msg = read_maps(&path).unwrap_err().to_string();
         assert!(msg.contains("pred.npy") && msg.contains("[5]"), "{msg}");
-        ndarray::Array4::<f32>::zeros((2, 3, 4, 5)).write_npy(File::create(&path).unwrap()).unwrap();
+        ndarray::Array4::<f32>::zeros((2, 3, 4, 5))
+            .write_npy(File::create(&path).unwrap())
+            .unwrap();
         let msg = read_maps(&path).unwrap_err().to_string();
         assert!(msg.contains("[2, 3, 4, 5]"), "{msg}");
         std::fs::write(&path, b"garbage").unwrap();
@@ -271,7 +304,10 @@ mod tests {
         assert!(msg.contains("pred.npy") && msg.contains("float32"), "{msg}");
         let npz = dir.path().join("pred.npz");
         std::fs::write(&npz, b"PK garbage").unwrap();
-        assert!(read_maps(&npz).unwrap_err().to_string().contains("not an .npz"));
+        assert!(read_maps(&npz)
+            .unwrap_err()
+            .to_string()
+            .contains("not an .npz"));
         let txt = dir.path().join("pred.txt");
         assert!(read_maps(&txt).unwrap_err().to_string().contains("`txt`"));
     }
@@ -280,7 +316,9 @@ mod tests {
     fn f64_and_nchw_predictions_are_accepted() {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("pred.npy");
-        let a = ndarray::Array4::<f64>::from_shape_fn((2, 1, 2, 2), |(n, _, y, x)| (n * 4 + y * 2 + x) as f64);
+        let a = ndarray::Array4::<f64>::from_shape_fn((2, 1, 2, 2), |(n, _, y, x)| {
+            (n * 4 + y * 2 + x) as f64
+        });
         a.write_npy(File::create(&path).unwrap()).unwrap();
         let maps = read_maps(&path).unwrap();
         assert_eq!(maps.len(), 2);

@@ -56,7 +56,12 @@ impl Crop {
             Crop::Full => return (0, height, 0, width),
         };
         let (h, w) = (height as f64, width as f64);
-        ((f[0] * h) as usize, (f[1] * h) as usize, (f[2] * w) as usize, (f[3] * w) as usize)
+        (
+            (f[0] * h) as usize,
+            (f[1] * h) as usize,
+            (f[2] * w) as usize,
+            (f[3] * w) as usize,
+        )
     }
 }
 
@@ -102,10 +107,18 @@ impl DepthEvalOptions {
             reason: reason.to_string(),
         };
         if !(self.min_depth.is_finite() && self.min_depth > 0.0) {
-            return Err(bad("min_depth", self.min_depth, "must be a positive number"));
+            return Err(bad(
+                "min_depth",
+                self.min_depth,
+                "must be a positive number",
+            ));
         }
         if !(self.max_depth.is_finite() && self.max_depth > self.min_depth) {
-            return Err(bad("max_depth", self.max_depth, "must be finite and above min_depth"));
+            return Err(bad(
+                "max_depth",
+                self.max_depth,
+                "must be finite and above min_depth",
+            ));
         }
         if let Scaling::Fixed(f) = self.scaling {
             if !(f.is_finite() && f > 0.0) {
@@ -130,10 +143,19 @@ pub struct DepthMetrics {
 
 impl DepthMetrics {
     /// Column names, in the order of the published tables.
-    pub const NAMES: [&'static str; 7] = ["abs_rel", "sq_rel", "rmse", "rmse_log", "a1", "a2", "a3"];
+    pub const NAMES: [&'static str; 7] =
+        ["abs_rel", "sq_rel", "rmse", "rmse_log", "a1", "a2", "a3"];
 
     pub fn values(&self) -> [f64; 7] {
-        [self.abs_rel, self.sq_rel, self.rmse, self.rmse_log, self.a1, self.a2, self.a3]
+        [
+            self.abs_rel,
+            self.sq_rel,
+            self.rmse,
+            self.rmse_log,
+            self.a1,
+            self.a2,
+            self.a3,
+        ]
     }
 
     /// monodepth2 `compute_errors` on paired valid pixels (f64 accumulation).
@@ -148,7 +170,7 @@ impl DepthMetrics {
             m.a3 += f64::from(thresh < 1.25 * 1.25 * 1.25);
             let d = g - p;
             se += d * d;
-            let dl = g.ln() - p.ln();
+            let dl = (g / p).ln(); // = ln g - ln p, one logarithm
             sle += dl * dl;
             m.abs_rel += d.abs() / g;
             m.sq_rel += d * d / g;
@@ -232,18 +254,30 @@ pub fn evaluate_image(
     let (top, bottom, left, right) = options.crop.bounds(gt.height, gt.width);
     let mut g = Vec::new();
     let mut p = Vec::new();
+    // KITTI lidar GT is ~95 % empty: skip all-zero runs of 16 pixels in one vectorised test.
+    const RUN: usize = 16;
+    let right = right.min(gt.width);
     for r in top..bottom.min(gt.height) {
-        for c in left..right.min(gt.width) {
-            let i = r * gt.width + c;
-            let d = gt.data[i] as f64;
-            if d > options.min_depth && d < options.max_depth {
-                g.push(d);
-                let v = sampler.sample(pred, r, c) as f64;
-                p.push(match options.pred_kind {
-                    PredKind::Disparity => 1.0 / v,
-                    PredKind::Depth => v,
-                });
+        let row = &gt.data[r * gt.width..(r + 1) * gt.width];
+        let mut c = left;
+        while c < right {
+            let end = (c + RUN).min(right);
+            if row[c..end].iter().all(|&d| d == 0.0) {
+                c = end;
+                continue;
             }
+            for (k, &d) in row[c..end].iter().enumerate() {
+                let d = d as f64;
+                if d > options.min_depth && d < options.max_depth {
+                    g.push(d);
+                    let v = sampler.sample(pred, r, c + k) as f64;
+                    p.push(match options.pred_kind {
+                        PredKind::Disparity => 1.0 / v,
+                        PredKind::Depth => v,
+                    });
+                }
+            }
+            c = end;
         }
     }
     if g.is_empty() {
@@ -276,7 +310,11 @@ pub fn evaluate_image(
 }
 
 /// Evaluates a split: one prediction per ground-truth map, in order (parallel over images).
-pub fn evaluate(gt: &[DepthMap], pred: &[DepthMap], options: &DepthEvalOptions) -> Result<DepthReport> {
+pub fn evaluate(
+    gt: &[DepthMap],
+    pred: &[DepthMap],
+    options: &DepthEvalOptions,
+) -> Result<DepthReport> {
     options.validate()?;
     if gt.len() != pred.len() {
         return Err(EvalError::Mismatch(format!(
@@ -286,7 +324,9 @@ pub fn evaluate(gt: &[DepthMap], pred: &[DepthMap], options: &DepthEvalOptions) 
         )));
     }
     if gt.is_empty() {
-        return Err(EvalError::Mismatch("no ground-truth maps to evaluate".to_string()));
+        return Err(EvalError::Mismatch(
+            "no ground-truth maps to evaluate".to_string(),
+        ));
     }
     let per_image = gt
         .par_iter()
@@ -300,7 +340,8 @@ pub fn evaluate(gt: &[DepthMap], pred: &[DepthMap], options: &DepthEvalOptions) 
         let med = median(&mut ratios);
         let normalised: Vec<f64> = ratios.iter().map(|r| r / med).collect();
         let mean = normalised.iter().sum::<f64>() / normalised.len() as f64;
-        let var = normalised.iter().map(|r| (r - mean).powi(2)).sum::<f64>() / normalised.len() as f64;
+        let var =
+            normalised.iter().map(|r| (r - mean).powi(2)).sum::<f64>() / normalised.len() as f64;
         (Some(med), Some(var.sqrt()))
     } else {
         (None, None)
@@ -404,26 +445,50 @@ mod tests {
             width: w,
             data: gt.data.iter().map(|d| 7.0 / d).collect(),
         };
-        let r = evaluate(&[gt.clone()], &[pred], &DepthEvalOptions::default()).unwrap();
+        let r = evaluate(
+            std::slice::from_ref(&gt),
+            &[pred],
+            &DepthEvalOptions::default(),
+        )
+        .unwrap();
         assert!(r.mean.abs_rel < 1e-6, "{:?}", r.mean);
         assert_eq!(r.mean.a1, 1.0);
         // ratio = median(gt) / median(1/(7/gt)) = 1/7 ... prediction depth = gt / 7.
         assert!((r.ratio_median.unwrap() - 7.0).abs() < 1e-4);
         assert!(r.ratio_std.unwrap() < 1e-9);
         // A constant prediction: after median scaling pred = median(gt) everywhere.
-        let r = evaluate(&[gt.clone()], &[constant(h, w, 0.1)], &DepthEvalOptions::default()).unwrap();
+        let r = evaluate(
+            std::slice::from_ref(&gt),
+            &[constant(h, w, 0.1)],
+            &DepthEvalOptions::default(),
+        )
+        .unwrap();
         let (t, b, l, rr) = Crop::Garg.bounds(h, w);
-        let g: Vec<f64> = (t..b).flat_map(|_| (l..rr).map(|c| 2.0 + c as f64)).collect();
+        let g: Vec<f64> = (t..b)
+            .flat_map(|_| (l..rr).map(|c| 2.0 + c as f64))
+            .collect();
         let med = median(&mut g.clone());
         let abs_rel = g.iter().map(|d| (d - med).abs() / d).sum::<f64>() / g.len() as f64;
-        assert!((r.mean.abs_rel - abs_rel).abs() < 1e-9, "{} vs {abs_rel}", r.mean.abs_rel);
+        assert!(
+            (r.mean.abs_rel - abs_rel).abs() < 1e-9,
+            "{} vs {abs_rel}",
+            r.mean.abs_rel
+        );
     }
 
     #[test]
     fn clamping_and_masking_follow_the_protocol() {
         // gt 100 m is masked out (>= 80); a prediction of 200 m with no scaling clamps to 80.
-        let gt = DepthMap { height: 1, width: 2, data: vec![100.0, 40.0] };
-        let pred = DepthMap { height: 1, width: 2, data: vec![1.0, 200.0] };
+        let gt = DepthMap {
+            height: 1,
+            width: 2,
+            data: vec![100.0, 40.0],
+        };
+        let pred = DepthMap {
+            height: 1,
+            width: 2,
+            data: vec![1.0, 200.0],
+        };
         let opts = DepthEvalOptions {
             pred_kind: PredKind::Depth,
             crop: Crop::Full,
@@ -438,11 +503,32 @@ mod tests {
     #[test]
     fn count_mismatch_and_bad_options_compute_nothing() {
         let g = constant(10, 10, 5.0);
-        let err = evaluate(&[g.clone(), g.clone()], &[g.clone()], &DepthEvalOptions::default()).unwrap_err();
+        let err = evaluate(
+            &[g.clone(), g.clone()],
+            std::slice::from_ref(&g),
+            &DepthEvalOptions::default(),
+        )
+        .unwrap_err();
         assert!(err.to_string().contains("1 predictions for 2"), "{err}");
-        let opts = DepthEvalOptions { max_depth: 0.0, ..Default::default() };
-        assert!(evaluate(&[g.clone()], &[g.clone()], &opts).unwrap_err().to_string().contains("max_depth"));
-        let opts = DepthEvalOptions { scaling: Scaling::Fixed(f64::NAN), ..Default::default() };
-        assert!(evaluate(&[g.clone()], &[g], &opts).unwrap_err().to_string().contains("scale factor"));
+        let opts = DepthEvalOptions {
+            max_depth: 0.0,
+            ..Default::default()
+        };
+        assert!(
+            evaluate(std::slice::from_ref(&g), std::slice::from_ref(&g), &opts)
+                .unwrap_err()
+                .to_string()
+                .contains("max_depth")
+        );
+        let opts = DepthEvalOptions {
+            scaling: Scaling::Fixed(f64::NAN),
+            ..Default::default()
+        };
+        assert!(
+            evaluate(std::slice::from_ref(&g), std::slice::from_ref(&g), &opts)
+                .unwrap_err()
+                .to_string()
+                .contains("scale factor")
+        );
     }
 }

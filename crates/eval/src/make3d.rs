@@ -42,14 +42,23 @@ pub fn read_make3d_depth(path: &Path) -> Result<DepthMap> {
         .ok_or_else(|| bad("no array named `Position3DGrid`".to_string()))?;
     let size = array.size();
     if size.len() != 3 || size[2] < 4 {
-        return Err(bad(format!("`Position3DGrid` has size {size:?}, expected [55, 305, 4]")));
+        return Err(bad(format!(
+            "`Position3DGrid` has size {size:?}, expected [55, 305, 4]"
+        )));
     }
     let (rows, cols) = (size[0], size[1]);
     let plane = rows * cols;
     let values: Vec<f64> = match array.data() {
         matfile::NumericData::Double { real, .. } => real[3 * plane..4 * plane].to_vec(),
-        matfile::NumericData::Single { real, .. } => real[3 * plane..4 * plane].iter().map(|&v| v as f64).collect(),
-        _ => return Err(bad("`Position3DGrid` is not a double or single array".to_string())),
+        matfile::NumericData::Single { real, .. } => real[3 * plane..4 * plane]
+            .iter()
+            .map(|&v| v as f64)
+            .collect(),
+        _ => {
+            return Err(bad(
+                "`Position3DGrid` is not a double or single array".to_string()
+            ))
+        }
     };
     // MATLAB is column-major: element (r, c) of the plane is at c * rows + r.
     let mut data = vec![0.0f32; plane];
@@ -58,7 +67,11 @@ pub fn read_make3d_depth(path: &Path) -> Result<DepthMap> {
             data[r * cols + c] = values[c * rows + r] as f32;
         }
     }
-    Ok(DepthMap { height: rows, width: cols, data })
+    Ok(DepthMap {
+        height: rows,
+        width: cols,
+        data,
+    })
 }
 
 /// The evaluated part of a 55x305 ground-truth grid: rows 17:38.

@@ -41,7 +41,10 @@ fn bad_line(path: &Path, line: usize, message: String) -> EvalError {
 fn numbers(path: &Path, line_no: usize, line: &str, expected: usize) -> Result<Vec<f64>> {
     let values: Vec<f64> = line
         .split_whitespace()
-        .map(|t| t.parse::<f64>().map_err(|_| bad_line(path, line_no, format!("`{t}` is not a number"))))
+        .map(|t| {
+            t.parse::<f64>()
+                .map_err(|_| bad_line(path, line_no, format!("`{t}` is not a number")))
+        })
         .collect::<Result<_>>()?;
     if values.len() != expected {
         return Err(bad_line(
@@ -106,8 +109,12 @@ pub fn read_tum(path: &Path) -> Result<Vec<TumPose>> {
             let v = numbers(path, i + 1, l, 8)?;
             let q = UnitQuaternion::from_quaternion(Quaternion::new(v[7], v[4], v[5], v[6]));
             let mut m = q.to_homogeneous();
-            m.fixed_view_mut::<3, 1>(0, 3).copy_from(&Vector3::new(v[1], v[2], v[3]));
-            Ok(TumPose { timestamp: v[0], pose: m })
+            m.fixed_view_mut::<3, 1>(0, 3)
+                .copy_from(&Vector3::new(v[1], v[2], v[3]));
+            Ok(TumPose {
+                timestamp: v[0],
+                pose: m,
+            })
         })
         .collect()
 }
@@ -121,7 +128,14 @@ pub fn format_tum(poses: &[TumPose]) -> String {
             let q = UnitQuaternion::from_matrix(&r);
             format!(
                 "{:.6} {:.9} {:.9} {:.9} {:.9} {:.9} {:.9} {:.9}\n",
-                p.timestamp, p.pose[(0, 3)], p.pose[(1, 3)], p.pose[(2, 3)], q.i, q.j, q.k, q.w
+                p.timestamp,
+                p.pose[(0, 3)],
+                p.pose[(1, 3)],
+                p.pose[(2, 3)],
+                q.i,
+                q.j,
+                q.k,
+                q.w
             )
         })
         .collect()
@@ -130,7 +144,13 @@ pub fn format_tum(poses: &[TumPose]) -> String {
 /// SfMLearner / monodepth2 `compute_ate` on positions: align the first positions, fit the scale
 /// by least squares, `√(Σ err²) / N` (not an RMSE: see the module docs).
 pub fn compute_ate(gt: &[Vector3<f64>], pred: &[Vector3<f64>]) -> f64 {
-    assert_eq!(gt.len(), pred.len(), "compute_ate: {} gt vs {} pred positions", gt.len(), pred.len());
+    assert_eq!(
+        gt.len(),
+        pred.len(),
+        "compute_ate: {} gt vs {} pred positions",
+        gt.len(),
+        pred.len()
+    );
     assert!(!gt.is_empty(), "compute_ate: empty snippet");
     let offset = gt[0] - pred[0];
     let aligned: Vec<Vector3<f64>> = pred.iter().map(|p| p + offset).collect();
@@ -162,7 +182,13 @@ impl AteReport {
         let n = per_snippet.len() as f64;
         let mean = per_snippet.iter().sum::<f64>() / n;
         let std = (per_snippet.iter().map(|e| (e - mean).powi(2)).sum::<f64>() / n).sqrt();
-        Self { protocol, snippets: per_snippet.len(), mean, std, per_snippet }
+        Self {
+            protocol,
+            snippets: per_snippet.len(),
+            mean,
+            std,
+            per_snippet,
+        }
     }
 
     pub fn summary(&self) -> String {
@@ -175,7 +201,11 @@ impl AteReport {
 
 /// Positions of the 5-frame snippet starting at `start`, relative to its first frame:
 /// `inv(world_from_first) · world_from_frame`.
-pub fn snippet_positions(world_from_camera: &[Matrix4<f64>], start: usize, len: usize) -> Vec<Vector3<f64>> {
+pub fn snippet_positions(
+    world_from_camera: &[Matrix4<f64>],
+    start: usize,
+    len: usize,
+) -> Vec<Vector3<f64>> {
     let first_from_world = world_from_camera[start]
         .try_inverse()
         .expect("a pose is invertible");
@@ -216,19 +246,27 @@ pub fn sfmlearner_ate(gt: &[Matrix4<f64>], pred: &[Matrix4<f64>]) -> Result<AteR
 
 /// SfMLearner's protocol on snippet files: each pair is (gt, pred) TUM snippets matched by
 /// name; poses are matched by timestamp (within `max_dt` seconds, `associate` in its script).
-pub fn sfmlearner_ate_snippets(pairs: &[(Vec<TumPose>, Vec<TumPose>)], max_dt: f64) -> Result<AteReport> {
+pub fn sfmlearner_ate_snippets(
+    pairs: &[(Vec<TumPose>, Vec<TumPose>)],
+    max_dt: f64,
+) -> Result<AteReport> {
     let mut errors = Vec::with_capacity(pairs.len());
     for (i, (gt, pred)) in pairs.iter().enumerate() {
         let mut g = Vec::new();
         let mut p = Vec::new();
         for gp in gt {
-            if let Some(pp) = pred.iter().find(|pp| (pp.timestamp - gp.timestamp).abs() <= max_dt) {
+            if let Some(pp) = pred
+                .iter()
+                .find(|pp| (pp.timestamp - gp.timestamp).abs() <= max_dt)
+            {
                 g.push(gp.pose.fixed_view::<3, 1>(0, 3).into_owned());
                 p.push(pp.pose.fixed_view::<3, 1>(0, 3).into_owned());
             }
         }
         if g.is_empty() {
-            return Err(EvalError::Mismatch(format!("snippet {i}: no predicted pose matches a ground-truth timestamp")));
+            return Err(EvalError::Mismatch(format!(
+                "snippet {i}: no predicted pose matches a ground-truth timestamp"
+            )));
         }
         errors.push(compute_ate(&g, &p));
     }
@@ -265,7 +303,10 @@ pub fn pairwise_from_global(world_from_camera: &[Matrix4<f64>]) -> Vec<Matrix4<f
 
 /// monodepth2's protocol: `pred_pairwise[i]` is the predicted transform between frames i and
 /// i+1 in its convention; the ground truth comes from the global trajectory.
-pub fn monodepth2_ate(gt_world_from_camera: &[Matrix4<f64>], pred_pairwise: &[Matrix4<f64>]) -> Result<AteReport> {
+pub fn monodepth2_ate(
+    gt_world_from_camera: &[Matrix4<f64>],
+    pred_pairwise: &[Matrix4<f64>],
+) -> Result<AteReport> {
     let gt_local = pairwise_from_global(gt_world_from_camera);
     if gt_local.len() != pred_pairwise.len() {
         return Err(EvalError::Mismatch(format!(
@@ -276,13 +317,18 @@ pub fn monodepth2_ate(gt_world_from_camera: &[Matrix4<f64>], pred_pairwise: &[Ma
         )));
     }
     if gt_local.is_empty() {
-        return Err(EvalError::Mismatch("fewer than two ground-truth poses".to_string()));
+        return Err(EvalError::Mismatch(
+            "fewer than two ground-truth poses".to_string(),
+        ));
     }
     // `for i in range(0, num_frames - 1)` with slices `[i:i + track_length - 1]`.
     let errors = (0..gt_local.len())
         .map(|i| {
             let end = (i + SNIPPET_LENGTH - 1).min(gt_local.len());
-            compute_ate(&dump_xyz(&gt_local[i..end]), &dump_xyz(&pred_pairwise[i..end]))
+            compute_ate(
+                &dump_xyz(&gt_local[i..end]),
+                &dump_xyz(&pred_pairwise[i..end]),
+            )
         })
         .collect();
     Ok(AteReport::new("monodepth2-track", errors))

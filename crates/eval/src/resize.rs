@@ -78,7 +78,9 @@ pub fn bilinear(src: &DepthMap, height: usize, width: usize) -> DepthMap {
 
 /// `cv2.resize(src, (width, height), interpolation=cv2.INTER_NEAREST)`.
 pub fn nearest(src: &DepthMap, height: usize, width: usize) -> DepthMap {
-    let index = |x: usize, s: usize, d: usize| ((x as f64 * s as f64 / d as f64).floor() as usize).min(s - 1);
+    let index = |x: usize, s: usize, d: usize| {
+        ((x as f64 * s as f64 / d as f64).floor() as usize).min(s - 1)
+    };
     let cols: Vec<usize> = (0..width).map(|x| index(x, src.width, width)).collect();
     let mut data = Vec::with_capacity(height * width);
     for y in 0..height {

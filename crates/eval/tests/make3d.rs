@@ -26,9 +26,15 @@ fn write_mat(path: &Path, name: &str, dims: &[usize], data: &[f64]) {
     const MI_MATRIX: u32 = 14;
     const MX_DOUBLE_CLASS: u32 = 6;
     let mut body = Vec::new();
-    let flags: Vec<u8> = [MX_DOUBLE_CLASS, 0].iter().flat_map(|v: &u32| v.to_le_bytes()).collect();
+    let flags: Vec<u8> = [MX_DOUBLE_CLASS, 0]
+        .iter()
+        .flat_map(|v: &u32| v.to_le_bytes())
+        .collect();
     body.extend(element(MI_UINT32, &flags));
-    let d: Vec<u8> = dims.iter().flat_map(|&v| (v as i32).to_le_bytes()).collect();
+    let d: Vec<u8> = dims
+        .iter()
+        .flat_map(|&v| (v as i32).to_le_bytes())
+        .collect();
     body.extend(element(MI_INT32, &d));
     body.extend(element(MI_INT8, name.as_bytes()));
     let r: Vec<u8> = data.iter().flat_map(|v| v.to_le_bytes()).collect();
@@ -93,10 +99,17 @@ fn exact_prediction_scores_zero_and_constant_scores_its_derived_error() {
             .map(|i| 3.0 * depth_fn(GT_ROWS.start + (i / w) / 2, (i % w) / 2) as f32)
             .collect(),
     };
-    let m = evaluate(&[gt.clone()], &[pred]).unwrap();
-    assert!(m.abs_rel < 1e-6 && m.rmse < 1e-4 && m.rmse_log10 < 1e-6, "{m:?}");
+    let m = evaluate(std::slice::from_ref(&gt), &[pred]).unwrap();
+    assert!(
+        m.abs_rel < 1e-6 && m.rmse < 1e-4 && m.rmse_log10 < 1e-6,
+        "{m:?}"
+    );
     // Constant prediction: after scaling it equals median(gt) on the masked pixels.
-    let constant = DepthMap { height: 5, width: 5, data: vec![1.0; 25] };
+    let constant = DepthMap {
+        height: 5,
+        width: 5,
+        data: vec![1.0; 25],
+    };
     let m = evaluate(&[gt], &[constant]).unwrap();
     let mut g: Vec<f64> = GT_ROWS
         .flat_map(|r| (0..305).map(move |c| depth_fn(r, c)))
@@ -104,10 +117,23 @@ fn exact_prediction_scores_zero_and_constant_scores_its_derived_error() {
         .collect();
     g.sort_by(f64::total_cmp);
     let n = g.len();
-    let med = if n % 2 == 1 { g[n / 2] } else { 0.5 * (g[n / 2 - 1] + g[n / 2]) };
+    let med = if n % 2 == 1 {
+        g[n / 2]
+    } else {
+        0.5 * (g[n / 2 - 1] + g[n / 2])
+    };
     let abs_rel = g.iter().map(|d| (d - med).abs() / d).sum::<f64>() / n as f64;
-    let rmse_log10 = (g.iter().map(|d| (d.log10() - med.log10()).powi(2)).sum::<f64>() / n as f64).sqrt();
-    assert!((m.abs_rel - abs_rel).abs() < 1e-6, "{} vs {abs_rel}", m.abs_rel);
+    let rmse_log10 = (g
+        .iter()
+        .map(|d| (d.log10() - med.log10()).powi(2))
+        .sum::<f64>()
+        / n as f64)
+        .sqrt();
+    assert!(
+        (m.abs_rel - abs_rel).abs() < 1e-6,
+        "{} vs {abs_rel}",
+        m.abs_rel
+    );
     assert!((m.rmse_log10 - rmse_log10).abs() < 1e-6);
 }
 
@@ -124,6 +150,8 @@ fn corrupt_or_wrong_mat_files_are_clear_errors() {
     write_mat(&path, "Position3DGrid", &[2, 2], &[1.0, 2.0, 3.0, 4.0]);
     let msg = read_make3d_depth(&path).unwrap_err().to_string();
     assert!(msg.contains("[2, 2]"), "{msg}");
-    let msg = read_make3d_depth(&dir.path().join("missing.mat")).unwrap_err().to_string();
+    let msg = read_make3d_depth(&dir.path().join("missing.mat"))
+        .unwrap_err()
+        .to_string();
     assert!(msg.contains("missing.mat"), "{msg}");
 }

@@ -43,7 +43,9 @@ fn ground_truth_against_itself_and_scaled_is_zero() {
         assert!(r.mean < 1e-9, "k = {k}: {}", r.mean);
     }
     // A real error is not zero: sequence 10's motion scored against sequence 09's.
-    let Some(other) = trajectory("10") else { return };
+    let Some(other) = trajectory("10") else {
+        return;
+    };
     let n = other.len().min(gt.len());
     let r = sfmlearner_ate(&gt[..n], &other[..n]).unwrap();
     assert!(r.mean > 0.01, "{}", r.mean);
@@ -71,7 +73,10 @@ fn a_known_perturbation_gives_its_known_error() {
         let big_e = eps * eps;
         let expected = (big_g * big_e / (big_g + big_e)).sqrt() / 5.0;
         let ate = compute_ate(&g, &p);
-        assert!((ate - expected).abs() < 1e-12, "snippet {start}: {ate} vs {expected}");
+        assert!(
+            (ate - expected).abs() < 1e-12,
+            "snippet {start}: {ate} vs {expected}"
+        );
         checked += 1;
     }
     assert!(checked > 100, "{checked}");
@@ -91,7 +96,9 @@ fn mismatched_lengths_are_errors() {
     let Some(gt) = trajectory("04") else { return };
     let msg = sfmlearner_ate(&gt, &gt[..10]).unwrap_err().to_string();
     assert!(msg.contains("10 predicted poses"), "{msg}");
-    let msg = monodepth2_ate(&gt, &pairwise_from_global(&gt[..20])).unwrap_err().to_string();
+    let msg = monodepth2_ate(&gt, &pairwise_from_global(&gt[..20]))
+        .unwrap_err()
+        .to_string();
     assert!(msg.contains("19 pairwise"), "{msg}");
 }
 
@@ -101,9 +108,15 @@ fn bad_pose_files_name_the_line() {
     let path = dir.path().join("pred.txt");
     std::fs::write(&path, "1 0 0 0 0 1 0 0 0 0 1 0\n1 0 0 0 0 1 0 0 0 0 1\n").unwrap();
     let msg = read_kitti_poses(&path).unwrap_err().to_string();
-    assert!(msg.contains("pred.txt:2") && msg.contains("11 numbers"), "{msg}");
+    assert!(
+        msg.contains("pred.txt:2") && msg.contains("11 numbers"),
+        "{msg}"
+    );
     std::fs::write(&path, "1 0 0 0 0 1 0 0 0 0 1 nan\n").unwrap();
-    assert!(read_kitti_poses(&path).unwrap_err().to_string().contains("pred.txt:1"));
+    assert!(read_kitti_poses(&path)
+        .unwrap_err()
+        .to_string()
+        .contains("pred.txt:1"));
     std::fs::write(&path, "0.1 1 2 3 0 0 0 x\n").unwrap();
     let msg = monoba_eval::pose::read_tum(&path).unwrap_err().to_string();
     assert!(msg.contains("`x`"), "{msg}");
@@ -117,7 +130,10 @@ fn tum_snippets_round_trip() {
     let path = dir.path().join("000100.txt");
     let first_inv = gt[100].try_inverse().unwrap();
     let poses: Vec<TumPose> = (0..5)
-        .map(|j| TumPose { timestamp: 10.0 + 0.1 * j as f64, pose: first_inv * gt[100 + j] })
+        .map(|j| TumPose {
+            timestamp: 10.0 + 0.1 * j as f64,
+            pose: first_inv * gt[100 + j],
+        })
         .collect();
     std::fs::write(&path, format_tum(&poses)).unwrap();
     let back = read_tum(&path).unwrap();

@@ -109,13 +109,19 @@ impl CalibFile {
     /// Exactly `N` numbers of `key`.
     pub fn fixed<const N: usize>(&self, key: &str) -> Result<[f64; N]> {
         let values = self.values(key)?;
-        values.try_into().map_err(|v: Vec<f64>| KittiError::WrongCount {
-            path: self.path.clone(),
-            line: self.entries.iter().find(|e| e.key == key).map_or(0, |e| e.line),
-            key: key.to_string(),
-            found: v.len(),
-            expected: N,
-        })
+        values
+            .try_into()
+            .map_err(|v: Vec<f64>| KittiError::WrongCount {
+                path: self.path.clone(),
+                line: self
+                    .entries
+                    .iter()
+                    .find(|e| e.key == key)
+                    .map_or(0, |e| e.line),
+                key: key.to_string(),
+                found: v.len(),
+                expected: N,
+            })
     }
 
     /// A row-major 3x3 matrix.

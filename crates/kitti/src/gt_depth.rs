@@ -86,6 +86,20 @@ impl Default for GtDepthOptions {
     }
 }
 
+/// NumPy's `np.round`: to the nearest integer, ties to even. Same result as
+/// `f64::round_ties_even`, without the libm call it becomes on baseline x86-64 (no SSE4.1):
+/// adding and subtracting 2^52 rounds in the FPU's default ties-to-even mode, exactly, for
+/// |x| < 2^52; larger magnitudes are integers already; NaN stays NaN.
+#[inline]
+fn round_half_even(x: f64) -> f64 {
+    const TWO_POW_52: f64 = 4_503_599_627_370_496.0;
+    if x.abs() < TWO_POW_52 {
+        ((x.abs() + TWO_POW_52) - TWO_POW_52).copysign(x)
+    } else {
+        x
+    }
+}
+
 /// A point that passed the protocol's filters, in file order.
 #[derive(Debug, Clone, Copy)]
 struct Hit {
@@ -109,14 +123,14 @@ pub fn lidar_depth_map(
     let hits = points.iter().filter_map(|pt| {
         let (x, y, z) = (pt[0] as f64, pt[1] as f64, pt[2] as f64);
         // `velo[velo[:, 0] >= 0, :]`
-        if !(x >= 0.0) {
+        if x.is_nan() || x < 0.0 {
             return None;
         }
         let uw = p[(0, 0)] * x + p[(0, 1)] * y + p[(0, 2)] * z + p[(0, 3)];
         let vw = p[(1, 0)] * x + p[(1, 1)] * y + p[(1, 2)] * z + p[(1, 3)];
         let w = p[(2, 0)] * x + p[(2, 1)] * y + p[(2, 2)] * z + p[(2, 3)];
-        let col = (uw / w).round_ties_even() - 1.0;
-        let row = (vw / w).round_ties_even() - 1.0;
+        let col = round_half_even(uw / w) - 1.0;
+        let row = round_half_even(vw / w) - 1.0;
         // Comparisons with NaN are false, as in NumPy, so a point with w = 0 is dropped.
         if col >= 0.0 && row >= 0.0 && col < width as f64 && row < height as f64 {
             let depth = match options.depth {
@@ -149,28 +163,32 @@ pub fn lidar_depth_map(
         DuplicateRule::Monodepth2 => {
             let hits: Vec<Hit> = hits.collect();
             // `sub2ind` = row * (W - 1) + col - 1 ranges over -1 ..= H * (W - 1) - 1: shifted by
-            // one it indexes H * (W - 1) + 1 slots. `first[key]` is the first hit with that key;
-            // keys seen twice or more collect their minimum in `group_min` (a few thousand of the
-            // ~20k hits of a KITTI scan, so a map beats a dense array).
+            // one it indexes H * (W - 1) + 1 slots. `first[key]` is the first hit with that key
+            // (index + 1; 0 = none, so a zeroed allocation serves). A group's minimum is kept at
+            // its first hit's index in `group_min`; `grouped` marks the firsts of groups of two
+            // or more.
             let slots = height * (width.max(1) - 1) + 1;
-            let mut first = vec![u32::MAX; slots];
-            let mut group_min: std::collections::HashMap<usize, f64> = Default::default();
+            let mut first = vec![0u32; slots];
+            let mut group_min: Vec<f64> = hits.iter().map(|h| h.depth).collect();
+            let mut grouped = vec![false; hits.len()];
             for (n, h) in hits.iter().enumerate() {
                 // `depth[rows, cols] = values`: the last write wins.
                 map.data[h.row * width + h.col] = h.depth as f32;
                 let key = h.row * (width - 1) + h.col; // sub2ind + 1
                 match first[key] {
-                    u32::MAX => first[key] = n as u32,
+                    0 => first[key] = n as u32 + 1,
                     f => {
-                        let m = group_min.entry(key).or_insert(hits[f as usize].depth);
-                        *m = m.min(h.depth);
+                        let f = f as usize - 1;
+                        group_min[f] = group_min[f].min(h.depth);
+                        grouped[f] = true;
                     }
                 }
             }
             // The pixel of each group's first point takes the group minimum.
-            for (key, min) in group_min {
-                let h = hits[first[key] as usize];
-                map.data[h.row * width + h.col] = min as f32;
+            for (i, h) in hits.iter().enumerate() {
+                if grouped[i] {
+                    map.data[h.row * width + h.col] = group_min[i] as f32;
+                }
             }
         }
     }
@@ -183,6 +201,40 @@ pub fn lidar_depth_map(
         }
     }
     map
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn round_half_even_matches_the_standard_library() {
+        for x in [
+            -3.5,
+            -2.5,
+            -1.5,
+            -0.5,
+            -0.49,
+            0.0,
+            0.5,
+            1.5,
+            2.5,
+            2.4999,
+            2.5001,
+            1241.5,
+            1242.5,
+            3e15,
+            -7.5e15,
+            1e300,
+            f64::INFINITY,
+            -f64::INFINITY,
+        ] {
+            assert_eq!(super::round_half_even(x), x.round_ties_even(), "{x}");
+        }
+        for i in 0..100_000 {
+            let x = (i as f64 - 50_000.0) * 0.0137;
+            assert_eq!(super::round_half_even(x), x.round_ties_even(), "{x}");
+        }
+        assert!(super::round_half_even(f64::NAN).is_nan());
+    }
 }
 
 /// Depth-benchmark scale: a uint16 PNG value of 256 is one metre (KITTI depth devkit

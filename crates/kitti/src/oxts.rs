@@ -10,9 +10,36 @@ use crate::{KittiError, Result};
 
 /// The 30 fields of an oxts packet, in file order (KITTI devkit `dataformat.txt`).
 pub const OXTS_FIELDS: [&str; 30] = [
-    "lat", "lon", "alt", "roll", "pitch", "yaw", "vn", "ve", "vf", "vl", "vu", "ax", "ay", "az",
-    "af", "al", "au", "wx", "wy", "wz", "wf", "wl", "wu", "pos_accuracy", "vel_accuracy",
-    "navstat", "numsats", "posmode", "velmode", "orimode",
+    "lat",
+    "lon",
+    "alt",
+    "roll",
+    "pitch",
+    "yaw",
+    "vn",
+    "ve",
+    "vf",
+    "vl",
+    "vu",
+    "ax",
+    "ay",
+    "az",
+    "af",
+    "al",
+    "au",
+    "wx",
+    "wy",
+    "wz",
+    "wf",
+    "wl",
+    "wu",
+    "pos_accuracy",
+    "vel_accuracy",
+    "navstat",
+    "numsats",
+    "posmode",
+    "velmode",
+    "orimode",
 ];
 
 /// Earth radius of the devkit's Mercator projection, metres (`convertOxtsToPose.m`).
@@ -160,7 +187,10 @@ pub fn read_timestamps(path: &Path) -> Result<Vec<f64>> {
             parse_timestamp(l.trim()).ok_or_else(|| KittiError::BadLine {
                 path: path.to_path_buf(),
                 line: i + 1,
-                message: format!("expected `YYYY-MM-DD hh:mm:ss.fffffffff`, found `{}`", l.trim()),
+                message: format!(
+                    "expected `YYYY-MM-DD hh:mm:ss.fffffffff`, found `{}`",
+                    l.trim()
+                ),
             })
         })
         .collect()
@@ -175,7 +205,12 @@ pub fn parse_timestamp(text: &str) -> Option<f64> {
     let h: i64 = t.next()?.parse().ok()?;
     let mi: i64 = t.next()?.parse().ok()?;
     let s: f64 = t.next()?.parse().ok()?;
-    if !(1..=12).contains(&mo) || !(1..=31).contains(&da) || h > 23 || mi > 59 || !(0.0..61.0).contains(&s) {
+    if !(1..=12).contains(&mo)
+        || !(1..=31).contains(&da)
+        || h > 23
+        || mi > 59
+        || !(0.0..61.0).contains(&s)
+    {
         return None;
     }
     Some((days_from_civil(y, mo, da) * 86_400 + h * 3_600 + mi * 60) as f64 + s)

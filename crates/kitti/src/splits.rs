@@ -185,7 +185,11 @@ fn parse_sfmlearner_path(path: &str) -> std::result::Result<SplitEntry, String> 
     let side = match *image {
         "image_02" => Side::Left,
         "image_03" => Side::Right,
-        other => return Err(format!("camera folder `{other}` is neither image_02 nor image_03")),
+        other => {
+            return Err(format!(
+                "camera folder `{other}` is neither image_02 nor image_03"
+            ))
+        }
     };
     let stem = Path::new(file)
         .file_stem()

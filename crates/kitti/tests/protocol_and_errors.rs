@@ -2,7 +2,7 @@
 
 use std::path::Path;
 
-use monoba_kitti::calib::{CalibFile, CamToCam, Calibration};
+use monoba_kitti::calib::{CalibFile, Calibration, CamToCam};
 use monoba_kitti::gt_depth::{lidar_depth_map, DuplicateRule, GtDepthOptions};
 use monoba_kitti::splits::{Side, SplitList, StaticFrames, TestScenes};
 use monoba_kitti::velodyne::{encode_scan, read_scan};
@@ -21,7 +21,10 @@ fn cam_to_cam_text(f: f64, width: usize, height: usize, skip: Option<&str>) -> S
             (format!("T_{i:02}"), "0 0 0".to_string()),
             (format!("S_rect_{i:02}"), format!("{width} {height}")),
             (format!("R_rect_{i:02}"), "1 0 0 0 1 0 0 0 1".to_string()),
-            (format!("P_rect_{i:02}"), format!("{f} 0 0 0 0 {f} 0 0 0 0 1 0")),
+            (
+                format!("P_rect_{i:02}"),
+                format!("{f} 0 0 0 0 {f} 0 0 0 0 1 0"),
+            ),
         ];
         for (k, v) in lines {
             if Some(k.as_str()) != skip {
@@ -33,7 +36,11 @@ fn cam_to_cam_text(f: f64, width: usize, height: usize, skip: Option<&str>) -> S
 }
 
 fn write_calib(dir: &Path, width: usize, height: usize) -> Calibration {
-    std::fs::write(dir.join("calib_cam_to_cam.txt"), cam_to_cam_text(1.0, width, height, None)).unwrap();
+    std::fs::write(
+        dir.join("calib_cam_to_cam.txt"),
+        cam_to_cam_text(1.0, width, height, None),
+    )
+    .unwrap();
     std::fs::write(
         dir.join("calib_velo_to_cam.txt"),
         "calib_time: x\nR: 1 0 0 0 1 0 0 0 1\nT: 0 0 0\n",
@@ -56,9 +63,9 @@ fn monodepth2_duplicate_quirk_is_reproduced_and_nearest_is_offered() {
     let points = [
         [4.0, 2.0, 1.0, 1.0],
         [1.0, 3.0, 1.0, 1.0],
-        [2.5, 1.0, 1.0, 1.0], // (row 0, col 1) by ties-to-even, depth 2.5
-        [2.0, 1.0, 1.0, 1.0], // (row 0, col 1), depth 2: last write, and the group minimum
-        [3.5, 2.0, 1.0, 1.0], // u = 3.5 -> 4 -> col 3, (row 1, col 3), depth 3.5
+        [2.5, 1.0, 1.0, 1.0],  // (row 0, col 1) by ties-to-even, depth 2.5
+        [2.0, 1.0, 1.0, 1.0],  // (row 0, col 1), depth 2: last write, and the group minimum
+        [3.5, 2.0, 1.0, 1.0],  // u = 3.5 -> 4 -> col 3, (row 1, col 3), depth 3.5
         [-1.0, 1.0, 1.0, 1.0], // x < 0: dropped
     ];
     let quirk = lidar_depth_map(&calib, &points, &GtDepthOptions::default());
@@ -86,19 +93,30 @@ fn truncated_scan_is_an_error_naming_the_file() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("0000000000.bin");
     let mut bytes = encode_scan(&[[1.0, 2.0, 3.0, 0.5], [4.0, 5.0, 6.0, 0.25]]);
-    assert_eq!(read_scan(&{
-        std::fs::write(&path, &bytes).unwrap();
-        path.clone()
-    })
-    .unwrap(), vec![[1.0, 2.0, 3.0, 0.5], [4.0, 5.0, 6.0, 0.25]]);
+    assert_eq!(
+        read_scan(&{
+            std::fs::write(&path, &bytes).unwrap();
+            path.clone()
+        })
+        .unwrap(),
+        vec![[1.0, 2.0, 3.0, 0.5], [4.0, 5.0, 6.0, 0.25]]
+    );
     bytes.truncate(23);
     std::fs::write(&path, &bytes).unwrap();
     let err = read_scan(&path).unwrap_err();
     assert!(matches!(err, KittiError::TruncatedScan { len: 23, .. }));
     let msg = err.to_string();
-    assert!(msg.contains("0000000000.bin") && msg.contains("23 bytes"), "{msg}");
-    let missing = read_scan(&dir.path().join("nope.bin")).unwrap_err().to_string();
-    assert!(missing.contains("nope.bin") && missing.contains("missing"), "{missing}");
+    assert!(
+        msg.contains("0000000000.bin") && msg.contains("23 bytes"),
+        "{msg}"
+    );
+    let missing = read_scan(&dir.path().join("nope.bin"))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        missing.contains("nope.bin") && missing.contains("missing"),
+        "{missing}"
+    );
 }
 
 #[test]
@@ -107,14 +125,21 @@ fn calibration_without_p_rect_02_names_the_key() {
     let path = dir.path().join("calib_cam_to_cam.txt");
     std::fs::write(&path, cam_to_cam_text(721.0, 1242, 375, Some("P_rect_02"))).unwrap();
     let msg = CamToCam::from_file(&path).unwrap_err().to_string();
-    assert!(msg.contains("calib_cam_to_cam.txt") && msg.contains("P_rect_02"), "{msg}");
+    assert!(
+        msg.contains("calib_cam_to_cam.txt") && msg.contains("P_rect_02"),
+        "{msg}"
+    );
 }
 
 #[test]
 fn non_numeric_value_names_file_line_and_key() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("calib_velo_to_cam.txt");
-    std::fs::write(&path, "calib_time: 15-Mar-2012\nR: 1 0 0 0 1 0 0 0 1\nT: 0 0.1x 0\n").unwrap();
+    std::fs::write(
+        &path,
+        "calib_time: 15-Mar-2012\nR: 1 0 0 0 1 0 0 0 1\nT: 0 0.1x 0\n",
+    )
+    .unwrap();
     let msg = monoba_kitti::calib::VeloToCam::from_file(&path)
         .unwrap_err()
         .to_string();
@@ -124,8 +149,13 @@ fn non_numeric_value_names_file_line_and_key() {
     );
     // Wrong count and a line without a key.
     std::fs::write(&path, "R: 1 0 0 0 1 0 0 0\nT: 0 0 0\n").unwrap();
-    let msg = monoba_kitti::calib::VeloToCam::from_file(&path).unwrap_err().to_string();
-    assert!(msg.contains(":1") && msg.contains("8 values, expected 9"), "{msg}");
+    let msg = monoba_kitti::calib::VeloToCam::from_file(&path)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        msg.contains(":1") && msg.contains("8 values, expected 9"),
+        "{msg}"
+    );
     let msg = CalibFile::parse(&path, "R 1 0 0").unwrap_err().to_string();
     assert!(msg.contains(":1") && msg.contains("KEY: values"), "{msg}");
 }
@@ -141,25 +171,50 @@ fn split_lines_in_both_grammars() {
     )
     .unwrap();
     let e = &list.entries;
-    assert_eq!((e[0].date.as_str(), e[0].drive.as_str(), e[0].frame, e[0].side), ("2011_09_26", "2011_09_26_drive_0002_sync", 69, Side::Left));
+    assert_eq!(
+        (
+            e[0].date.as_str(),
+            e[0].drive.as_str(),
+            e[0].frame,
+            e[0].side
+        ),
+        ("2011_09_26", "2011_09_26_drive_0002_sync", 69, Side::Left)
+    );
     assert_eq!((e[1].frame, e[1].side), (1, Side::Right));
-    assert_eq!((e[2].frame, e[2].side, e[2].drive.as_str()), (54, Side::Right, "2011_09_26_drive_0002_sync"));
-    assert_eq!(e[1].to_monodepth2_line(), "2011_09_29/2011_09_29_drive_0026_sync 0000000001 r");
+    assert_eq!(
+        (e[2].frame, e[2].side, e[2].drive.as_str()),
+        (54, Side::Right, "2011_09_26_drive_0002_sync")
+    );
+    assert_eq!(
+        e[1].to_monodepth2_line(),
+        "2011_09_29/2011_09_29_drive_0026_sync 0000000001 r"
+    );
 }
 
 #[test]
 fn split_line_with_bad_frame_id_names_the_line() {
     let path = Path::new("test_files.txt");
     for (text, needle) in [
-        ("a/b 1 l\n2011_09_26/2011_09_26_drive_0002_sync 00x9 l\n", "frame id `00x9`"),
-        ("2011_09_26/2011_09_26_drive_0002_sync -3 l", "frame id `-3`"),
+        (
+            "a/b 1 l\n2011_09_26/2011_09_26_drive_0002_sync 00x9 l\n",
+            "frame id `00x9`",
+        ),
+        (
+            "2011_09_26/2011_09_26_drive_0002_sync -3 l",
+            "frame id `-3`",
+        ),
         ("2011_09_26/2011_09_26_drive_0002_sync 3 x", "side `x`"),
         ("2011_09_26/d/image_05/data/0000000001.png", "image_05"),
     ] {
         let msg = SplitList::parse(path, text).unwrap_err().to_string();
-        assert!(msg.contains("test_files.txt:") && msg.contains(needle), "{msg}");
+        assert!(
+            msg.contains("test_files.txt:") && msg.contains(needle),
+            "{msg}"
+        );
     }
-    let msg = SplitList::parse(path, "a/b 1 l\nc/d 2x l").unwrap_err().to_string();
+    let msg = SplitList::parse(path, "a/b 1 l\nc/d 2x l")
+        .unwrap_err()
+        .to_string();
     assert!(msg.starts_with("test_files.txt:2:"), "{msg}");
 }
 
@@ -209,7 +264,7 @@ fn oxts_and_timestamps() {
     use monoba_kitti::oxts::{parse_timestamp, world_from_imu, OxtsPacket};
     // 2011-09-26 13:02:25.964389445 UTC = 1317042145.964389445 (date -u -d @1317042145).
     let t = parse_timestamp("2011-09-26 13:02:25.964389445").unwrap();
-    assert!((t - 1_317_042_145.964_389_445).abs() < 1e-6, "{t}");
+    assert!((t - 1_317_042_145.964_389_6).abs() < 1e-6, "{t}");
     assert!(parse_timestamp("2011-13-26 13:02:25").is_none());
     let path = Path::new("0000000000.txt");
     let mut v = vec!["0"; 30];
@@ -229,7 +284,9 @@ fn oxts_and_timestamps() {
     // yaw = 90 degrees: the IMU's x axis points north.
     assert!((poses[0][(1, 0)] - 1.0).abs() < 1e-12);
     v[7] = "abc";
-    let msg = OxtsPacket::parse(path, &v.join(" ")).unwrap_err().to_string();
+    let msg = OxtsPacket::parse(path, &v.join(" "))
+        .unwrap_err()
+        .to_string();
     assert!(msg.contains("`ve`") && msg.contains("abc"), "{msg}");
     let msg = OxtsPacket::parse(path, "1 2 3").unwrap_err().to_string();
     assert!(msg.contains("3 values, expected 30"), "{msg}");

@@ -30,7 +30,10 @@ fn calibration_of_2011_09_26_is_parsed() {
     assert_eq!(cam2.rect_projection[(0, 3)], 44.85728);
     assert_eq!(cam2.rect_projection[(1, 2)], 172.854);
     assert_eq!(cam2.rect_height_width(), (375, 1242));
-    assert_eq!(calib.cam_to_cam.camera(0).rect_rotation[(0, 1)], 9.837760e-03);
+    assert_eq!(
+        calib.cam_to_cam.camera(0).rect_rotation[(0, 1)],
+        9.837760e-03
+    );
     assert_eq!(calib.velo_to_cam.0.translation[2], -2.717806e-01);
     let imu = calib.imu_to_velo.as_ref().expect("imu calibration present");
     assert_eq!(imu.0.translation[0], -8.086759e-01);
@@ -52,7 +55,9 @@ fn scans_are_read_with_every_point() {
         assert_eq!(points.len() * 16, bytes);
         assert!(points.len() > 100_000, "{} points", points.len());
         // HDL-64E range is about 120 m; reflectance is in [0, 1].
-        assert!(points.iter().all(|p| p[0].abs() < 130.0 && (0.0..=1.0).contains(&p[3])));
+        assert!(points
+            .iter()
+            .all(|p| p[0].abs() < 130.0 && (0.0..=1.0).contains(&p[3])));
     }
 }
 
@@ -74,7 +79,12 @@ fn project_by_hand(calib: &Calibration, p: [f32; 4]) -> Option<(usize, usize, f6
         .map(|i| (0..3).map(|j| rr[(i, j)] * cam0[j]).sum())
         .collect();
     let hom: Vec<f64> = (0..3)
-        .map(|i| (0..3).map(|j| c.rect_projection[(i, j)] * rect[j]).sum::<f64>() + c.rect_projection[(i, 3)])
+        .map(|i| {
+            (0..3)
+                .map(|j| c.rect_projection[(i, j)] * rect[j])
+                .sum::<f64>()
+                + c.rect_projection[(i, 3)]
+        })
         .collect();
     let u = (hom[0] / hom[2]).round_ties_even() - 1.0;
     let v = (hom[1] / hom[2]).round_ties_even() - 1.0;
@@ -94,8 +104,10 @@ fn ground_truth_maps_match_points_projected_by_hand() {
     assert!((10_000..30_000).contains(&valid), "{valid} valid pixels");
     assert!(map.data.iter().all(|&v| (0.0..=130.0).contains(&v)));
 
-    let projected: Vec<(usize, usize, f64)> =
-        points.iter().filter_map(|&p| project_by_hand(&calib, p)).collect();
+    let projected: Vec<(usize, usize, f64)> = points
+        .iter()
+        .filter_map(|&p| project_by_hand(&calib, p))
+        .collect();
     // Check a spread of points: each interior pixel holds the nearest x among the points that
     // land on it (the monodepth2 duplicate rule only differs on the first and last column).
     let mut checked = 0;

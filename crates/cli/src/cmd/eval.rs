@@ -3,7 +3,9 @@ use std::path::PathBuf;
 use anyhow::{Context, Result};
 use clap::ValueEnum;
 use monoba_eval::arrays::read_maps;
-use monoba_eval::depth::{evaluate, Crop, DepthEvalOptions, PredKind, Scaling, KITTI_MAX_DEPTH, KITTI_MIN_DEPTH};
+use monoba_eval::depth::{
+    evaluate, Crop, DepthEvalOptions, PredKind, Scaling, KITTI_MAX_DEPTH, KITTI_MIN_DEPTH,
+};
 
 #[derive(Clone, Copy, ValueEnum)]
 pub enum Kind {
@@ -76,8 +78,13 @@ pub fn run(args: Args) -> Result<()> {
     options.validate()?;
     let gt = read_maps(&args.gt)?;
     let pred = read_maps(&args.pred)?;
-    let report = evaluate(&gt, &pred, &options)
-        .with_context(|| format!("evaluating {} against {}", args.pred.display(), args.gt.display()))?;
+    let report = evaluate(&gt, &pred, &options).with_context(|| {
+        format!(
+            "evaluating {} against {}",
+            args.pred.display(),
+            args.gt.display()
+        )
+    })?;
     print!("{}", report.table());
     println!("\nLaTeX: {}", report.latex_row());
     let means: serde_json::Value = serde_json::json!({
@@ -88,7 +95,8 @@ pub fn run(args: Args) -> Result<()> {
     });
     println!("JSON: {means}");
     if let Some(path) = &args.json {
-        std::fs::write(path, report.to_json()).with_context(|| format!("writing {}", path.display()))?;
+        std::fs::write(path, report.to_json())
+            .with_context(|| format!("writing {}", path.display()))?;
     }
     Ok(())
 }

@@ -38,8 +38,15 @@ pub fn run(args: Args) -> Result<()> {
             v
         }
     };
-    anyhow::ensure!(!paths.is_empty(), "{}: no .mat files", args.gt_dir.display());
-    let gt = paths.iter().map(|p| read_make3d_depth(p)).collect::<Result<Vec<_>, _>>()?;
+    anyhow::ensure!(
+        !paths.is_empty(),
+        "{}: no .mat files",
+        args.gt_dir.display()
+    );
+    let gt = paths
+        .iter()
+        .map(|p| read_make3d_depth(p))
+        .collect::<Result<Vec<_>, _>>()?;
     let pred = read_maps(&args.pred)?;
     let m = evaluate(&gt, &pred)?;
     for name in Make3dMetrics::NAMES {

@@ -2,7 +2,9 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
 use clap::ValueEnum;
-use monoba_eval::pose::{monodepth2_ate, read_kitti_poses, read_tum, sfmlearner_ate, sfmlearner_ate_snippets};
+use monoba_eval::pose::{
+    monodepth2_ate, read_kitti_poses, read_tum, sfmlearner_ate, sfmlearner_ate_snippets,
+};
 use nalgebra::Matrix4;
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -32,15 +34,22 @@ pub struct Args {
 fn read_pairwise(path: &Path) -> Result<Vec<Matrix4<f64>>> {
     if path.extension().is_some_and(|e| e == "npy") {
         use ndarray_npy::ReadNpyExt;
-        let file = std::fs::File::open(path).with_context(|| format!("opening {}", path.display()))?;
+        let file =
+            std::fs::File::open(path).with_context(|| format!("opening {}", path.display()))?;
         let a = ndarray::Array3::<f64>::read_npy(file)
             .or_else(|_| {
                 let file = std::fs::File::open(path)?;
-                ndarray::Array3::<f32>::read_npy(file).map(|a| a.mapv(f64::from)).map_err(std::io::Error::other)
+                ndarray::Array3::<f32>::read_npy(file)
+                    .map(|a| a.mapv(f64::from))
+                    .map_err(std::io::Error::other)
             })
             .with_context(|| format!("{}: expected a float [N, 4, 4] array", path.display()))?;
         if a.shape()[1..] != [4, 4] {
-            bail!("{}: shape {:?}, expected [N, 4, 4]", path.display(), a.shape());
+            bail!(
+                "{}: shape {:?}, expected [N, 4, 4]",
+                path.display(),
+                a.shape()
+            );
         }
         Ok(a.outer_iter()
             .map(|m| Matrix4::from_fn(|r, c| m[[r, c]]))
@@ -50,7 +59,15 @@ fn read_pairwise(path: &Path) -> Result<Vec<Matrix4<f64>>> {
     }
 }
 
-fn snippet_pairs(gt_dir: &Path, pred_dir: &Path) -> Result<Vec<(Vec<monoba_eval::pose::TumPose>, Vec<monoba_eval::pose::TumPose>)>> {
+fn snippet_pairs(
+    gt_dir: &Path,
+    pred_dir: &Path,
+) -> Result<
+    Vec<(
+        Vec<monoba_eval::pose::TumPose>,
+        Vec<monoba_eval::pose::TumPose>,
+    )>,
+> {
     let mut names: Vec<PathBuf> = std::fs::read_dir(gt_dir)
         .with_context(|| format!("reading {}", gt_dir.display()))?
         .filter_map(|e| e.ok().map(|e| e.path()))
@@ -61,7 +78,12 @@ fn snippet_pairs(gt_dir: &Path, pred_dir: &Path) -> Result<Vec<(Vec<monoba_eval:
         .iter()
         .map(|g| {
             let p = pred_dir.join(g.file_name().expect("a file"));
-            anyhow::ensure!(p.is_file(), "{}: missing prediction for {}", p.display(), g.display());
+            anyhow::ensure!(
+                p.is_file(),
+                "{}: missing prediction for {}",
+                p.display(),
+                g.display()
+            );
             Ok((read_tum(g)?, read_tum(&p)?))
         })
         .collect()

@@ -51,7 +51,11 @@ pub struct Args {
 
 pub fn run(args: Args) -> Result<()> {
     let split = SplitList::read(&args.split)?;
-    anyhow::ensure!(!split.entries.is_empty(), "{}: the split is empty", args.split.display());
+    anyhow::ensure!(
+        !split.entries.is_empty(),
+        "{}: the split is empty",
+        args.split.display()
+    );
     let options = GtDepthOptions {
         camera: 2,
         depth: match args.depth {
