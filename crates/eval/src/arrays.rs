@@ -99,7 +99,25 @@ fn npz_array(path: &Path, npz: &mut NpzReader<File>, name: &str) -> Result<Array
 }
 
 /// Reads a stack of maps from `.npy` or `.npz` (module docs); honours `shapes` in an `.npz`.
+/// A directory is read as its `.npy` files in name order (one or more maps each), as
+/// `monoba predict` and the synthetic world's truth write them.
 pub fn read_maps(path: &Path) -> Result<Vec<DepthMap>> {
+    if path.is_dir() {
+        let mut files: Vec<PathBuf> = std::fs::read_dir(path)
+            .map_err(|e| read_err(path, e))?
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| p.extension().is_some_and(|e| e == "npy"))
+            .collect();
+        files.sort();
+        if files.is_empty() {
+            return Err(bad(path, "a directory of predictions holds no .npy file"));
+        }
+        let mut maps = Vec::new();
+        for f in &files {
+            maps.extend(to_maps(f, read_npy_any(f)?)?);
+        }
+        return Ok(maps);
+    }
     let ext = path.extension().and_then(|e| e.to_str()).unwrap_or("");
     match ext {
         "npy" => to_maps(path, read_npy_any(path)?),
@@ -282,6 +300,12 @@ mod tests {
         let npy = dir.path().join("pred.npy");
         write_maps_npy(&npy, &same).unwrap();
         assert_eq!(read_maps(&npy).unwrap(), same);
+        // A directory of one-map files, in name order.
+        let per_frame = dir.path().join("frames");
+        std::fs::create_dir(&per_frame).unwrap();
+        write_maps_npy(&per_frame.join("0000000001.npy"), &same[1..]).unwrap();
+        write_maps_npy(&per_frame.join("0000000000.npy"), &same[..1]).unwrap();
+        assert_eq!(read_maps(&per_frame).unwrap(), same);
         assert!(write_maps_npy(&npy, &maps).is_err());
     }
 

@@ -283,6 +283,20 @@ pub fn evaluate_image(
     if g.is_empty() {
         return Err(EvalError::EmptyMask { index });
     }
+    let broken = p.iter().filter(|v| !(v.is_finite() && **v > 0.0)).count();
+    if broken > 0 {
+        return Err(EvalError::BadPrediction {
+            index,
+            message: format!(
+                "{broken} of {} evaluated pixels have a non-finite or non-positive {}",
+                p.len(),
+                match options.pred_kind {
+                    PredKind::Disparity => "depth (disparity 0, negative, NaN or Inf)",
+                    PredKind::Depth => "depth",
+                }
+            ),
+        });
+    }
     if let Scaling::Fixed(f) = options.scaling {
         p.iter_mut().for_each(|v| *v *= f);
     }
@@ -498,6 +512,30 @@ mod tests {
         let r = evaluate(&[gt], &[pred], &opts).unwrap();
         assert_eq!(r.per_image[0].valid_pixels, 1);
         assert!((r.mean.abs_rel - 1.0).abs() < 1e-12, "(80 - 40) / 40 = 1");
+    }
+
+    #[test]
+    fn nan_or_zero_predictions_are_errors_naming_the_image() {
+        let g = constant(20, 20, 5.0);
+        let mut bad = constant(20, 20, 0.2);
+        bad.data[15 * 20 + 10] = f32::NAN;
+        let err = evaluate(
+            &[g.clone(), g.clone()],
+            &[constant(20, 20, 0.2), bad],
+            &DepthEvalOptions::default(),
+        )
+        .unwrap_err()
+        .to_string();
+        // Bilinear resizing spreads the NaN to its 4 neighbours, as OpenCV does.
+        assert!(err.contains("image 1") && err.contains("4 of"), "{err}");
+        let zero = constant(20, 20, 0.0);
+        let err = evaluate(
+            std::slice::from_ref(&g),
+            &[zero],
+            &DepthEvalOptions::default(),
+        )
+        .unwrap_err();
+        assert!(err.to_string().contains("disparity 0"), "{err}");
     }
 
     #[test]

@@ -23,6 +23,9 @@ pub enum EvalError {
         value: String,
         reason: String,
     },
+    /// A prediction that cannot be evaluated.
+    #[error("prediction for image {index}: {message}")]
+    BadPrediction { index: usize, message: String },
     /// An image with no valid ground-truth pixel after masking and cropping.
     #[error("image {index}: no ground-truth pixel left after the mask and crop")]
     EmptyMask { index: usize },
