@@ -21,6 +21,8 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// Generate the built-in synthetic street world in KITTI raw layout (exact depth and pose truth).
+    Synth(cmd::synth::Args),
     /// Project velodyne scans (or read benchmark PNGs) into ground-truth depth for a split.
     ExportGt(cmd::export_gt::Args),
     /// Evaluate depth predictions on the KITTI Eigen split protocol.
@@ -34,6 +36,7 @@ enum Command {
 fn main() {
     let cli = Cli::parse();
     let result = match cli.command {
+        Command::Synth(a) => cmd::synth::run(a),
         Command::ExportGt(a) => cmd::export_gt::run(a),
         Command::Eval(a) => cmd::eval::run(a),
         Command::EvalMake3d(a) => cmd::eval_make3d::run(a),

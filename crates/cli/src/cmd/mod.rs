@@ -4,6 +4,7 @@ pub mod eval;
 pub mod eval_make3d;
 pub mod eval_pose;
 pub mod export_gt;
+pub mod synth;
 
 /// A progress bar on stderr for `len` items (hidden when stderr is not a terminal).
 pub fn progress(len: u64, what: &str) -> indicatif::ProgressBar {

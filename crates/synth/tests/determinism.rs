@@ -1,0 +1,81 @@
+//! Same seed, byte-identical output; another seed, another scene.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+
+use monoba_synth::{generate, SynthConfig};
+
+/// Every file under `root`, relative, sorted.
+fn files(root: &Path) -> Vec<PathBuf> {
+    fn walk(dir: &Path, root: &Path, out: &mut Vec<PathBuf>) {
+        for e in std::fs::read_dir(dir).expect("read_dir") {
+            let p = e.expect("entry").path();
+            if p.is_dir() {
+                walk(&p, root, out);
+            } else {
+                out.push(p.strip_prefix(root).expect("prefix").to_path_buf());
+            }
+        }
+    }
+    let mut out = Vec::new();
+    walk(root, root, &mut out);
+    out.sort();
+    out
+}
+
+#[test]
+fn same_seed_same_bytes_other_seed_other_scene() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let cfg = SynthConfig {
+        seed: 42,
+        lidar_azimuth_step_deg: 1.0,
+        ..common::small(64, 32, 2, 3)
+    };
+    let (a, b, c) = (
+        dir.path().join("a"),
+        dir.path().join("b"),
+        dir.path().join("c"),
+    );
+    generate(&cfg, &a).expect("generate a");
+    generate(&cfg, &b).expect("generate b");
+    generate(
+        &SynthConfig {
+            seed: 43,
+            ..cfg.clone()
+        },
+        &c,
+    )
+    .expect("generate c");
+
+    let list = files(&a);
+    assert_eq!(list, files(&b), "same seed, different file lists");
+    assert_eq!(list, files(&c), "the layout must not depend on the seed");
+    // 3 calib + marker + 3 splits + per drive (4 + 2 timestamps, dataformat, poses)
+    // + per frame (2 images, depth, mask, scan, oxts).
+    assert_eq!(list.len(), 3 + 1 + 3 + 2 * 8 + 6 * 6, "{list:#?}");
+    for f in &list {
+        let (x, y) = (
+            std::fs::read(a.join(f)).expect("read a"),
+            std::fs::read(b.join(f)).expect("read b"),
+        );
+        assert!(
+            x == y,
+            "{} differs between two runs with seed 42",
+            f.display()
+        );
+    }
+    let images: Vec<_> = list
+        .iter()
+        .filter(|f| f.to_string_lossy().contains("image_02"))
+        .filter(|f| f.extension().is_some_and(|e| e == "png"))
+        .collect();
+    assert_eq!(images.len(), 6);
+    for f in images {
+        let (x, y) = (
+            std::fs::read(a.join(f)).expect("read a"),
+            std::fs::read(c.join(f)).expect("read c"),
+        );
+        assert!(x != y, "{} is the same for seeds 42 and 43", f.display());
+    }
+}
