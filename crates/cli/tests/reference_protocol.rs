@@ -199,3 +199,60 @@ fn bad_inputs_give_clear_errors_and_keep_existing_files() {
     );
     assert_eq!(std::fs::read(&gt).unwrap(), before);
 }
+
+#[test]
+fn eval_pose_runs_both_protocols_on_a_real_trajectory() {
+    let Some(data) = monoba_kitti::shared_data_dir() else {
+        eprintln!("SKIP: ../shared/data not found");
+        return;
+    };
+    let gt = data.join("kitti_odometry_poses/04.txt");
+    let poses = monoba_eval::pose::read_kitti_poses(&gt).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    // Pairwise poses in monodepth2's convention, with translations doubled: ATE 0 after scaling.
+    let pairwise: Vec<_> = monoba_eval::pose::pairwise_from_global(&poses)
+        .into_iter()
+        .map(|mut m| {
+            for r in 0..3 {
+                m[(r, 3)] *= 2.0;
+            }
+            m
+        })
+        .collect();
+    let pred = dir.path().join("pairwise.txt");
+    std::fs::write(&pred, monoba_eval::pose::format_kitti_poses(&pairwise)).unwrap();
+    let out = monoba()
+        .args(["eval-pose", "--protocol", "monodepth2", "--gt"])
+        .arg(&gt)
+        .arg("--pred")
+        .arg(&pred)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let json: serde_json::Value = serde_json::from_str(
+        stdout
+            .lines()
+            .find_map(|l| l.strip_prefix("JSON: "))
+            .unwrap(),
+    )
+    .unwrap();
+    assert_eq!(json["protocol"], "monodepth2-track");
+    assert_eq!(json["snippets"].as_u64().unwrap() as usize, poses.len() - 1);
+    assert!(json["ate_mean"].as_f64().unwrap() < 1e-6, "{stdout}");
+    // A wrong count is an error.
+    std::fs::write(&pred, monoba_eval::pose::format_kitti_poses(&pairwise[..5])).unwrap();
+    let out = monoba()
+        .args(["eval-pose", "--protocol", "monodepth2", "--gt"])
+        .arg(&gt)
+        .arg("--pred")
+        .arg(&pred)
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("5 pairwise predictions"));
+}

@@ -291,3 +291,55 @@ fn oxts_and_timestamps() {
     let msg = OxtsPacket::parse(path, "1 2 3").unwrap_err().to_string();
     assert!(msg.contains("3 values, expected 30"), "{msg}");
 }
+
+#[test]
+fn benchmark_ground_truth_png_is_uint16_over_256() {
+    use monoba_kitti::gt_depth::read_benchmark_depth;
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("0000000005.png");
+    // 0 = no measurement; 256 = 1 m; 5120 = 20 m; 65535 = 255.996 m.
+    let img =
+        image::ImageBuffer::<image::Luma<u16>, _>::from_raw(2, 2, vec![0u16, 256, 5120, 65535])
+            .unwrap();
+    img.save(&path).unwrap();
+    let map = read_benchmark_depth(&path).unwrap();
+    assert_eq!((map.height, map.width), (2, 2));
+    assert_eq!(map.data, vec![0.0, 1.0, 20.0, 65535.0 / 256.0]);
+    // An 8-bit PNG is not benchmark ground truth.
+    image::GrayImage::from_raw(2, 1, vec![1u8, 2])
+        .unwrap()
+        .save(&path)
+        .unwrap();
+    let msg = read_benchmark_depth(&path).unwrap_err().to_string();
+    assert!(
+        msg.contains("0000000005.png") && msg.contains("16-bit"),
+        "{msg}"
+    );
+    std::fs::write(&path, b"not a png").unwrap();
+    let msg = read_benchmark_depth(&path).unwrap_err().to_string();
+    assert!(msg.contains("cannot decode"), "{msg}");
+}
+
+#[test]
+fn drive_layout_finds_png_or_jpeg_images() {
+    use monoba_kitti::layout::Drive;
+    let dir = tempfile::tempdir().unwrap();
+    let drive = Drive::new(dir.path(), "2011_09_26", "2011_09_26_drive_0001_sync");
+    let data = drive.dir().join("image_02/data");
+    std::fs::create_dir_all(&data).unwrap();
+    std::fs::write(data.join("0000000003.jpg"), b"x").unwrap();
+    std::fs::write(data.join("0000000004.png"), b"x").unwrap();
+    assert_eq!(drive.image(2, 3).unwrap(), data.join("0000000003.jpg"));
+    assert_eq!(drive.image(2, 4).unwrap(), data.join("0000000004.png"));
+    let msg = drive.image(2, 5).unwrap_err().to_string();
+    assert!(
+        msg.contains("0000000005.png") && msg.contains("missing"),
+        "{msg}"
+    );
+    assert_eq!(drive.frames("image_02").unwrap(), vec![3, 4]);
+    assert!(drive
+        .velodyne(7)
+        .ends_with("2011_09_26_drive_0001_sync/velodyne_points/data/0000000007.bin"));
+    let msg = drive.frames("image_03").unwrap_err().to_string();
+    assert!(msg.contains("image_03"), "{msg}");
+}
