@@ -23,6 +23,10 @@ struct Cli {
 enum Command {
     /// Generate the built-in synthetic street world in KITTI raw layout (exact depth and pose truth).
     Synth(cmd::synth::Args),
+    /// Check a KITTI raw tree: every missing frame, calibration file or scan, before long work.
+    Check(cmd::check::Args),
+    /// Prepare training snippets from KITTI raw, the synthetic world or a folder of frames.
+    Prepare(cmd::prepare::Args),
     /// Project velodyne scans (or read benchmark PNGs) into ground-truth depth for a split.
     ExportGt(cmd::export_gt::Args),
     /// Evaluate depth predictions on the KITTI Eigen split protocol.
@@ -37,6 +41,8 @@ fn main() {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Synth(a) => cmd::synth::run(a),
+        Command::Check(a) => cmd::check::run(a),
+        Command::Prepare(a) => cmd::prepare::run(a),
         Command::ExportGt(a) => cmd::export_gt::run(a),
         Command::Eval(a) => cmd::eval::run(a),
         Command::EvalMake3d(a) => cmd::eval_make3d::run(a),

@@ -1,9 +1,11 @@
 //! One module per subcommand: flags, then glue.
 
+pub mod check;
 pub mod eval;
 pub mod eval_make3d;
 pub mod eval_pose;
 pub mod export_gt;
+pub mod prepare;
 pub mod synth;
 
 /// A progress bar on stderr for `len` items (hidden when stderr is not a terminal).

@@ -1,0 +1,193 @@
+//! `monoba check`: every missing frame, calibration file or scan of a KITTI raw tree, reported
+//! at once, before any long work starts.
+
+use std::collections::BTreeSet;
+use std::path::Path;
+
+use monoba_kitti::calib::{CamToCam, ImuToVelo, VeloToCam};
+use monoba_kitti::layout::Drive;
+
+use crate::{DataError, Result};
+
+/// Sensor folders of a KITTI raw drive.
+pub const SENSORS: [&str; 6] = [
+    "image_00",
+    "image_01",
+    "image_02",
+    "image_03",
+    "velodyne_points",
+    "oxts",
+];
+
+/// What a check found.
+#[derive(Debug, Clone, Default)]
+pub struct CheckReport {
+    pub dates: usize,
+    pub drives: usize,
+    /// Distinct frame numbers over all drives.
+    pub frames: usize,
+    /// Things that break preparation, training or evaluation.
+    pub problems: Vec<String>,
+    /// Absent optional parts (a sensor never recorded, `timestamps.txt`), with what they limit.
+    pub notes: Vec<String>,
+}
+
+impl CheckReport {
+    pub fn is_ok(&self) -> bool {
+        self.problems.is_empty()
+    }
+}
+
+fn list(ids: &[u32]) -> String {
+    const SHOWN: usize = 10;
+    let head: Vec<String> = ids.iter().take(SHOWN).map(|i| format!("{i:010}")).collect();
+    if ids.len() > SHOWN {
+        format!("{} … ({} in all)", head.join(", "), ids.len())
+    } else {
+        head.join(", ")
+    }
+}
+
+/// A drive folder: named `*_drive_*` and holding at least one sensor folder (this tells it
+/// from, e.g., the synthetic world's `truth/<drive>`).
+fn is_drive(path: &Path) -> bool {
+    path.is_dir()
+        && path
+            .file_name()
+            .is_some_and(|n| n.to_string_lossy().contains("_drive_"))
+        && SENSORS.iter().any(|s| path.join(s).is_dir())
+}
+
+/// Checks a KITTI raw tree (or a `monoba synth` output).
+pub fn check_kitti_tree(root: &Path) -> Result<CheckReport> {
+    let mut report = CheckReport::default();
+    let mut dates: Vec<_> = std::fs::read_dir(root)
+        .map_err(|e| DataError::io("read", root, e))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| {
+            p.is_dir()
+                && p.read_dir()
+                    .is_ok_and(|mut d| d.any(|e| e.is_ok_and(|e| is_drive(&e.path()))))
+        })
+        .collect();
+    dates.sort();
+    if dates.is_empty() {
+        report.problems.push(format!(
+            "{}: no date folder with `*_drive_*` drives: not a KITTI raw tree",
+            root.display()
+        ));
+    }
+    for date_dir in dates {
+        report.dates += 1;
+        let date = date_dir
+            .file_name()
+            .unwrap_or_default()
+            .to_string_lossy()
+            .to_string();
+        let cam = date_dir.join("calib_cam_to_cam.txt");
+        if let Err(e) = CamToCam::from_file(&cam) {
+            report.problems.push(e.to_string());
+        }
+        if let Err(e) = VeloToCam::from_file(&date_dir.join("calib_velo_to_cam.txt")) {
+            report.problems.push(e.to_string());
+        }
+        let imu = date_dir.join("calib_imu_to_velo.txt");
+        if imu.exists() {
+            if let Err(e) = ImuToVelo::from_file(&imu) {
+                report.problems.push(e.to_string());
+            }
+        } else {
+            report.notes.push(format!(
+                "{}: absent: oxts poses cannot be computed",
+                imu.display()
+            ));
+        }
+        let mut drives: Vec<_> = std::fs::read_dir(&date_dir)
+            .map_err(|e| DataError::io("read", &date_dir, e))?
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| is_drive(p))
+            .collect();
+        drives.sort();
+        for drive_dir in drives {
+            report.drives += 1;
+            let name = drive_dir
+                .file_name()
+                .unwrap_or_default()
+                .to_string_lossy()
+                .to_string();
+            let drive = Drive::new(root, &date, &name);
+            let mut per_sensor = Vec::new();
+            for sensor in SENSORS {
+                if drive_dir.join(sensor).join("data").is_dir() {
+                    per_sensor.push((sensor, drive.frames(sensor)?));
+                } else if sensor != "image_00" && sensor != "image_01" {
+                    report.notes.push(format!("{name}: no {sensor}"));
+                }
+            }
+            let all: BTreeSet<u32> = per_sensor
+                .iter()
+                .flat_map(|(_, f)| f.iter().copied())
+                .collect();
+            report.frames += all.len();
+            let Some(&last) = all.iter().next_back() else {
+                report.problems.push(format!(
+                    "{}: no frames in any sensor folder",
+                    drive_dir.display()
+                ));
+                continue;
+            };
+            for (sensor, frames) in &per_sensor {
+                let have: BTreeSet<u32> = frames.iter().copied().collect();
+                let missing: Vec<u32> = (0..=last).filter(|i| !have.contains(i)).collect();
+                if !missing.is_empty() {
+                    report.problems.push(format!(
+                        "{name}/{sensor}: {} missing frames: {}",
+                        missing.len(),
+                        list(&missing)
+                    ));
+                }
+                let stamps = drive.timestamps(sensor);
+                match std::fs::read_to_string(&stamps) {
+                    Ok(text) => {
+                        let n = text.lines().filter(|l| !l.trim().is_empty()).count();
+                        if n != frames.len() {
+                            report.problems.push(format!(
+                                "{}: {n} timestamps for {} frames",
+                                stamps.display(),
+                                frames.len()
+                            ));
+                        }
+                    }
+                    Err(_) => report
+                        .notes
+                        .push(format!("{name}/{sensor}: no timestamps.txt")),
+                }
+                if *sensor == "velodyne_points" {
+                    for &f in frames {
+                        let p = drive.velodyne(f);
+                        let len = std::fs::metadata(&p).map(|m| m.len()).unwrap_or(0);
+                        if len == 0 || !len.is_multiple_of(16) {
+                            report.problems.push(format!(
+                                "{}: {len} bytes, not a whole number of 16-byte points",
+                                p.display()
+                            ));
+                        }
+                    }
+                }
+                if let Some(cam) = sensor.strip_prefix("image_") {
+                    let cam: usize = cam.parse().unwrap_or(0);
+                    for &f in frames {
+                        if let Ok(p) = drive.image(cam, f) {
+                            if let Err(e) = image::image_dimensions(&p) {
+                                report
+                                    .problems
+                                    .push(format!("{}: unreadable image: {e}", p.display()));
+                            }
+                        }
+                    }
+                }
+            }
+        }
+    }
+    Ok(report)
+}

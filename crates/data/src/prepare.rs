@@ -1,0 +1,425 @@
+//! `monoba prepare`: sequences → N-frame training snippets at the training resolution.
+//!
+//! Output layout:
+//!
+//! ```text
+//! OUT/<sequence>/0000000000.png ...   frames resized to width x height (RGB8)
+//! OUT/<sequence>/intrinsics.txt       3x3 row-major intrinsics at that size
+//! OUT/train.txt, OUT/val.txt          one snippet a line: `<sequence> <id_0> ... <id_N-1>`
+//! OUT/prepare.json                    the options and counts (marks the folder as ours)
+//! ```
+//!
+//! Static frames are removed before snippets are formed, as SfMLearner does: a snippet is N
+//! frames that are consecutive among the kept frames of one sequence. Drives of the test
+//! scenes, or named by an excluded split, are skipped entirely.
+
+use std::collections::HashSet;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use image::imageops::FilterType;
+use monoba_kitti::splits::{StaticFrames, TestScenes};
+use rayon::prelude::*;
+use serde::Serialize;
+
+use crate::sources::Sequence;
+use crate::{DataError, Result};
+
+/// The file that marks a folder as a `monoba prepare` output.
+pub const MARKER_FILE: &str = "prepare.json";
+
+/// How static frames are found, in order of preference.
+#[derive(Debug, Clone, Default)]
+pub struct StaticRule {
+    /// SfMLearner's `static_frames.txt` (KITTI drives only).
+    pub list: Option<StaticFrames>,
+    /// With oxts and no list: a frame is static below this ground speed, m/s. Default 0.5 m/s,
+    /// our choice: below walking pace the camera baseline between 10 Hz frames is < 5 cm.
+    pub min_speed_mps: f64,
+    /// With neither: a frame is static when the mean absolute grey-level change (0..1) from the
+    /// previous kept frame, at 1/8 size, is below this. Default 0.01, our choice (sensor noise
+    /// and compression stay below it; a car moving 1 m per frame in a street is far above).
+    pub min_image_change: f64,
+}
+
+/// Options of [`prepare`]. Defaults: 416x128 (the paper's), 3-frame snippets, 10 % val.
+#[derive(Debug, Clone)]
+pub struct PrepareConfig {
+    pub width: u32,
+    pub height: u32,
+    /// Frames per snippet, N ≥ 2 (the paper uses 3).
+    pub snippet_frames: usize,
+    pub static_rule: StaticRule,
+    /// SfMLearner's `test_scenes_eigen.txt`: drives never used for training.
+    pub test_scenes: Option<TestScenes>,
+    /// Further drive folders to exclude (e.g. every drive named by a test split).
+    pub excluded_drives: HashSet<String>,
+    /// Percentage of snippets for validation, chosen by a seeded hash of the snippet.
+    pub val_percent: u32,
+    pub seed: u64,
+    /// Write JPEG (quality 95) instead of PNG: 5x smaller, lossy.
+    pub jpeg: bool,
+    /// Replace an earlier `monoba prepare` output in the folder.
+    pub force: bool,
+}
+
+impl Default for PrepareConfig {
+    fn default() -> Self {
+        Self {
+            width: 416,
+            height: 128,
+            snippet_frames: 3,
+            static_rule: StaticRule {
+                list: None,
+                min_speed_mps: 0.5,
+                min_image_change: 0.01,
+            },
+            test_scenes: None,
+            excluded_drives: HashSet::new(),
+            val_percent: 10,
+            seed: 0,
+            jpeg: false,
+            force: false,
+        }
+    }
+}
+
+impl PrepareConfig {
+    /// Checks every option once, before any work.
+    pub fn validate(&self) -> Result<()> {
+        let bad = |name, value: String, reason: &str| {
+            Err(DataError::BadOption {
+                name,
+                value,
+                reason: reason.to_string(),
+            })
+        };
+        if !(16..=4096).contains(&self.width) {
+            return bad("width", self.width.to_string(), "must be in 16..=4096");
+        }
+        if !(16..=4096).contains(&self.height) {
+            return bad("height", self.height.to_string(), "must be in 16..=4096");
+        }
+        if !(2..=16).contains(&self.snippet_frames) {
+            return bad(
+                "snippet frames",
+                self.snippet_frames.to_string(),
+                "must be in 2..=16",
+            );
+        }
+        if self.val_percent > 50 {
+            return bad(
+                "val percent",
+                self.val_percent.to_string(),
+                "must be at most 50",
+            );
+        }
+        let r = &self.static_rule;
+        if !(r.min_speed_mps.is_finite() && r.min_speed_mps >= 0.0) {
+            return bad(
+                "min speed",
+                r.min_speed_mps.to_string(),
+                "must be a non-negative number",
+            );
+        }
+        if !(r.min_image_change.is_finite() && (0.0..1.0).contains(&r.min_image_change)) {
+            return bad(
+                "min image change",
+                r.min_image_change.to_string(),
+                "must be in [0, 1)",
+            );
+        }
+        Ok(())
+    }
+}
+
+/// A training item: N frame ids of one sequence, plain data.
+#[derive(Debug, Clone, PartialEq, Eq, Hash, Serialize)]
+pub struct Snippet {
+    pub sequence: String,
+    pub frames: Vec<u32>,
+}
+
+impl Snippet {
+    pub fn to_line(&self) -> String {
+        let ids: Vec<String> = self.frames.iter().map(|f| format!("{f:010}")).collect();
+        format!("{} {}", self.sequence, ids.join(" "))
+    }
+}
+
+/// Reads `train.txt` / `val.txt`.
+pub fn read_snippets(path: &Path) -> Result<Vec<Snippet>> {
+    let text = std::fs::read_to_string(path).map_err(|e| DataError::io("read", path, e))?;
+    text.lines()
+        .enumerate()
+        .filter(|(_, l)| !l.trim().is_empty())
+        .map(|(i, l)| {
+            let mut tokens = l.split_whitespace();
+            let sequence = tokens.next().unwrap_or_default().to_string();
+            let frames = tokens
+                .map(|t| t.parse::<u32>())
+                .collect::<std::result::Result<Vec<_>, _>>()
+                .ok()
+                .filter(|f| f.len() >= 2)
+                .ok_or_else(|| DataError::BadInput {
+                    path: path.to_path_buf(),
+                    message: format!(
+                        "line {}: expected `<sequence> <frame> <frame> ...`, found `{l}`",
+                        i + 1
+                    ),
+                })?;
+            Ok(Snippet { sequence, frames })
+        })
+        .collect()
+}
+
+/// Intrinsics for an image resized from `from` to `to` (width, height).
+///
+/// Convention: pixel centres at integer coordinates (0-based, OpenCV), so a resize by `s` maps
+/// `x ↦ (x + 0.5) s − 0.5`: `fx' = s fx`, `cx' = s (cx + 0.5) − 0.5`, and the same for y.
+pub fn scale_intrinsics(k: &[f64; 9], from: (u32, u32), to: (u32, u32)) -> [f64; 9] {
+    let sx = to.0 as f64 / from.0 as f64;
+    let sy = to.1 as f64 / from.1 as f64;
+    let mut out = *k;
+    out[0] *= sx;
+    out[1] *= sx;
+    out[2] = sx * (k[2] + 0.5) - 0.5;
+    out[3] *= sy;
+    out[4] *= sy;
+    out[5] = sy * (k[5] + 0.5) - 0.5;
+    out
+}
+
+/// What [`prepare`] did.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct PrepareSummary {
+    pub sequences: usize,
+    pub excluded_sequences: Vec<String>,
+    pub frames_written: usize,
+    pub static_frames_removed: usize,
+    pub train_snippets: usize,
+    pub val_snippets: usize,
+    pub seconds: f64,
+}
+
+fn check_output(out: &Path, force: bool) -> Result<()> {
+    if out.exists() {
+        let non_empty = std::fs::read_dir(out)
+            .map_err(|e| DataError::io("read", out, e))?
+            .next()
+            .is_some();
+        if non_empty {
+            if !force || !out.join(MARKER_FILE).is_file() {
+                return Err(DataError::OutputNotEmpty {
+                    path: out.to_path_buf(),
+                });
+            }
+            std::fs::remove_dir_all(out).map_err(|e| DataError::io("clear", out, e))?;
+        }
+    }
+    std::fs::create_dir_all(out).map_err(|e| DataError::io("create", out, e))
+}
+
+/// 64-bit FNV-1a, for a seeded, platform-independent val assignment.
+fn fnv1a(bytes: &[u8], seed: u64) -> u64 {
+    let mut h = 0xcbf2_9ce4_8422_2325u64 ^ seed;
+    for b in bytes {
+        h ^= *b as u64;
+        h = h.wrapping_mul(0x0000_0100_0000_01b3);
+    }
+    h
+}
+
+/// Grey thumbnail at 1/8 size (for the image-change static rule).
+fn thumbnail(img: &image::RgbImage) -> Vec<f32> {
+    let small = image::imageops::resize(
+        img,
+        (img.width() / 8).max(1),
+        (img.height() / 8).max(1),
+        FilterType::Triangle,
+    );
+    small
+        .pixels()
+        .map(|p| (p[0] as f32 + p[1] as f32 + p[2] as f32) / (3.0 * 255.0))
+        .collect()
+}
+
+struct Written {
+    thumb: Vec<f32>,
+    path: PathBuf,
+}
+
+/// Prepares `sequences` into `out`; `on_frame` is called once per frame written.
+pub fn prepare(
+    sequences: &[Sequence],
+    config: &PrepareConfig,
+    out: &Path,
+    on_frame: &(dyn Fn() + Sync),
+) -> Result<PrepareSummary> {
+    config.validate()?;
+    let start = Instant::now();
+    let mut summary = PrepareSummary::default();
+    let (kept, excluded): (Vec<&Sequence>, Vec<&Sequence>) = sequences.iter().partition(|s| {
+        s.drive.as_deref().is_none_or(|d| {
+            !config.excluded_drives.contains(d)
+                && !config.test_scenes.as_ref().is_some_and(|t| t.contains(d))
+        })
+    });
+    summary.excluded_sequences = excluded.iter().map(|s| s.name.clone()).collect();
+    if kept.is_empty() {
+        return Err(DataError::NoSnippets(format!(
+            "all {} sequences are excluded (test scenes or excluded splits)",
+            sequences.len()
+        )));
+    }
+    check_output(out, config.force)?;
+    let (w, h) = (config.width, config.height);
+    let ext = if config.jpeg { "jpg" } else { "png" };
+    let mut train = Vec::new();
+    let mut val = Vec::new();
+    for seq in kept {
+        let dir = out.join(&seq.name);
+        std::fs::create_dir_all(&dir).map_err(|e| DataError::io("create", &dir, e))?;
+        let k = scale_intrinsics(&seq.intrinsics, (seq.width, seq.height), (w, h));
+        let k_text: Vec<String> = k.iter().map(|v| format!("{v:.9e}")).collect();
+        let k_path = dir.join("intrinsics.txt");
+        std::fs::write(&k_path, k_text.join(" ") + "\n")
+            .map_err(|e| DataError::io("write", &k_path, e))?;
+        // Decode, resize and write every frame in parallel; keep a thumbnail for the static rule.
+        let written: Vec<Written> = seq
+            .frames
+            .par_iter()
+            .map(|f| {
+                let img = image::open(&f.image)
+                    .map_err(|e| DataError::Image {
+                        path: f.image.clone(),
+                        message: e.to_string(),
+                    })?
+                    .to_rgb8();
+                if (img.width(), img.height()) != (seq.width, seq.height) {
+                    return Err(DataError::BadInput {
+                        path: f.image.clone(),
+                        message: format!(
+                            "{}x{} image in a sequence calibrated for {}x{}",
+                            img.width(),
+                            img.height(),
+                            seq.width,
+                            seq.height
+                        ),
+                    });
+                }
+                let resized = if (img.width(), img.height()) == (w, h) {
+                    img
+                } else {
+                    image::imageops::resize(&img, w, h, FilterType::Triangle)
+                };
+                let path = dir.join(format!("{:010}.{ext}", f.id));
+                let saved = if config.jpeg {
+                    let file = std::fs::File::create(&path)
+                        .map_err(|e| DataError::io("write", &path, e))?;
+                    image::codecs::jpeg::JpegEncoder::new_with_quality(
+                        std::io::BufWriter::new(file),
+                        95,
+                    )
+                    .encode_image(&resized)
+                } else {
+                    resized.save(&path)
+                };
+                saved.map_err(|e| DataError::Image {
+                    path: path.clone(),
+                    message: format!("cannot write: {e}"),
+                })?;
+                on_frame();
+                Ok(Written {
+                    thumb: thumbnail(&resized),
+                    path,
+                })
+            })
+            .collect::<Result<_>>()?;
+        summary.frames_written += written.len();
+        // Static frames, by the most reliable rule available for this sequence.
+        let rule = &config.static_rule;
+        let mut keep = vec![true; seq.frames.len()];
+        if let (Some(list), Some(drive)) = (&rule.list, &seq.drive) {
+            for (i, f) in seq.frames.iter().enumerate() {
+                keep[i] = !list.contains(drive, f.id);
+            }
+        } else if seq.frames.iter().all(|f| f.speed_mps.is_some()) && !seq.frames.is_empty() {
+            for (i, f) in seq.frames.iter().enumerate() {
+                keep[i] = f.speed_mps.unwrap_or(0.0) >= rule.min_speed_mps;
+            }
+        } else {
+            let mut last: Option<usize> = None;
+            for i in 0..written.len() {
+                if let Some(j) = last {
+                    let (a, b) = (&written[i].thumb, &written[j].thumb);
+                    let change =
+                        a.iter().zip(b).map(|(x, y)| (x - y).abs()).sum::<f32>() / a.len() as f32;
+                    keep[i] = change as f64 >= rule.min_image_change;
+                }
+                if keep[i] {
+                    last = Some(i);
+                }
+            }
+        }
+        for (i, wr) in written.iter().enumerate() {
+            if !keep[i] {
+                std::fs::remove_file(&wr.path).map_err(|e| DataError::io("remove", &wr.path, e))?;
+                summary.static_frames_removed += 1;
+            }
+        }
+        let ids: Vec<u32> = seq
+            .frames
+            .iter()
+            .zip(&keep)
+            .filter(|(_, k)| **k)
+            .map(|(f, _)| f.id)
+            .collect();
+        for window in ids.windows(config.snippet_frames) {
+            let snippet = Snippet {
+                sequence: seq.name.clone(),
+                frames: window.to_vec(),
+            };
+            let line = snippet.to_line();
+            if fnv1a(line.as_bytes(), config.seed) % 100 < config.val_percent as u64 {
+                val.push(line);
+            } else {
+                train.push(line);
+            }
+        }
+        summary.sequences += 1;
+    }
+    if train.is_empty() {
+        return Err(DataError::NoSnippets(format!(
+            "{} frames kept but no {}-frame snippet left for training",
+            summary.frames_written - summary.static_frames_removed,
+            config.snippet_frames
+        )));
+    }
+    summary.train_snippets = train.len();
+    summary.val_snippets = val.len();
+    for (name, lines) in [("train.txt", &train), ("val.txt", &val)] {
+        let p = out.join(name);
+        let mut text = lines.join("\n");
+        text.push('\n');
+        std::fs::write(&p, text).map_err(|e| DataError::io("write", &p, e))?;
+    }
+    summary.seconds = start.elapsed().as_secs_f64();
+    let marker = serde_json::json!({
+        "tool": "monoba prepare",
+        "width": w,
+        "height": h,
+        "snippet_frames": config.snippet_frames,
+        "val_percent": config.val_percent,
+        "seed": config.seed,
+        "image_format": ext,
+        "summary": summary,
+    });
+    let p = out.join(MARKER_FILE);
+    std::fs::write(
+        &p,
+        serde_json::to_string_pretty(&marker).expect("serialisable"),
+    )
+    .map_err(|e| DataError::io("write", &p, e))?;
+    Ok(summary)
+}

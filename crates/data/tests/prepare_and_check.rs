@@ -1,0 +1,249 @@
+//! `prepare` and `check` on a tiny synthetic world, a custom frame folder and the real sample.
+
+use std::collections::HashSet;
+use std::path::Path;
+
+use monoba_data::check::check_kitti_tree;
+use monoba_data::prepare::{prepare, read_snippets, scale_intrinsics, PrepareConfig};
+use monoba_data::sources::{folder_sequence, kitti_sequences, read_intrinsics};
+use monoba_kitti::splits::SplitList;
+
+fn tiny_world(dir: &Path) {
+    let cfg = monoba_synth::SynthConfig {
+        drives: 2,
+        frames_per_drive: 8,
+        width: 128,
+        height: 40,
+        lidar_azimuth_step_deg: 2.0,
+        ..Default::default()
+    };
+    monoba_synth::generate(&cfg, dir).unwrap();
+}
+
+#[test]
+fn synthetic_world_becomes_snippets_without_its_test_drive() {
+    let tmp = tempfile::tempdir().unwrap();
+    let world = tmp.path().join("world");
+    tiny_world(&world);
+    let test_split = SplitList::read(&world.join("splits/test_files.txt")).unwrap();
+    let test_drives: HashSet<String> = test_split.entries.iter().map(|e| e.drive.clone()).collect();
+    assert_eq!(test_drives.len(), 1);
+    let sequences = kitti_sequences(&world).unwrap();
+    assert_eq!(sequences.len(), 4, "2 drives x cameras 2 and 3");
+    assert!(sequences
+        .iter()
+        .all(|s| s.frames.len() == 8 && s.frames.iter().all(|f| f.speed_mps.is_some())));
+    let out = tmp.path().join("prepared");
+    let config = PrepareConfig {
+        width: 64,
+        height: 20,
+        excluded_drives: test_drives.clone(),
+        val_percent: 20,
+        ..Default::default()
+    };
+    let summary = prepare(&sequences, &config, &out, &|| {}).unwrap();
+    assert_eq!(summary.sequences, 2, "{summary:?}");
+    assert_eq!(summary.excluded_sequences.len(), 2);
+    // The car moves ~10 m/s: nothing is static. 8 frames give 6 three-frame windows.
+    assert_eq!(summary.static_frames_removed, 0);
+    assert_eq!(summary.train_snippets + summary.val_snippets, 2 * 6);
+    let train = read_snippets(&out.join("train.txt")).unwrap();
+    let val = read_snippets(&out.join("val.txt")).unwrap();
+    assert_eq!(train.len(), summary.train_snippets);
+    for s in train.iter().chain(&val) {
+        assert_eq!(s.frames.len(), 3);
+        assert!(s.frames.windows(2).all(|w| w[1] == w[0] + 1), "{s:?}");
+        assert!(
+            !test_drives
+                .iter()
+                .any(|d| s.sequence.starts_with(d.as_str())),
+            "{s:?}"
+        );
+        for f in &s.frames {
+            let p = out.join(&s.sequence).join(format!("{f:010}.png"));
+            assert_eq!(
+                image::image_dimensions(&p).unwrap(),
+                (64, 20),
+                "{}",
+                p.display()
+            );
+        }
+    }
+    // Intrinsics are the calibration's, scaled by 1/2 with the pixel-centre convention.
+    let seq = &sequences
+        .iter()
+        .find(|s| !test_drives.contains(s.drive.as_ref().unwrap()))
+        .unwrap();
+    let k = read_intrinsics(&out.join(&seq.name).join("intrinsics.txt")).unwrap();
+    let expected = scale_intrinsics(&seq.intrinsics, (128, 40), (64, 20));
+    for (a, b) in k.iter().zip(expected) {
+        assert!(
+            (a - b).abs() < 1e-6 * b.abs().max(1.0),
+            "{k:?} vs {expected:?}"
+        );
+    }
+    assert!((expected[0] - seq.intrinsics[0] / 2.0).abs() < 1e-12);
+    assert!((expected[2] - ((seq.intrinsics[2] + 0.5) / 2.0 - 0.5)).abs() < 1e-12);
+
+    // Without --force a second run refuses; with it, it replaces its own output.
+    let err = prepare(&sequences, &config, &out, &|| {})
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("not empty") && err.contains("prepared"),
+        "{err}"
+    );
+    let forced = PrepareConfig {
+        force: true,
+        ..config.clone()
+    };
+    prepare(&sequences, &forced, &out, &|| {}).unwrap();
+    // A folder that is not ours is never cleared, even with --force.
+    let foreign = tmp.path().join("foreign");
+    std::fs::create_dir(&foreign).unwrap();
+    std::fs::write(foreign.join("precious.txt"), "keep").unwrap();
+    assert!(prepare(&sequences, &forced, &foreign, &|| {}).is_err());
+    assert!(foreign.join("precious.txt").is_file());
+}
+
+#[test]
+fn check_passes_a_complete_tree_and_names_every_hole() {
+    let tmp = tempfile::tempdir().unwrap();
+    let world = tmp.path().join("world");
+    tiny_world(&world);
+    let report = check_kitti_tree(&world).unwrap();
+    assert!(report.is_ok(), "{:?}", report.problems);
+    assert_eq!((report.dates, report.drives, report.frames), (1, 2, 16));
+    let drive = world.join("2011_09_26/2011_09_26_drive_0001_sync");
+    std::fs::remove_file(drive.join("image_03/data/0000000004.png")).unwrap();
+    std::fs::write(drive.join("velodyne_points/data/0000000002.bin"), [0u8; 20]).unwrap();
+    std::fs::write(drive.join("image_02/data/0000000003.png"), b"not a png").unwrap();
+    let calib = world.join("2011_09_26/calib_cam_to_cam.txt");
+    let text = std::fs::read_to_string(&calib).unwrap();
+    std::fs::write(&calib, text.replace("P_rect_02", "P_rect_xx")).unwrap();
+    let report = check_kitti_tree(&world).unwrap();
+    let all = report.problems.join("\n");
+    assert_eq!(report.problems.len(), 5, "{all}");
+    assert!(
+        all.contains("image_03: 1 missing frames: 0000000004"),
+        "{all}"
+    );
+    assert!(
+        all.contains("image_03/timestamps.txt: 8 timestamps for 7 frames"),
+        "{all}"
+    );
+    assert!(all.contains("0000000002.bin: 20 bytes"), "{all}");
+    assert!(all.contains("0000000003.png: unreadable image"), "{all}");
+    assert!(all.contains("missing key `P_rect_02`"), "{all}");
+}
+
+#[test]
+fn custom_frame_folder_with_repeated_frames_loses_them_as_static() {
+    let tmp = tempfile::tempdir().unwrap();
+    let frames = tmp.path().join("my_video");
+    std::fs::create_dir(&frames).unwrap();
+    // Frames 0..6: a 64-px sawtooth sliding 6 px per frame (a mean change of ~0.1 at 1/8
+    // size), except frames 3 and 4 repeat frame 2.
+    let shift = [0u32, 6, 12, 12, 12, 18, 24];
+    for (i, s) in shift.iter().enumerate() {
+        let img = image::RgbImage::from_fn(96, 32, |x, y| {
+            let v = ((x + s) * 4 % 256) as u8;
+            image::Rgb([v, v / 2, (y * 8) as u8])
+        });
+        img.save(frames.join(format!("frame_{i:03}.png"))).unwrap();
+    }
+    let k = tmp.path().join("K.txt");
+    std::fs::write(&k, "100 100 47.5 15.5\n").unwrap();
+    let seq = folder_sequence(&frames, &k).unwrap();
+    assert_eq!((seq.width, seq.height, seq.frames.len()), (96, 32, 7));
+    let out = tmp.path().join("out");
+    let config = PrepareConfig {
+        width: 96,
+        height: 32,
+        val_percent: 0,
+        ..Default::default()
+    };
+    let summary = prepare(&[seq], &config, &out, &|| {}).unwrap();
+    assert_eq!(summary.static_frames_removed, 2, "{summary:?}");
+    let train = read_snippets(&out.join("train.txt")).unwrap();
+    let frames: Vec<Vec<u32>> = train.iter().map(|s| s.frames.clone()).collect();
+    assert_eq!(frames, vec![vec![0, 1, 2], vec![1, 2, 5], vec![2, 5, 6]]);
+    assert!(!out.join("my_video/0000000003.png").exists());
+}
+
+#[test]
+fn bad_inputs_are_named() {
+    let tmp = tempfile::tempdir().unwrap();
+    let k = tmp.path().join("K.txt");
+    for (text, needle) in [
+        ("1 2 3", "3 numbers"),
+        ("100 100 x 5", "`x`"),
+        ("-1 100 5 5", "positive"),
+    ] {
+        std::fs::write(&k, text).unwrap();
+        let msg = read_intrinsics(&k).unwrap_err().to_string();
+        assert!(msg.contains("K.txt") && msg.contains(needle), "{msg}");
+    }
+    std::fs::write(&k, "1 0 2 0 1 3 0 0 1").unwrap();
+    assert_eq!(read_intrinsics(&k).unwrap()[5], 3.0);
+    let empty = tmp.path().join("empty");
+    std::fs::create_dir(&empty).unwrap();
+    let msg = folder_sequence(&empty, &k).unwrap_err().to_string();
+    assert!(msg.contains("empty") && msg.contains("no .png"), "{msg}");
+    let bad = PrepareConfig {
+        snippet_frames: 1,
+        ..Default::default()
+    };
+    assert!(bad
+        .validate()
+        .unwrap_err()
+        .to_string()
+        .contains("snippet frames = 1"));
+    let bad = PrepareConfig {
+        width: 0,
+        ..Default::default()
+    };
+    assert!(bad
+        .validate()
+        .unwrap_err()
+        .to_string()
+        .contains("width = 0"));
+}
+
+#[test]
+fn real_kitti_sample_is_prepared() {
+    let Some(data) = monoba_kitti::shared_data_dir() else {
+        eprintln!("SKIP: ../shared/data not found");
+        return;
+    };
+    let root = data.join("kitti_raw_sample");
+    let sequences = kitti_sequences(&root).unwrap();
+    // Only image_02 is in the sample; no oxts, so the image-change rule applies.
+    assert_eq!(sequences.len(), 1);
+    assert_eq!((sequences[0].width, sequences[0].height), (1242, 375));
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("out");
+    let summary = prepare(&sequences, &PrepareConfig::default(), &out, &|| {}).unwrap();
+    println!("real sample: {summary:?}");
+    assert_eq!(summary.frames_written, 20);
+    assert!(summary.train_snippets + summary.val_snippets >= 1);
+    let k = read_intrinsics(&out.join("2011_09_26_drive_0000_sync_02/intrinsics.txt")).unwrap();
+    // fx = 721.5377 * 416 / 1242; cx = (609.5593 + 0.5) * 416 / 1242 - 0.5.
+    assert!((k[0] - 721.5377 * 416.0 / 1242.0).abs() < 1e-6, "{k:?}");
+    assert!(
+        (k[2] - ((609.5593 + 0.5) * 416.0 / 1242.0 - 0.5)).abs() < 1e-6,
+        "{k:?}"
+    );
+    let report = check_kitti_tree(&root).unwrap();
+    assert!(report.is_ok(), "{:?}", report.problems);
+    assert!(
+        report.notes.iter().any(|n| n.contains("no image_03")),
+        "{:?}",
+        report.notes
+    );
+    assert!(
+        report.notes.iter().any(|n| n.contains("no oxts")),
+        "{:?}",
+        report.notes
+    );
+}
