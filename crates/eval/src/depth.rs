@@ -160,10 +160,21 @@ impl DepthMetrics {
 
     /// monodepth2 `compute_errors` on paired valid pixels (f64 accumulation).
     pub fn compute(gt: &[f64], pred: &[f64]) -> Self {
-        let n = gt.len() as f64;
+        assert_eq!(
+            gt.len(),
+            pred.len(),
+            "compute: {} gt vs {} pred values",
+            gt.len(),
+            pred.len()
+        );
+        Self::from_pairs(gt.iter().copied().zip(pred.iter().copied()))
+    }
+
+    /// [`DepthMetrics::compute`] on (gt, pred) pairs.
+    pub fn from_pairs(pairs: impl Iterator<Item = (f64, f64)>) -> Self {
         let mut m = Self::default();
-        let (mut se, mut sle) = (0.0, 0.0);
-        for (&g, &p) in gt.iter().zip(pred) {
+        let (mut se, mut sle, mut n) = (0.0, 0.0, 0usize);
+        for (g, p) in pairs {
             let thresh = (g / p).max(p / g);
             m.a1 += f64::from(thresh < 1.25);
             m.a2 += f64::from(thresh < 1.25 * 1.25);
@@ -174,7 +185,9 @@ impl DepthMetrics {
             sle += dl * dl;
             m.abs_rel += d.abs() / g;
             m.sq_rel += d * d / g;
+            n += 1;
         }
+        let n = n as f64;
         m.a1 /= n;
         m.a2 /= n;
         m.a3 /= n;
@@ -207,17 +220,23 @@ impl DepthMetrics {
     }
 }
 
-/// numpy's median of a non-empty slice (reorders it; linear-time selection).
-pub fn median(values: &mut [f64]) -> f64 {
+/// numpy's median of `key` over a non-empty slice (reorders it; linear-time selection).
+pub fn median_by<T>(values: &mut [T], key: impl Fn(&T) -> f64) -> f64 {
     let n = values.len();
-    let (lower, mid, _) = values.select_nth_unstable_by(n / 2, f64::total_cmp);
-    let mid = *mid;
+    let cmp = |a: &T, b: &T| key(a).total_cmp(&key(b));
+    let (lower, mid, _) = values.select_nth_unstable_by(n / 2, cmp);
+    let mid = key(mid);
     if n % 2 == 1 {
         mid
     } else {
-        let below = lower.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        let below = lower.iter().map(&key).fold(f64::NEG_INFINITY, f64::max);
         0.5 * (below + mid)
     }
+}
+
+/// numpy's median of a non-empty slice (reorders it; linear-time selection).
+pub fn median(values: &mut [f64]) -> f64 {
+    median_by(values, |v| *v)
 }
 
 /// The result of one image.
@@ -252,8 +271,10 @@ pub fn evaluate_image(
     // resizing the whole frame).
     let sampler = BilinearSampler::new(pred.height, pred.width, gt.height, gt.width);
     let (top, bottom, left, right) = options.crop.bounds(gt.height, gt.width);
-    let mut g = Vec::new();
-    let mut p = Vec::new();
+    // (gt, pred depth) pairs: kept together so both medians can be found by reordering one
+    // buffer, with no copies (the metrics are sums over pairs, so order does not matter).
+    let mut pairs: Vec<(f64, f64)> = Vec::with_capacity(16_384);
+    let mut broken = 0usize;
     // KITTI lidar GT is ~95 % empty: skip all-zero runs of 16 pixels in one vectorised test.
     const RUN: usize = 16;
     let right = right.min(gt.width);
@@ -262,34 +283,35 @@ pub fn evaluate_image(
         let mut c = left;
         while c < right {
             let end = (c + RUN).min(right);
-            if row[c..end].iter().all(|&d| d == 0.0) {
+            // OR of the bit patterns: zero only if all 16 are +0.0; vectorises, unlike `all`.
+            if row[c..end].iter().fold(0u32, |acc, d| acc | d.to_bits()) == 0 {
                 c = end;
                 continue;
             }
             for (k, &d) in row[c..end].iter().enumerate() {
                 let d = d as f64;
                 if d > options.min_depth && d < options.max_depth {
-                    g.push(d);
                     let v = sampler.sample(pred, r, c + k) as f64;
-                    p.push(match options.pred_kind {
+                    let depth = match options.pred_kind {
                         PredKind::Disparity => 1.0 / v,
                         PredKind::Depth => v,
-                    });
+                    };
+                    broken += usize::from(!(depth.is_finite() && depth > 0.0));
+                    pairs.push((d, depth));
                 }
             }
             c = end;
         }
     }
-    if g.is_empty() {
+    if pairs.is_empty() {
         return Err(EvalError::EmptyMask { index });
     }
-    let broken = p.iter().filter(|v| !(v.is_finite() && **v > 0.0)).count();
     if broken > 0 {
         return Err(EvalError::BadPrediction {
             index,
             message: format!(
                 "{broken} of {} evaluated pixels have a non-finite or non-positive {}",
-                p.len(),
+                pairs.len(),
                 match options.pred_kind {
                     PredKind::Disparity => "depth (disparity 0, negative, NaN or Inf)",
                     PredKind::Depth => "depth",
@@ -297,29 +319,27 @@ pub fn evaluate_image(
             ),
         });
     }
-    if let Scaling::Fixed(f) = options.scaling {
-        p.iter_mut().for_each(|v| *v *= f);
-    }
+    let fixed = match options.scaling {
+        Scaling::Fixed(f) => f,
+        _ => 1.0,
+    };
     let scale_ratio = match options.scaling {
         Scaling::Median => {
-            let ratio = median(&mut g.clone()) / median(&mut p.clone());
-            p.iter_mut().for_each(|v| *v *= ratio);
-            ratio
+            median_by(&mut pairs, |q| q.0) / (fixed * median_by(&mut pairs, |q| q.1))
         }
         _ => 1.0,
     };
-    for v in &mut p {
-        // `pred[pred < MIN] = MIN; pred[pred > MAX] = MAX` (NaN stays NaN, as in numpy).
-        if *v < options.min_depth {
-            *v = options.min_depth;
-        } else if *v > options.max_depth {
-            *v = options.max_depth;
-        }
-    }
+    let factor = fixed * scale_ratio;
+    // `pred[pred < MIN] = MIN; pred[pred > MAX] = MAX` after scaling.
+    let metrics = DepthMetrics::from_pairs(
+        pairs
+            .iter()
+            .map(|&(g, p)| (g, (p * factor).clamp(options.min_depth, options.max_depth))),
+    );
     Ok(ImageResult {
-        metrics: DepthMetrics::compute(&g, &p),
+        metrics,
         scale_ratio,
-        valid_pixels: g.len(),
+        valid_pixels: pairs.len(),
     })
 }
 

@@ -100,6 +100,11 @@ fn round_half_even(x: f64) -> f64 {
     }
 }
 
+thread_local! {
+    /// `first[key]` of the monodepth2 duplicate rule, kept all-zero between calls.
+    static FIRST_HIT: std::cell::RefCell<Vec<u32>> = const { std::cell::RefCell::new(Vec::new()) };
+}
+
 /// A point that passed the protocol's filters, in file order.
 #[derive(Debug, Clone, Copy)]
 struct Hit {
@@ -120,19 +125,36 @@ pub fn lidar_depth_map(
         .camera(options.camera)
         .rect_height_width();
     let p = calibration.image_from_velo(options.camera);
+    // The coefficients as plain locals: nalgebra's checked indexing in the loop costs more than
+    // the arithmetic.
+    let [p00, p01, p02, p03] = [p[(0, 0)], p[(0, 1)], p[(0, 2)], p[(0, 3)]];
+    let [p10, p11, p12, p13] = [p[(1, 0)], p[(1, 1)], p[(1, 2)], p[(1, 3)]];
+    let [p20, p21, p22, p23] = [p[(2, 0)], p[(2, 1)], p[(2, 2)], p[(2, 3)]];
+    let (width_f, height_f) = (width as f64, height as f64);
     let hits = points.iter().filter_map(|pt| {
         let (x, y, z) = (pt[0] as f64, pt[1] as f64, pt[2] as f64);
         // `velo[velo[:, 0] >= 0, :]`
         if x.is_nan() || x < 0.0 {
             return None;
         }
-        let uw = p[(0, 0)] * x + p[(0, 1)] * y + p[(0, 2)] * z + p[(0, 3)];
-        let vw = p[(1, 0)] * x + p[(1, 1)] * y + p[(1, 2)] * z + p[(1, 3)];
-        let w = p[(2, 0)] * x + p[(2, 1)] * y + p[(2, 2)] * z + p[(2, 3)];
+        let uw = p00 * x + p01 * y + p02 * z + p03;
+        let vw = p10 * x + p11 * y + p12 * z + p13;
+        let w = p20 * x + p21 * y + p22 * z + p23;
+        // Cheap rejection, before the divisions, of points in front of the camera that land two
+        // or more pixels outside the image (most of a 360° scan): the exact test below could not
+        // accept them whatever the rounding. Others (w <= 0, NaN) take the exact path.
+        if w > 0.0
+            && (uw < -2.0 * w
+                || uw > (width_f + 2.0) * w
+                || vw < -2.0 * w
+                || vw > (height_f + 2.0) * w)
+        {
+            return None;
+        }
         let col = round_half_even(uw / w) - 1.0;
         let row = round_half_even(vw / w) - 1.0;
         // Comparisons with NaN are false, as in NumPy, so a point with w = 0 is dropped.
-        if col >= 0.0 && row >= 0.0 && col < width as f64 && row < height as f64 {
+        if col >= 0.0 && row >= 0.0 && col < width_f && row < height_f {
             let depth = match options.depth {
                 DepthSource::LidarX => x,
                 DepthSource::CameraZ => w,
@@ -164,26 +186,34 @@ pub fn lidar_depth_map(
             let hits: Vec<Hit> = hits.collect();
             // `sub2ind` = row * (W - 1) + col - 1 ranges over -1 ..= H * (W - 1) - 1: shifted by
             // one it indexes H * (W - 1) + 1 slots. `first[key]` is the first hit with that key
-            // (index + 1; 0 = none, so a zeroed allocation serves). A group's minimum is kept at
-            // its first hit's index in `group_min`; `grouped` marks the firsts of groups of two
-            // or more.
+            // (index + 1; 0 = none). A group's minimum is kept at its first hit's index in
+            // `group_min`; `grouped` marks the firsts of groups of two or more.
             let slots = height * (width.max(1) - 1) + 1;
-            let mut first = vec![0u32; slots];
             let mut group_min: Vec<f64> = hits.iter().map(|h| h.depth).collect();
             let mut grouped = vec![false; hits.len()];
-            for (n, h) in hits.iter().enumerate() {
-                // `depth[rows, cols] = values`: the last write wins.
-                map.data[h.row * width + h.col] = h.depth as f32;
-                let key = h.row * (width - 1) + h.col; // sub2ind + 1
-                match first[key] {
-                    0 => first[key] = n as u32 + 1,
-                    f => {
-                        let f = f as usize - 1;
-                        group_min[f] = group_min[f].min(h.depth);
-                        grouped[f] = true;
+            FIRST_HIT.with_borrow_mut(|first| {
+                // A per-thread buffer, all zeros between calls: a fresh 2 MB allocation per
+                // frame costs more in page faults than the whole projection.
+                if first.len() < slots {
+                    first.resize(slots, 0);
+                }
+                for (n, h) in hits.iter().enumerate() {
+                    // `depth[rows, cols] = values`: the last write wins.
+                    map.data[h.row * width + h.col] = h.depth as f32;
+                    let key = h.row * (width - 1) + h.col; // sub2ind + 1
+                    match first[key] {
+                        0 => first[key] = n as u32 + 1,
+                        f => {
+                            let f = f as usize - 1;
+                            group_min[f] = group_min[f].min(h.depth);
+                            grouped[f] = true;
+                        }
                     }
                 }
-            }
+                for h in &hits {
+                    first[h.row * (width - 1) + h.col] = 0;
+                }
+            });
             // The pixel of each group's first point takes the group minimum.
             for (i, h) in hits.iter().enumerate() {
                 if grouped[i] {
