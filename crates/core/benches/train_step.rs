@@ -1,0 +1,349 @@
+//! One full training step of the paper's objective on Flex, beside PyTorch eager.
+//!
+//! 3-frame snippets, batch 4, 128x416 (the paper's setting), forward + backward + Adam
+//! (β = 0.9, 0.999), lr 1e-4. The PyTorch step is `bench/reference_train_step.py`, run in the
+//! same process tree with the interpreter named by `MONOBA_PYTHON` (default `python3`); if it
+//! cannot run (no torch), only burn's time is printed.
+//!
+//! `cargo bench -p monoba-core --bench train_step` (env: `MONOBA_BENCH_STEPS`, default 3;
+//! `MONOBA_BENCH_BATCH`, `MONOBA_BENCH_HEIGHT`, `MONOBA_BENCH_WIDTH` to shrink it;
+//! `MONOBA_BENCH_PROFILE=1` adds a split of the step: networks alone, one warp, SSIM,
+//! `avg_pool2d`, `grid_sample_2d`, the gather sampler).
+//!
+//! Measured on the 2-core development machine (Xeon with AVX-512, burn 0.22.1 Flex with
+//! `simd` + `rayon`, PyTorch 2.15.0 eager with 2 threads), B = 4, 128x416:
+//! burn 9.9–10.3 s/step, PyTorch 4.8–4.9 s/step, ratio ≈ 2.1x (goal ≤ 1.5x not reached).
+//! Profile: the DispNet forward + backward on the 12 frames is 4.7 s on Flex against ~1.6 s
+//! in PyTorch: single conv layers are 3–4x slower than PyTorch's (oneDNN) both forward and
+//! forward + backward (7x7 32→32 at 64x208, B = 12: 0.21 / 0.72 s against 0.06 / 0.18 s).
+//! Flex's conv is im2col + gemm with an NHWC copy per call, and burn-backend computes the
+//! conv weight gradient as a conv with the output gradient as kernel. The loss
+//! terms are ~4.9 s against ~2.5 s, dominated by grid sampling (burn's reference
+//! decomposition, ~0.35 s forward + backward per 4x3x256x832 warp with image gradient) and
+//! SSIM. Changes that helped: SSIM's 3x3 pooling as a separable box filter (0.45 → 0.17 s per
+//! call); one warp geometry (points, grid, mask) shared by the photometric and depth-consistency
+//! terms of the consecutive pairs, with the constant image and the tracked depth sampled
+//! separately (0.30 s against 0.41 s for one sampling of the concatenated channels). No effect:
+//! the `x86-v4` feature (AVX-512 gemm), a hand-written gather sampler. burn's `fusion` and
+//! `autotune` features apply to the CubeCL backends only, not to Flex.
+
+use std::process::Command;
+use std::time::Instant;
+
+use burn::optim::{AdamConfig, GradientsParams};
+use burn::tensor::{Device, Tensor, TensorData};
+use monoba_core::{objective, Batch, MonobaConfig, MonobaModel};
+
+fn env_usize(name: &str, default: usize) -> usize {
+    std::env::var(name)
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(default)
+}
+
+fn main() {
+    let steps = env_usize("MONOBA_BENCH_STEPS", 3);
+    let b = env_usize("MONOBA_BENCH_BATCH", 4);
+    let h = env_usize("MONOBA_BENCH_HEIGHT", 128);
+    let w = env_usize("MONOBA_BENCH_WIDTH", 416);
+    let n = 3;
+    let config = MonobaConfig::paper_128x416().with_height(h).with_width(w);
+    let device = Device::flex().autodiff();
+    let mut model = MonobaModel::new(&config, &device);
+    let mut optim = AdamConfig::new()
+        .with_beta_1(0.9)
+        .with_beta_2(0.999)
+        .with_epsilon(1e-8) // PyTorch's default, as the reference
+        .init();
+
+    // Deterministic pseudo-random frames in [0, 1].
+    let mut state = 0x1234_5678_u64;
+    let frames: Vec<f32> = (0..b * n * 3 * h * w)
+        .map(|_| {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (state >> 40) as f32 / (1u64 << 24) as f32
+        })
+        .collect();
+    let fx = w as f32 / 2.0;
+    let k: Vec<f32> = (0..b)
+        .flat_map(|_| {
+            [
+                fx,
+                0.0,
+                (w as f32 - 1.0) / 2.0,
+                0.0,
+                fx,
+                (h as f32 - 1.0) / 2.0,
+                0.0,
+                0.0,
+                1.0,
+            ]
+        })
+        .collect();
+    let batch = Batch {
+        frames: Tensor::from_data(TensorData::new(frames, [b, n, 3, h, w]), &device),
+        intrinsics: Tensor::from_data(TensorData::new(k, [b, 3, 3]), &device),
+    };
+
+    let mut step = |model: MonobaModel| -> (MonobaModel, f64, [f64; 3]) {
+        let t0 = Instant::now();
+        let (loss, bd) = objective(&model.depth, &model.pose, &batch, &config);
+        let t1 = Instant::now();
+        let grads = GradientsParams::from_grads(loss.backward(), &model);
+        let t2 = Instant::now();
+        let model = optim.step(config.learning_rate, model, grads);
+        let t3 = Instant::now();
+        (
+            model,
+            bd.total,
+            [
+                (t1 - t0).as_secs_f64(),
+                (t2 - t1).as_secs_f64(),
+                (t3 - t2).as_secs_f64(),
+            ],
+        )
+    };
+
+    let (m, loss0, _) = step(model); // warm-up
+    model = m;
+    let start = Instant::now();
+    let mut parts = [0.0; 3];
+    let mut loss = loss0;
+    let mut burn_min = f64::INFINITY;
+    for _ in 0..steps {
+        let t0 = Instant::now();
+        let (m, l, p) = step(model);
+        burn_min = burn_min.min(t0.elapsed().as_secs_f64());
+        model = m;
+        loss = l;
+        for i in 0..3 {
+            parts[i] += p[i] / steps as f64;
+        }
+    }
+    let burn_s = start.elapsed().as_secs_f64() / steps as f64;
+    println!(
+        "burn 0.22.1 Flex: {burn_s:.3} s/step, min {burn_min:.3} (forward {:.3}, backward {:.3}, \
+         adam {:.3}); B={b} N={n} {h}x{w}; loss {loss0:.4} -> {loss:.4}",
+        parts[0], parts[1], parts[2]
+    );
+
+    if std::env::var("MONOBA_BENCH_PROFILE").is_ok() {
+        profile(&model, &batch);
+    }
+
+    let python = std::env::var("MONOBA_PYTHON").unwrap_or_else(|_| "python3".into());
+    let script = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../bench/reference_train_step.py"
+    );
+    let out = Command::new(&python)
+        .args([
+            script,
+            "--batch",
+            &b.to_string(),
+            "--height",
+            &h.to_string(),
+        ])
+        .args(["--width", &w.to_string(), "--steps", &steps.to_string()])
+        .output();
+    match out {
+        Ok(o) if o.status.success() => {
+            let text = String::from_utf8_lossy(&o.stdout);
+            let field = |name: &str| {
+                text.split_whitespace()
+                    .find_map(|t| t.strip_prefix(name))
+                    .and_then(|v| v.parse::<f64>().ok())
+            };
+            match (field("seconds_per_step="), field("min=")) {
+                (Some(t), Some(t_min)) => println!(
+                    "PyTorch eager:    {t:.3} s/step, min {t_min:.3} ({})\n\
+                     ratio burn/PyTorch: {:.2}x (means), {:.2}x (fastest steps; the shared \
+                     machine's other load inflates means)",
+                    text.trim(),
+                    burn_s / t,
+                    burn_min / t_min
+                ),
+                _ => println!("PyTorch reference printed no time: {text}"),
+            }
+        }
+        Ok(o) => println!(
+            "PyTorch reference failed ({python}): {}",
+            String::from_utf8_lossy(&o.stderr)
+                .lines()
+                .last()
+                .unwrap_or("")
+        ),
+        Err(e) => println!("PyTorch reference not run ({python}: {e})"),
+    }
+}
+
+/// Splits the step: the networks alone (forward, forward + backward of a plain sum) against
+/// the whole objective, so the loss terms' share is the difference.
+fn profile(model: &MonobaModel, batch: &Batch) {
+    let [b, n, _, h, w] = batch.frames.dims();
+    let images = batch.frames.clone().reshape([b * n, 3, h, w]);
+    let time = |label: &str, f: &dyn Fn() -> f64| {
+        let t0 = Instant::now();
+        let v = f();
+        println!(
+            "  {label:<40} {:.3} s  ({v:.3e})",
+            t0.elapsed().as_secs_f64()
+        );
+    };
+    time("depth net forward (B*N images)", &|| {
+        let out = model.depth.forward(images.clone());
+        out.disparities[0].clone().sum().into_scalar::<f64>()
+    });
+    time("depth net forward + backward of sum", &|| {
+        let out = model.depth.forward(images.clone());
+        let s = out.disparities[0].clone().sum();
+        let _ = s.backward();
+        0.0
+    });
+    let a = images.clone().narrow(0, 0, b * (n - 1));
+    let c = images.clone().narrow(0, b, b * (n - 1));
+    time("pose net forward + backward of sum", &|| {
+        let s = model.pose.forward(a.clone(), c.clone()).sum();
+        let _ = s.backward();
+        0.0
+    });
+    // One photometric warp at the super-resolution scale (2H x 2W), as the objective runs it
+    // (4 per scale with the backward sequence, plus 6 depth-consistency warps).
+    let (h2, w2) = (2 * h, 2 * w);
+    let device = images.device();
+    let src = monoba_core::nets::downsample2(Tensor::<4>::ones([b, 3, 2 * h2, 2 * w2], &device));
+    let depth = Tensor::<4>::ones([b, 1, h2, w2], &device)
+        .mul_scalar(5.0)
+        .require_grad();
+    let k = monoba_core::geometry::scale_intrinsics(batch.intrinsics.clone(), 2.0, 2.0);
+    let pose =
+        Tensor::<2>::from_floats([[0.1, 0.0, 0.2, 0.0, 0.01, 0.0]], &device).repeat_dim(0, b);
+    time("one warp + photometric at 2H x 2W, fwd+bwd", &|| {
+        let warp = monoba_core::geometry::inverse_warp(
+            src.clone(),
+            depth.clone(),
+            monoba_core::geometry::pose_vector_to_transform(pose.clone()),
+            k.clone(),
+            monoba_core::geometry::invert_intrinsics(k.clone()),
+            None,
+        );
+        let cost = monoba_core::losses::photometric_cost(warp.warped, src.clone(), 0.85);
+        let _ = cost.sum().backward();
+        0.0
+    });
+    time("one warp (sampling only) at 2H x 2W, fwd+bwd", &|| {
+        let warp = monoba_core::geometry::inverse_warp(
+            src.clone(),
+            depth.clone(),
+            monoba_core::geometry::pose_vector_to_transform(pose.clone()),
+            k.clone(),
+            monoba_core::geometry::invert_intrinsics(k.clone()),
+            None,
+        );
+        let _ = warp.warped.sum().backward();
+        0.0
+    });
+    let x = Tensor::<4>::random([b, 3, h2, w2], burn::tensor::Distribution::Default, &device)
+        .require_grad();
+    let y = Tensor::<4>::random([b, 3, h2, w2], burn::tensor::Distribution::Default, &device);
+    time("ssim_dissimilarity at 2H x 2W, fwd+bwd", &|| {
+        let _ = monoba_core::losses::ssim_dissimilarity(x.clone(), y.clone())
+            .sum()
+            .backward();
+        0.0
+    });
+    time("avg_pool2d 3x3 s1 at 2H x 2W, fwd+bwd", &|| {
+        let p = burn::tensor::module::avg_pool2d(
+            x.clone(),
+            burn::tensor::ops::AvgPoolOptions::new([3, 3]).with_stride([1, 1]),
+        );
+        let _ = p.sum().backward();
+        0.0
+    });
+    time("elementwise mul+add at 2H x 2W, fwd+bwd", &|| {
+        let _ = (x.clone() * y.clone() + y.clone()).sum().backward();
+        0.0
+    });
+    let grid = Tensor::<4>::random(
+        [b, h2, w2, 2],
+        burn::tensor::Distribution::Uniform(-1.0, 1.0),
+        &device,
+    )
+    .require_grad();
+    time("grid_sample_2d only at 2H x 2W, fwd+bwd", &|| {
+        let _ = monoba_core::geometry::sample_bilinear(x.clone(), grid.clone())
+            .sum()
+            .backward();
+        0.0
+    });
+    let px = Tensor::<3>::random(
+        [b, 2, h2 * w2],
+        burn::tensor::Distribution::Uniform(-1.0, w2 as f64),
+        &device,
+    )
+    .require_grad();
+    time(
+        "sample_bilinear_pixels (gather) at 2H x 2W, fwd+bwd",
+        &|| {
+            let _ = monoba_core::geometry::sample_bilinear_pixels(x.clone(), px.clone())
+                .sum()
+                .backward();
+            0.0
+        },
+    );
+    let img3 = Tensor::<4>::random([b, 3, h2, w2], burn::tensor::Distribution::Default, &device);
+    let dep1 = Tensor::<4>::random([b, 1, h2, w2], burn::tensor::Distribution::Default, &device)
+        .require_grad();
+    time("grid_sample cat(image, depth) 4ch, fwd+bwd", &|| {
+        let x = Tensor::cat(vec![img3.clone(), dep1.clone()], 1);
+        let _ = monoba_core::geometry::sample_bilinear(x, grid.clone())
+            .sum()
+            .backward();
+        0.0
+    });
+    time("grid_sample image 3ch + depth 1ch, fwd+bwd", &|| {
+        let a = monoba_core::geometry::sample_bilinear(img3.clone(), grid.clone());
+        let d = monoba_core::geometry::sample_bilinear(dep1.clone(), grid.clone());
+        let _ = (a.sum() + d.sum()).backward();
+        0.0
+    });
+    // Single layers of the DispNet at B*N = 12: forward alone, then forward + backward.
+    let bn = b * n;
+    for (label, cin, cout, k, stride, size) in [
+        ("conv 7x7 s2 3->32 at HxW", 3, 32, 7, 2, (h, w)),
+        ("conv 7x7 s1 32->32 at H/2", 32, 32, 7, 1, (h / 2, w / 2)),
+        (
+            "conv 3x3 s1 128->128 at H/8",
+            128,
+            128,
+            3,
+            1,
+            (h / 8, w / 8),
+        ),
+    ] {
+        let conv = burn::nn::conv::Conv2dConfig::new([cin, cout], [k, k])
+            .with_stride([stride, stride])
+            .with_padding(burn::nn::PaddingConfig2d::Explicit(
+                k / 2,
+                k / 2,
+                k / 2,
+                k / 2,
+            ))
+            .init(&device);
+        let x = Tensor::<4>::random(
+            [bn, cin, size.0, size.1],
+            burn::tensor::Distribution::Default,
+            &device,
+        )
+        .require_grad();
+        time(&format!("{label} fwd"), &|| {
+            conv.forward(x.clone()).sum().into_scalar::<f64>()
+        });
+        time(&format!("{label} fwd+bwd"), &|| {
+            let _ = conv.forward(x.clone()).sum().backward();
+            0.0
+        });
+    }
+}

@@ -1,0 +1,515 @@
+//! Camera geometry: back-projection, rigid transforms, projection, resampling.
+//!
+//! Every function is a small pure function over batched tensors; any batch size works and a
+//! batch of 1 broadcasts where stated. No state is fixed at construction: the pixel grid is an
+//! optional, cacheable argument ([`pixel_grid`]).
+//!
+//! Convention (shared by every pixel-coordinate function of this module):
+//! - Pixel `(u, v)` is column `u`, row `v`; **integer coordinates are pixel centres**, so the
+//!   top-left pixel's centre is `(0, 0)` and the image covers `[-0.5, W - 0.5] x [-0.5, H - 0.5]`.
+//! - Camera frame: x right, y down, z forward (OpenCV / KITTI); depth is the z coordinate.
+//! - Intrinsics `K = [[fx, 0, cx], [0, fy, cy], [0, 0, 1]]` in that pixel-centre convention.
+//! - Transforms are named by their frames: `target_from_source` maps points expressed in the
+//!   source camera frame to the target camera frame: `p_target = target_from_source * p_source`.
+//! - The sampling grid of [`pixels_to_grid`] is for `grid_sample` with
+//!   **`align_corners = false`**: `x_norm = (2u + 1) / W - 1`, so `-1` and `1` are the outer
+//!   edges of the border pixels and pixel centre `u` maps back exactly to `u`. The options are
+//!   always built by hand ([`grid_sample_options`]); burn 0.22.1 defaults `grid_sample` to
+//!   `align_corners = false` but `interpolate` to `align_corners = true`.
+
+use burn::tensor::ops::{GridSampleOptions, GridSamplePaddingMode, InterpolateMode};
+use burn::tensor::{DType, Device, Tensor, TensorData};
+
+/// Smallest depth treated as "in front of the camera" when projecting (same units as depth).
+/// Points with `z <= MIN_PROJECTION_DEPTH` are invalid and their division is clamped.
+pub const MIN_PROJECTION_DEPTH: f64 = 1e-3;
+
+/// Squared-angle floor in the Rodrigues formula: `theta = sqrt(|r|^2 + ROTATION_EPS)` keeps the
+/// gradient finite at the zero rotation (error on R below 1e-12 relative).
+pub const ROTATION_EPS: f64 = 1e-12;
+
+/// Creates a tensor of the given dtype from `f64` host values.
+pub(crate) fn tensor_from_f64<const D: usize>(
+    values: Vec<f64>,
+    shape: [usize; D],
+    device: &Device,
+    dtype: DType,
+) -> Tensor<D> {
+    Tensor::from_data(TensorData::new(values, shape), (device, dtype))
+}
+
+/// Reads a tensor back to the host as `f64`s.
+pub fn to_f64_vec<const D: usize>(tensor: Tensor<D>) -> Vec<f64> {
+    tensor
+        .try_into_vec_as::<f64>()
+        .expect("tensor readback to f64")
+}
+
+/// Homogeneous pixel grid `[1, 3, H*W]`: rows `(u, v, 1)`, row-major over `(v, u)`, so index
+/// `v * W + u` is pixel `(u, v)`.
+///
+/// Convention: pixel centres at integer coordinates (module docs). Cache it per `(H, W)` and
+/// pass it to [`backproject`]; it broadcasts over any batch size.
+pub fn pixel_grid(height: usize, width: usize, device: &Device, dtype: DType) -> Tensor<3> {
+    let n = height * width;
+    let mut values = vec![0.0f64; 3 * n];
+    for v in 0..height {
+        for u in 0..width {
+            let i = v * width + u;
+            values[i] = u as f64;
+            values[n + i] = v as f64;
+            values[2 * n + i] = 1.0;
+        }
+    }
+    tensor_from_f64(values, [1, 3, n], device, dtype)
+}
+
+/// Back-projects a depth map to camera-frame points.
+///
+/// `depth [B,1,H,W]`, `inv_intrinsics [B,3,3]` (or `[1,3,3]`, broadcast) → `points [B,3,H*W]`,
+/// `p = depth(u, v) * K⁻¹ (u, v, 1)ᵀ`.
+///
+/// Convention: pixel centres at integer coordinates (module docs); `grid` is
+/// [`pixel_grid`]`(H, W)` if given, otherwise it is built here.
+pub fn backproject(
+    depth: Tensor<4>,
+    inv_intrinsics: Tensor<3>,
+    grid: Option<Tensor<3>>,
+) -> Tensor<3> {
+    let [b, c, h, w] = depth.dims();
+    assert_eq!(
+        c,
+        1,
+        "backproject: depth must be [B,1,H,W], got {:?}",
+        depth.dims()
+    );
+    let grid = grid.unwrap_or_else(|| pixel_grid(h, w, &depth.device(), depth.dtype()));
+    assert_eq!(
+        grid.dims(),
+        [1, 3, h * w],
+        "backproject: grid must be [1,3,H*W] for depth {:?}",
+        depth.dims()
+    );
+    let kb = inv_intrinsics.dims()[0];
+    assert!(
+        inv_intrinsics.dims()[1..] == [3, 3] && (kb == b || kb == 1),
+        "backproject: inv_intrinsics must be [B,3,3] or [1,3,3], got {:?} for B = {b}",
+        inv_intrinsics.dims()
+    );
+    let rays = inv_intrinsics.matmul(grid); // [B or 1, 3, HW]
+    let depth = depth.reshape([b, 1, h * w]);
+    rays * depth
+}
+
+/// Skew-symmetric matrices `[r]ₓ` `[B,3,3]` of vectors `r [B,3]`.
+fn skew(r: Tensor<2>) -> Tensor<3> {
+    let b = r.dims()[0];
+    let x = r.clone().narrow(1, 0, 1);
+    let y = r.clone().narrow(1, 1, 1);
+    let z = r.narrow(1, 2, 1);
+    let zero = x.zeros_like();
+    Tensor::cat(
+        vec![
+            zero.clone(),
+            z.clone().neg(),
+            y.clone(),
+            z,
+            zero.clone(),
+            x.clone().neg(),
+            y.neg(),
+            x,
+            zero,
+        ],
+        1,
+    )
+    .reshape([b, 3, 3])
+}
+
+/// Rotation matrices `[B,3,3]` from axis-angle vectors `[B,3]` (direction = axis, norm = angle
+/// in radians, right-handed).
+///
+/// Rodrigues' formula: `R = I + (sin θ / θ) [r]ₓ + ((1 − cos θ) / θ²) [r]ₓ²` with
+/// `θ = sqrt(|r|² + ROTATION_EPS)`; the second coefficient is computed as
+/// `½ (sin(θ/2) / (θ/2))²`, which has no cancellation for small angles.
+pub fn axis_angle_to_rotation(axis_angle: Tensor<2>) -> Tensor<3> {
+    let [b, three] = axis_angle.dims();
+    assert_eq!(
+        three,
+        3,
+        "axis_angle must be [B,3], got {:?}",
+        axis_angle.dims()
+    );
+    let theta = axis_angle
+        .clone()
+        .square()
+        .sum_dim(1)
+        .add_scalar(ROTATION_EPS)
+        .sqrt(); // [B,1]
+    let a = theta.clone().sin() / theta.clone();
+    let half = theta.mul_scalar(0.5);
+    let c = (half.clone().sin() / half).square().mul_scalar(0.5);
+    let k = skew(axis_angle);
+    let k2 = k.clone().matmul(k.clone());
+    let eye = identity3(b, &k.device(), k.dtype());
+    eye + k * a.reshape([b, 1, 1]) + k2 * c.reshape([b, 1, 1])
+}
+
+fn identity3(batch: usize, device: &Device, dtype: DType) -> Tensor<3> {
+    let mut v = Vec::with_capacity(batch * 9);
+    for _ in 0..batch {
+        v.extend_from_slice(&[1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]);
+    }
+    tensor_from_f64(v, [batch, 3, 3], device, dtype)
+}
+
+/// Rigid transforms `[B,4,4]` from rotations `[B,3,3]` and translations `[B,3]`.
+pub fn rigid_transform(rotation: Tensor<3>, translation: Tensor<2>) -> Tensor<3> {
+    let b = rotation.dims()[0];
+    let top = Tensor::cat(vec![rotation, translation.reshape([b, 3, 1])], 2); // [B,3,4]
+    let mut last = Vec::with_capacity(b * 4);
+    for _ in 0..b {
+        last.extend_from_slice(&[0.0, 0.0, 0.0, 1.0]);
+    }
+    let bottom = tensor_from_f64(last, [b, 1, 4], &top.device(), top.dtype());
+    Tensor::cat(vec![top, bottom], 1)
+}
+
+/// 4x4 transforms `[B,4,4]` from 6-vectors `[B,6]`.
+///
+/// Layout (SfMLearner's order): `(tx, ty, tz, rx, ry, rz)`: translation first, then the
+/// axis-angle rotation (SfMLearner uses Euler angles in that slot; monoba uses axis-angle, see
+/// [`axis_angle_to_rotation`]). The result is `[R t; 0 1]`: it rotates, then translates. The
+/// frames are the caller's: the pose CNN's output for `(frame_a, frame_b)` is read as
+/// `b_from_a` (see `nets::PoseNet`).
+pub fn pose_vector_to_transform(pose: Tensor<2>) -> Tensor<3> {
+    let [_, six] = pose.dims();
+    assert_eq!(six, 6, "pose must be [B,6], got {:?}", pose.dims());
+    let translation = pose.clone().narrow(1, 0, 3);
+    let rotation = axis_angle_to_rotation(pose.narrow(1, 3, 3));
+    rigid_transform(rotation, translation)
+}
+
+/// Inverts rigid transforms: `a_from_b [B,4,4]` → `b_from_a [B,4,4]` = `[Rᵀ, −Rᵀ t; 0 1]`
+/// (exact for rotations, differentiable).
+pub fn invert_rigid(a_from_b: Tensor<3>) -> Tensor<3> {
+    let b = a_from_b.dims()[0];
+    let r = a_from_b.clone().narrow(1, 0, 3).narrow(2, 0, 3);
+    let t = a_from_b.narrow(1, 0, 3).narrow(2, 3, 1); // [B,3,1]
+    let rt = r.swap_dims(1, 2);
+    let t_inv = rt.clone().matmul(t).neg().reshape([b, 3]);
+    rigid_transform(rt, t_inv)
+}
+
+/// Composes transforms: `c_from_b [B,4,4]` after `b_from_a [B,4,4]` → `c_from_a`.
+pub fn compose(c_from_b: Tensor<3>, b_from_a: Tensor<3>) -> Tensor<3> {
+    c_from_b.matmul(b_from_a)
+}
+
+/// Chains consecutive poses along a snippet.
+///
+/// `next_from_current[i]` is `T(i+1 ← i)` `[B,4,4]` (frame `i` to frame `i+1`). Returns
+/// `T(j ← i)` = `T(j ← j−1) ··· T(i+1 ← i)` for `i < j`, the identity for `i == j`, and the
+/// inverse chain [`invert_rigid`]`(T(i ← j))` for `i > j` (backward sequence).
+pub fn chain_transforms(next_from_current: &[Tensor<3>], i: usize, j: usize) -> Tensor<3> {
+    assert!(
+        i <= next_from_current.len() && j <= next_from_current.len(),
+        "chain_transforms: frames {i}, {j} outside a snippet of {} frames",
+        next_from_current.len() + 1
+    );
+    if i > j {
+        return invert_rigid(chain_transforms(next_from_current, j, i));
+    }
+    let first = &next_from_current[0];
+    let b = first.dims()[0];
+    let mut acc = rigid_transform(
+        identity3(b, &first.device(), first.dtype()),
+        Tensor::zeros([b, 3], (&first.device(), first.dtype())),
+    );
+    for pose in &next_from_current[i..j] {
+        acc = compose(pose.clone(), acc);
+    }
+    acc
+}
+
+/// Applies `target_from_source [B,4,4]` to `points_source [B,3,N]` → `points_target [B,3,N]`.
+pub fn transform_points(target_from_source: Tensor<3>, points_source: Tensor<3>) -> Tensor<3> {
+    let r = target_from_source.clone().narrow(1, 0, 3).narrow(2, 0, 3);
+    let t = target_from_source.narrow(1, 0, 3).narrow(2, 3, 1);
+    r.matmul(points_source) + t
+}
+
+/// Projects camera-frame points `[B,3,N]` with intrinsics `[B,3,3]` (or `[1,3,3]`).
+///
+/// Returns `(pixels [B,2,N], z [B,1,N])`, `pixels = (K p)_{xy} / max(z, MIN_PROJECTION_DEPTH)`.
+///
+/// Convention: pixel centres at integer coordinates (module docs).
+pub fn project(points: Tensor<3>, intrinsics: Tensor<3>) -> (Tensor<3>, Tensor<3>) {
+    let uvw = intrinsics.matmul(points.clone());
+    let z = points.narrow(1, 2, 1);
+    let denom = uvw.clone().narrow(1, 2, 1).clamp_min(MIN_PROJECTION_DEPTH);
+    let pixels = uvw.narrow(1, 0, 2) / denom;
+    (pixels, z)
+}
+
+/// Maps pixel coordinates `[B,2,H_out*W_out]` of an image of `height x width` to a
+/// `grid_sample` grid `[B,H_out,W_out,2]` in `[-1, 1]`.
+///
+/// Convention: `align_corners = false`, pixel centres at integer coordinates:
+/// `x = (2u + 1) / width − 1`, `y = (2v + 1) / height − 1`. Use [`grid_sample_options`].
+pub fn pixels_to_grid(
+    pixels: Tensor<3>,
+    height: usize,
+    width: usize,
+    out_height: usize,
+    out_width: usize,
+) -> Tensor<4> {
+    let b = pixels.dims()[0];
+    let u = pixels
+        .clone()
+        .narrow(1, 0, 1)
+        .mul_scalar(2.0 / width as f64)
+        .add_scalar(1.0 / width as f64 - 1.0);
+    let v = pixels
+        .narrow(1, 1, 1)
+        .mul_scalar(2.0 / height as f64)
+        .add_scalar(1.0 / height as f64 - 1.0);
+    Tensor::cat(vec![u, v], 1)
+        .swap_dims(1, 2)
+        .reshape([b, out_height, out_width, 2])
+}
+
+/// The `grid_sample` options every sampler of monoba uses: bilinear, `align_corners = false`
+/// (matching [`pixels_to_grid`]) and the given padding.
+pub fn grid_sample_options(padding: GridSamplePaddingMode) -> GridSampleOptions {
+    GridSampleOptions::new(InterpolateMode::Bilinear)
+        .with_padding_mode(padding)
+        .with_align_corners(false)
+}
+
+/// Bilinearly samples `image [B,C,H,W]` at `grid [B,H_out,W_out,2]` → `[B,C,H_out,W_out]`.
+///
+/// Convention: the grid comes from [`pixels_to_grid`] (`align_corners = false`). Padding is
+/// [`GridSamplePaddingMode::Zeros`]: a neighbour outside the image contributes 0, so near the
+/// border the value is blended with zeros; [`valid_mask`] excludes every such pixel. Used for
+/// both images and depth maps (a depth map is a 1-channel image).
+///
+/// Backend note: burn 0.22.1's autodiff backend has no dedicated grid-sample backward; it runs
+/// burn's reference decomposition (floor, gather, multiply-add), so gradients flow to the image
+/// and, through the fractional weights, to the grid. The finite-difference tests of this crate
+/// pin both.
+pub fn sample_bilinear(image: Tensor<4>, grid: Tensor<4>) -> Tensor<4> {
+    image.grid_sample_2d(grid, grid_sample_options(GridSamplePaddingMode::Zeros))
+}
+
+/// Validity mask `[B,1,H_out,W_out]` (1.0 or 0.0, no gradient) of projected pixels
+/// `[B,2,H_out*W_out]` with depths `z [B,1,H_out*W_out]` into a `height x width` image.
+///
+/// Convention: valid iff `z > MIN_PROJECTION_DEPTH` (in front of the camera) and
+/// `0 ≤ u ≤ width − 1`, `0 ≤ v ≤ height − 1` (pixel centres at integers): exactly the
+/// positions whose four bilinear neighbours are all real pixels, so a valid sample is never
+/// blended with [`sample_bilinear`]'s zero padding.
+pub fn valid_mask(
+    pixels: Tensor<3>,
+    z: Tensor<3>,
+    height: usize,
+    width: usize,
+    out_height: usize,
+    out_width: usize,
+) -> Tensor<4> {
+    let b = pixels.dims()[0];
+    let dtype = pixels.dtype();
+    let pixels = pixels.detach();
+    let u = pixels.clone().narrow(1, 0, 1);
+    let v = pixels.narrow(1, 1, 1);
+    let ok = z
+        .detach()
+        .greater_elem(MIN_PROJECTION_DEPTH)
+        .bool_and(u.clone().greater_equal_elem(0.0))
+        .bool_and(u.lower_equal_elem((width - 1) as f64))
+        .bool_and(v.clone().greater_equal_elem(0.0))
+        .bool_and(v.lower_equal_elem((height - 1) as f64));
+    ok.float()
+        .cast(dtype)
+        .reshape([b, 1, out_height, out_width])
+        .detach()
+}
+
+/// Result of [`inverse_warp`]: all at the target's resolution.
+#[derive(Debug, Clone)]
+pub struct Warp {
+    /// The source image resampled into the target view `[B,C,H,W]`.
+    pub warped: Tensor<4>,
+    /// [`valid_mask`] `[B,1,H,W]`.
+    pub valid: Tensor<4>,
+    /// Target pixels projected into the source image `[B,2,H*W]`.
+    pub source_pixels: Tensor<3>,
+    /// The target points' depth in the source camera frame `[B,1,H*W]`.
+    pub source_z: Tensor<3>,
+    /// The sampling grid `[B,H,W,2]`.
+    pub grid: Tensor<4>,
+}
+
+/// Warps `source_image [B,C,Hs,Ws]` into the target view: back-projects `target_depth
+/// [B,1,H,W]` with `inv_intrinsics` (target camera), moves the points by `source_from_target
+/// [B,4,4]`, projects with `source_intrinsics` and samples bilinearly.
+///
+/// Convention: module docs (pixel centres, `align_corners = false`, zeros padding).
+pub fn inverse_warp(
+    source_image: Tensor<4>,
+    target_depth: Tensor<4>,
+    source_from_target: Tensor<3>,
+    source_intrinsics: Tensor<3>,
+    target_inv_intrinsics: Tensor<3>,
+    grid: Option<Tensor<3>>,
+) -> Warp {
+    let [_, _, h, w] = target_depth.dims();
+    let [_, _, hs, ws] = source_image.dims();
+    let points = backproject(target_depth, target_inv_intrinsics, grid);
+    let points_source = transform_points(source_from_target, points);
+    let (source_pixels, source_z) = project(points_source, source_intrinsics);
+    let grid = pixels_to_grid(source_pixels.clone(), hs, ws, h, w);
+    let warped = sample_bilinear(source_image, grid.clone());
+    let valid = valid_mask(source_pixels.clone(), source_z.clone(), hs, ws, h, w);
+    Warp {
+        warped,
+        valid,
+        source_pixels,
+        source_z,
+        grid,
+    }
+}
+
+/// Host-side 3x3 intrinsics of a batch `[B,3,3]` (no gradient flows through intrinsics).
+fn intrinsics_to_host(intrinsics: Tensor<3>) -> Vec<[f64; 9]> {
+    let v = to_f64_vec(intrinsics);
+    v.chunks(9)
+        .map(|c| {
+            let mut m = [0.0; 9];
+            m.copy_from_slice(c);
+            m
+        })
+        .collect()
+}
+
+/// Scales intrinsics `[B,3,3]` for an image resized by `(scale_x, scale_y)`.
+///
+/// Convention: pixel centres at integer coordinates, and the resize keeps the image's outer
+/// edges (as `align_corners = false` resampling does): `u' + ½ = s (u + ½)`, so
+/// `fx' = s fx`, `cx' = s (cx + ½) − ½` (same for y). (SfMLearner multiplies `cx` by `s`, a
+/// half-pixel approximation of this.)
+pub fn scale_intrinsics(intrinsics: Tensor<3>, scale_x: f64, scale_y: f64) -> Tensor<3> {
+    let device = intrinsics.device();
+    let dtype = intrinsics.dtype();
+    let b = intrinsics.dims()[0];
+    let mut out = Vec::with_capacity(b * 9);
+    for k in intrinsics_to_host(intrinsics) {
+        let mut m = k;
+        for (row, s) in [(0, scale_x), (1, scale_y)] {
+            for col in 0..3 {
+                m[row * 3 + col] = s * k[row * 3 + col] + 0.5 * (s - 1.0) * k[6 + col];
+            }
+        }
+        out.extend_from_slice(&m);
+    }
+    tensor_from_f64(out, [b, 3, 3], &device, dtype)
+}
+
+/// Inverts each 3x3 matrix of `[B,3,3]` on the host (intrinsics carry no gradient).
+///
+/// # Panics
+/// If a matrix is singular.
+pub fn invert_intrinsics(intrinsics: Tensor<3>) -> Tensor<3> {
+    let device = intrinsics.device();
+    let dtype = intrinsics.dtype();
+    let b = intrinsics.dims()[0];
+    let mut out = Vec::with_capacity(b * 9);
+    for m in intrinsics_to_host(intrinsics) {
+        let [a, bb, c, d, e, f, g, h, i] = m;
+        let co = [
+            e * i - f * h,
+            -(d * i - f * g),
+            d * h - e * g,
+            -(bb * i - c * h),
+            a * i - c * g,
+            -(a * h - bb * g),
+            bb * f - c * e,
+            -(a * f - c * d),
+            a * e - bb * d,
+        ];
+        let det = a * co[0] + bb * co[1] + c * co[2];
+        assert!(
+            det.abs() > 1e-12,
+            "invert_intrinsics: singular matrix {m:?}"
+        );
+        // inverse = adjugate / det, adjugate = transpose of the cofactor matrix.
+        for r in 0..3 {
+            for col in 0..3 {
+                out.push(co[col * 3 + r] / det);
+            }
+        }
+    }
+    tensor_from_f64(out, [b, 3, 3], &device, dtype)
+}
+
+/// Bilinearly samples `image [B,C,H,W]` at pixel coordinates `pixels [B,2,N]` → `[B,C,N]`,
+/// gathering the four neighbours directly (one `gather` for all four corners).
+///
+/// Convention: the same as [`sample_bilinear`] on [`pixels_to_grid`]'s grid (pixel centres
+/// at integer coordinates, `align_corners = false`, zeros padding): a neighbour outside the
+/// image contributes 0. The gradient flows to the image and, through the fractional weights,
+/// to the coordinates (the floor is piecewise constant).
+///
+/// Why: on Flex (burn 0.22.1) burn's `grid_sample_2d` under autodiff runs the reference
+/// decomposition, which is slower forward + backward (see `benches/train_step.rs`).
+pub fn sample_bilinear_pixels(image: Tensor<4>, pixels: Tensor<3>) -> Tensor<3> {
+    let [b, c, h, w] = image.dims();
+    let n = pixels.dims()[2];
+    assert_eq!(
+        pixels.dims(),
+        [b, 2, n],
+        "sample_bilinear_pixels: pixels must be [B,2,N] for image {:?}",
+        image.dims()
+    );
+    let dtype = image.dtype();
+    let u = pixels.clone().narrow(1, 0, 1); // [B,1,N]
+    let v = pixels.narrow(1, 1, 1);
+    let u0 = u.clone().detach().floor();
+    let v0 = v.clone().detach().floor();
+    let fu = u - u0.clone(); // in [0,1), differentiable in u
+    let fv = v - v0.clone();
+    let mut indices = Vec::with_capacity(4);
+    let mut weights = Vec::with_capacity(4);
+    for (du, dv) in [(0.0, 0.0), (1.0, 0.0), (0.0, 1.0), (1.0, 1.0)] {
+        let ui = u0.clone().add_scalar(du);
+        let vi = v0.clone().add_scalar(dv);
+        let inside = ui
+            .clone()
+            .greater_equal_elem(0.0)
+            .bool_and(ui.clone().lower_equal_elem((w - 1) as f64))
+            .bool_and(vi.clone().greater_equal_elem(0.0))
+            .bool_and(vi.clone().lower_equal_elem((h - 1) as f64))
+            .float()
+            .cast(dtype);
+        let idx =
+            vi.clamp(0.0, (h - 1) as f64).mul_scalar(w as f64) + ui.clamp(0.0, (w - 1) as f64);
+        indices.push(idx);
+        let wu = if du == 0.0 {
+            fu.clone().neg().add_scalar(1.0)
+        } else {
+            fu.clone()
+        };
+        let wv = if dv == 0.0 {
+            fv.clone().neg().add_scalar(1.0)
+        } else {
+            fv.clone()
+        };
+        weights.push(wu * wv * inside);
+    }
+    let idx = Tensor::cat(indices, 2).int().expand([b, c, 4 * n]); // [B,C,4N]
+    let values = image
+        .reshape([b, c, h * w])
+        .gather(2, idx)
+        .reshape([b, c, 4, n]);
+    let weights = Tensor::cat(weights, 1).reshape([b, 1, 4, n]);
+    (values * weights).sum_dim(2).reshape([b, c, n])
+}

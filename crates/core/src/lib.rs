@@ -1,0 +1,43 @@
+//! monoba-core: the tensor core of monoba (Zhou, Ye, Abello, Wang & Kaess 2018, "Unsupervised
+//! Learning of Monocular Depth Estimation with Bundle Adjustment, Super-Resolution and Clip
+//! Loss"), written once against burn 0.22.1's backend-free tensor API.
+//!
+//! - [`geometry`]: back-projection, rigid transforms (axis-angle), projection, bilinear
+//!   sampling, validity masks, pose chaining.
+//! - [`nets`]: SfMLearner's DispNet with the super-resolution layer, the pose CNN, DDVO
+//!   normalisation.
+//! - [`losses`]: photometric (SSIM + L1), depth consistency, edge-aware smoothness, clip loss.
+//! - [`objective`]: the paper's configuration presets and the full training objective.
+//!
+//! Backend: the run-time [`burn::tensor::Device`] picks it; CPU code and tests use
+//! `Device::flex()` (pure Rust). Features `cuda` and `tch` forward to burn's.
+//!
+//! # burn 0.22.1 facts this crate relies on (checked in its sources and pinned by tests)
+//!
+//! - Autodiff: `Device::flex().autodiff()`; leaves `.require_grad()`; `loss.backward()` gives
+//!   `Gradients`, `x.grad(&grads)`; `detach()` cuts the graph but keeps autodiff.
+//! - f64 on Flex: `Tensor::from_data(TensorData::new(Vec<f64>, shape), (&device, DType::F64))`;
+//!   ops keep the dtype, but `Tensor<_, Bool>::float()` and `zeros(shape, &device)` give the
+//!   device's default float (f32), and Flex panics on mixed dtypes ("binary_op: dtype
+//!   mismatch"): constants here are made with the input's dtype (`.cast(dtype)`,
+//!   `zeros_like`). `Device::configure` sets the defaults once per device for the whole
+//!   process, so the tests do not use it.
+//! - `grid_sample_2d` defaults to bilinear, zeros padding, `align_corners = false`;
+//!   `interpolate`'s `InterpolateOptions::new` to `align_corners = true`. Both are set
+//!   explicitly everywhere.
+//! - The autodiff backend has no grid-sample backward of its own: it runs burn-backend's
+//!   reference decomposition (`float_grid_sample_2d_ref`, bilinear only), differentiable in
+//!   the image and, through the fractional weights, in the grid. Flex has bilinear
+//!   `interpolate` backward kernels (f32/f64/f16).
+//! - burn-autodiff's `div_scalar` backward uses `1.0 / rhs.elem::<f32>()`, losing f64
+//!   precision: this crate multiplies by reciprocals instead.
+
+pub mod geometry;
+pub mod losses;
+pub mod nets;
+pub mod objective;
+
+pub use objective::{objective, Batch, LossBreakdown, MonobaConfig, MonobaModel};
+
+#[cfg(test)]
+mod tests;

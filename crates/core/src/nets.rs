@@ -1,0 +1,313 @@
+//! Networks: SfMLearner's DispNet with the paper's super-resolution layer, and the pose CNN.
+//!
+//! Padding follows TensorFlow's `SAME` of SfMLearner: a `k x k` stride-2 convolution pads
+//! `k / 2` on each side, so `H → ceil(H / 2)`; a 3x3 stride-2 transposed convolution pads 1
+//! with output padding 1, so `H → 2 H`. The decoder crops each up-sampled feature map to its
+//! skip connection's size (top-left crop), so any input size works; sizes divisible by
+//! `2^7 = 128` need no crop (the paper's 128x416 and 192x640 are).
+
+use burn::module::Module;
+use burn::nn::conv::{Conv2d, Conv2dConfig, ConvTranspose2d, ConvTranspose2dConfig};
+use burn::nn::PaddingConfig2d;
+use burn::prelude::Config;
+use burn::tensor::activation::{relu, sigmoid};
+use burn::tensor::module::{avg_pool2d, interpolate};
+use burn::tensor::ops::{AvgPoolOptions, InterpolateMode, InterpolateOptions};
+use burn::tensor::{Device, Tensor};
+
+/// SfMLearner's `DISP_SCALING`: inverse depth = `DISP_SCALING * sigmoid(x) + MIN_DISP`.
+pub const DISP_SCALING: f64 = 10.0;
+/// SfMLearner's `MIN_DISP`.
+pub const MIN_DISP: f64 = 0.01;
+
+/// Encoder channels of SfMLearner's DispNet (`cnv1`..`cnv7`).
+pub const DISPNET_ENCODER_CHANNELS: [usize; 7] = [32, 64, 128, 256, 512, 512, 512];
+/// Encoder kernel sizes of SfMLearner's DispNet.
+pub const DISPNET_ENCODER_KERNELS: [usize; 7] = [7, 5, 3, 3, 3, 3, 3];
+/// Decoder channels (`upcnv7`/`icnv7` .. `upcnv1`/`icnv1`).
+pub const DISPNET_DECODER_CHANNELS: [usize; 7] = [512, 512, 256, 128, 64, 32, 16];
+/// Pose CNN channels (`cnv1`..`cnv7`).
+pub const POSENET_CHANNELS: [usize; 7] = [16, 32, 64, 128, 256, 256, 256];
+/// Pose CNN kernel sizes.
+pub const POSENET_KERNELS: [usize; 7] = [7, 5, 3, 3, 3, 3, 3];
+
+fn conv(cin: usize, cout: usize, k: usize, stride: usize, device: &Device) -> Conv2d {
+    let p = k / 2;
+    Conv2dConfig::new([cin, cout], [k, k])
+        .with_stride([stride, stride])
+        .with_padding(PaddingConfig2d::Explicit(p, p, p, p))
+        .init(device)
+}
+
+fn upconv(cin: usize, cout: usize, device: &Device) -> ConvTranspose2d {
+    ConvTranspose2dConfig::new([cin, cout], [3, 3])
+        .with_stride([2, 2])
+        .with_padding([1, 1])
+        .with_padding_out([1, 1])
+        .init(device)
+}
+
+/// Crops `x [B,C,H,W]` to `[.., height, width]` (top-left); `x` must be at least that large.
+fn crop_to(x: Tensor<4>, height: usize, width: usize) -> Tensor<4> {
+    let [_, _, h, w] = x.dims();
+    assert!(
+        h >= height && w >= width,
+        "crop_to: {:?} smaller than {height}x{width}",
+        x.dims()
+    );
+    if h == height && w == width {
+        x
+    } else {
+        x.narrow(2, 0, height).narrow(3, 0, width)
+    }
+}
+
+/// 2x bilinear up-sampling of a disparity map, `align_corners = false` (half-pixel centres),
+/// cropped to `(height, width)`.
+fn upsample2_to(x: Tensor<4>, height: usize, width: usize) -> Tensor<4> {
+    let [_, _, h, w] = x.dims();
+    let up = interpolate(
+        x,
+        InterpolateOptions::new(InterpolateMode::Bilinear)
+            .with_align_corners(false)
+            .with_output_size([2 * h, 2 * w]),
+    );
+    crop_to(up, height, width)
+}
+
+/// 2x2 average pooling (stride 2): for an even size this equals bilinear down-sampling by 2
+/// with `align_corners = false` (each output centre lies midway between 2x2 input centres).
+pub fn downsample2(x: Tensor<4>) -> Tensor<4> {
+    avg_pool2d(x, AvgPoolOptions::new([2, 2]).with_stride([2, 2]))
+}
+
+fn disp_head(x: Tensor<4>) -> Tensor<4> {
+    sigmoid(x).mul_scalar(DISP_SCALING).add_scalar(MIN_DISP)
+}
+
+/// One encoder block: `k x k` conv stride 2 then `k x k` conv stride 1, both ReLU.
+#[derive(Module, Debug)]
+pub struct EncoderBlock {
+    down: Conv2d,
+    same: Conv2d,
+}
+
+impl EncoderBlock {
+    fn new(cin: usize, cout: usize, k: usize, device: &Device) -> Self {
+        Self {
+            down: conv(cin, cout, k, 2, device),
+            same: conv(cout, cout, k, 1, device),
+        }
+    }
+    fn forward(&self, x: Tensor<4>) -> Tensor<4> {
+        relu(self.same.forward(relu(self.down.forward(x))))
+    }
+}
+
+/// Configuration of [`DispNet`].
+#[derive(Config, Debug)]
+pub struct DispNetConfig {
+    /// The paper's super-resolution layer: the finest inverse depth is at 2x the input size
+    /// (128x416 → 256x832). Off: SfMLearner's plain DispNet (4 scales at 1, 1/2, 1/4, 1/8).
+    #[config(default = true)]
+    pub super_resolution: bool,
+}
+
+impl DispNetConfig {
+    /// Builds the network.
+    pub fn init(&self, device: &Device) -> DispNet {
+        let mut encoder = Vec::new();
+        let mut cin = 3;
+        for (c, k) in DISPNET_ENCODER_CHANNELS.iter().zip(DISPNET_ENCODER_KERNELS) {
+            encoder.push(EncoderBlock::new(cin, *c, k, device));
+            cin = *c;
+        }
+        // Decoder level l = 7..1 (index 0..6): upconv from the coarser level, then iconv on
+        // concat(up, skip, [up-sampled coarser disparity]).
+        let skips = [512, 512, 256, 128, 64, 32, 0]; // cnv6b..cnv1b, none at level 1
+        let mut upconvs = Vec::new();
+        let mut iconvs = Vec::new();
+        let mut prev = 512;
+        for (i, c) in DISPNET_DECODER_CHANNELS.iter().enumerate() {
+            upconvs.push(upconv(prev, *c, device));
+            let disp_in = if i >= 4 { 1 } else { 0 }; // levels 3, 2, 1 get the coarser disp
+            iconvs.push(conv(c + skips[i] + disp_in, *c, 3, 1, device));
+            prev = *c;
+        }
+        // Heads at levels 4, 3, 2, 1 (icnv4 = 128, icnv3 = 64, icnv2 = 32, icnv1 = 16 channels).
+        // With super-resolution the level-1 head (disp1) feeds nothing, so it is not built: the
+        // SR layer replaces it.
+        let head_channels: &[usize] = if self.super_resolution {
+            &[128, 64, 32]
+        } else {
+            &[128, 64, 32, 16]
+        };
+        let heads = head_channels
+            .iter()
+            .map(|c| conv(*c, 1, 3, 1, device))
+            .collect();
+        let super_resolution = self.super_resolution.then(|| upconv(16 + 3, 1, device));
+        DispNet {
+            encoder,
+            upconvs,
+            iconvs,
+            heads,
+            super_resolution,
+        }
+    }
+}
+
+/// SfMLearner's DispNet (encoder 7 stride-2 blocks, decoder with skips and 4 inverse-depth
+/// heads) plus the optional super-resolution layer.
+#[derive(Module, Debug)]
+pub struct DispNet {
+    encoder: Vec<EncoderBlock>,
+    upconvs: Vec<ConvTranspose2d>,
+    iconvs: Vec<Conv2d>,
+    heads: Vec<Conv2d>,
+    /// Transposed conv (3x3, stride 2) on `concat(image, icnv1)`: 19 → 1 channels.
+    super_resolution: Option<ConvTranspose2d>,
+}
+
+/// Inverse depths of [`DispNet::forward`], finest first, each `[B,1,h_s,w_s]`.
+#[derive(Debug, Clone)]
+pub struct DispOutput {
+    /// 4 scales, finest first.
+    pub disparities: Vec<Tensor<4>>,
+    /// Size of scale `s` relative to the input: `[2, 1, 1/2, 1/4]` with super-resolution,
+    /// `[1, 1/2, 1/4, 1/8]` without.
+    pub scale_factors: Vec<f64>,
+}
+
+impl DispNet {
+    /// `image [B,3,H,W]` (RGB in `[0, 1]`, as the losses see it) → 4 inverse-depth scales.
+    ///
+    /// With super-resolution the 4 training scales are the SR output (2H x 2W) and its 2x2
+    /// average-pooled pyramid (H, H/2, H/4; see [`downsample2`]); the DispNet's own heads still
+    /// run (their up-sampled outputs feed the finer decoder levels) but are not returned, and
+    /// the level-1 head is replaced by the SR layer.
+    /// Without it they are SfMLearner's 4 heads at H, H/2, H/4, H/8.
+    pub fn forward(&self, image: Tensor<4>) -> DispOutput {
+        let [_, c, h, w] = image.dims();
+        assert_eq!(
+            c,
+            3,
+            "DispNet: image must be [B,3,H,W], got {:?}",
+            image.dims()
+        );
+        let mut skips = Vec::with_capacity(7);
+        let mut x = image.clone();
+        for block in &self.encoder {
+            x = block.forward(x);
+            skips.push(x.clone());
+        }
+        // skips[0] = cnv1b (H/2) .. skips[6] = cnv7b (H/128)
+        let mut heads_out: Vec<Tensor<4>> = Vec::new();
+        let mut coarse_disp: Option<Tensor<4>> = None;
+        for level in 0..7 {
+            let (th, tw) = if level < 6 {
+                let d = skips[5 - level].dims();
+                (d[2], d[3])
+            } else {
+                (h, w)
+            };
+            let up = crop_to(relu(self.upconvs[level].forward(x)), th, tw);
+            let mut parts = vec![up];
+            if level < 6 {
+                parts.push(skips[5 - level].clone());
+            }
+            if let Some(d) = coarse_disp.take() {
+                parts.push(upsample2_to(d, th, tw));
+            }
+            x = relu(self.iconvs[level].forward(Tensor::cat(parts, 1)));
+            if level >= 3 && level - 3 < self.heads.len() {
+                let disp = disp_head(self.heads[level - 3].forward(x.clone()));
+                coarse_disp = Some(disp.clone());
+                heads_out.push(disp);
+            }
+        }
+        heads_out.reverse(); // finest first: disp1 (H), disp2, disp3, disp4 (H/8)
+        match &self.super_resolution {
+            Some(sr) => {
+                let finest = disp_head(sr.forward(Tensor::cat(vec![image, x], 1)));
+                let mut disparities = vec![finest];
+                for _ in 0..3 {
+                    let next = downsample2(disparities.last().unwrap().clone());
+                    disparities.push(next);
+                }
+                DispOutput {
+                    disparities,
+                    scale_factors: vec![2.0, 1.0, 0.5, 0.25],
+                }
+            }
+            None => DispOutput {
+                disparities: heads_out,
+                scale_factors: vec![1.0, 0.5, 0.25, 0.125],
+            },
+        }
+    }
+}
+
+/// DDVO normalisation (Wang et al. 2018): each inverse-depth map `[B,1,H,W]` divided by its
+/// own mean (per image), removing the monocular scale ambiguity.
+pub fn normalize_inverse_depth(disp: Tensor<4>) -> Tensor<4> {
+    let [b, _, _, _] = disp.dims();
+    let mean = disp
+        .clone()
+        .reshape([b as i64, -1])
+        .mean_dim(1)
+        .reshape([b, 1, 1, 1]);
+    disp / mean
+}
+
+/// Configuration of [`PoseNet`].
+#[derive(Config, Debug)]
+pub struct PoseNetConfig {
+    /// SfMLearner's output scale: the 1x1 conv's global average is multiplied by this.
+    #[config(default = 0.01)]
+    pub pose_output_scale: f64,
+}
+
+impl PoseNetConfig {
+    /// Builds the network.
+    pub fn init(&self, device: &Device) -> PoseNet {
+        let mut convs = Vec::new();
+        let mut cin = 6;
+        for (c, k) in POSENET_CHANNELS.iter().zip(POSENET_KERNELS) {
+            convs.push(conv(cin, *c, k, 2, device));
+            cin = *c;
+        }
+        PoseNet {
+            convs,
+            pose_pred: conv(256, 6, 1, 1, device),
+            pose_output_scale: self.pose_output_scale,
+        }
+    }
+}
+
+/// SfMLearner's pose CNN for one pair: 7 stride-2 ReLU convs (16-32-64-128-256-256-256,
+/// kernels 7,5,3,3,3,3,3), a 1x1 conv to 6, global average, times `pose_output_scale`.
+#[derive(Module, Debug)]
+pub struct PoseNet {
+    convs: Vec<Conv2d>,
+    pose_pred: Conv2d,
+    pose_output_scale: f64,
+}
+
+impl PoseNet {
+    /// `frame_a [B,3,H,W]`, `frame_b [B,3,H,W]` → pose vector `[B,6]`
+    /// `(tx, ty, tz, rx, ry, rz)` (see `geometry::pose_vector_to_transform`), read as
+    /// `b_from_a`: it maps points of camera `a` into camera `b`.
+    pub fn forward(&self, frame_a: Tensor<4>, frame_b: Tensor<4>) -> Tensor<2> {
+        let mut x = Tensor::cat(vec![frame_a, frame_b], 1);
+        for c in &self.convs {
+            x = relu(c.forward(x));
+        }
+        let x = self.pose_pred.forward(x);
+        let [b, six, _, _] = x.dims();
+        x.reshape([b as i64, six as i64, -1])
+            .mean_dim(2)
+            .reshape([b, six])
+            .mul_scalar(self.pose_output_scale)
+    }
+}

@@ -1,0 +1,418 @@
+//! The paper's training objective over a snippet batch.
+//!
+//! `Σ_{s=1..4} L_s / 2^(s−1)`,
+//! `L_s = ρ(L_re^f) + ρ(L_re^b) + α (ρ(L_dc^f) + ρ(L_dc^b)) + β L_ds`, ρ = clip loss then mean.
+//!
+//! - `L_re^f`: photometric cost of every consecutive pair `(i, i+1)` of the snippet, target
+//!   `i`, source `i+1`, with `D_i` and `T(i+1 ← i)`; `L_re^b` the same on the reversed snippet
+//!   (target `i+1`, source `i`, `D_{i+1}`, `T(i ← i+1)` = the inverse).
+//! - `L_dc^f`: depth consistency of every `(t, t+n)`, `n ≥ 1`: `D_t`'s points moved by the
+//!   chained `T(t+n ← t)` against `D_{t+n}` sampled at their projections; `L_dc^b` from `t+n`
+//!   to `t`.
+//! - `L_ds`: edge-aware smoothness of every frame's disparity, averaged over frames.
+//! - A term's cost set at one scale is the union of the valid pixels of all its pairs and of
+//!   the whole batch; its clip percentile and mean are taken over that set.
+//!
+//! Scales: the depth network's 4 outputs (see `nets::DispOutput`). At scale factor `f` the
+//! images are resized to `f·H x f·W` (2x: bilinear up-sampling, `align_corners = false`;
+//! 1/2^k: repeated 2x2 average pooling) and the intrinsics scaled by
+//! `geometry::scale_intrinsics` (pixel-centre convention).
+//! Depth is `1 / normalize_inverse_depth(disp)` (DDVO normalisation).
+
+use burn::module::Module;
+use burn::prelude::Config;
+use burn::tensor::module::interpolate;
+use burn::tensor::ops::{InterpolateMode, InterpolateOptions};
+use burn::tensor::Tensor;
+
+use crate::geometry::{
+    backproject, chain_transforms, invert_intrinsics, invert_rigid, pixel_grid, pixels_to_grid,
+    pose_vector_to_transform, project, sample_bilinear, scale_intrinsics, to_f64_vec,
+    transform_points, valid_mask,
+};
+use crate::losses::{
+    clipped_masked_mean, depth_consistency_cost, photometric_cost, smoothness_loss,
+};
+use crate::nets::{
+    downsample2, normalize_inverse_depth, DispNet, DispNetConfig, PoseNet, PoseNetConfig,
+};
+
+/// Every setting of the model and objective; the defaults are the paper's (128x416).
+#[derive(Config, Debug)]
+pub struct MonobaConfig {
+    /// Input height (paper: 128, as SfMLearner).
+    #[config(default = 128)]
+    pub height: usize,
+    /// Input width (paper: 416).
+    #[config(default = 416)]
+    pub width: usize,
+    /// Frames per snippet (paper and SfMLearner: 3).
+    #[config(default = 3)]
+    pub snippet_frames: usize,
+    /// Super-resolution layer (paper Sec. 3.3): depth at 2x the input resolution.
+    #[config(default = true)]
+    pub super_resolution: bool,
+    /// Backward sequence (paper Sec. 3.1): the terms also on the reversed snippet.
+    #[config(default = true)]
+    pub backward_sequence: bool,
+    /// Cross-sequence depth consistency (paper Sec. 3.2, "bundle adjustment").
+    #[config(default = true)]
+    pub depth_consistency: bool,
+    /// Clip loss (paper Sec. 3.4) on the photometric and depth-consistency terms.
+    #[config(default = true)]
+    pub clip_loss: bool,
+    /// Percentile of the clip loss (paper: 95).
+    #[config(default = 95.0)]
+    pub clip_percentile: f64,
+    /// α of the objective, weight of depth consistency (paper: 1).
+    #[config(default = 1.0)]
+    pub depth_consistency_weight: f64,
+    /// β of the objective, weight of smoothness (paper: 0.01).
+    #[config(default = 0.01)]
+    pub smoothness_weight: f64,
+    /// SSIM weight of the photometric cost (paper and monodepth2: 0.85).
+    #[config(default = 0.85)]
+    pub ssim_weight: f64,
+    /// SfMLearner's pose output scale (0.01).
+    #[config(default = 0.01)]
+    pub pose_output_scale: f64,
+    /// Adam learning rate (paper: 1e-4, β = (0.9, 0.999), as SfMLearner).
+    #[config(default = 1e-4)]
+    pub learning_rate: f64,
+}
+
+impl MonobaConfig {
+    /// The paper's main setting: 128x416 input (256x832 depth), every component on.
+    pub fn paper_128x416() -> Self {
+        Self::new()
+    }
+
+    /// The paper's high-resolution setting: 192x640 input (384x1280 depth).
+    pub fn paper_192x640() -> Self {
+        Self::new().with_height(192).with_width(640)
+    }
+
+    /// The depth network's configuration.
+    pub fn depth_net(&self) -> DispNetConfig {
+        DispNetConfig::new().with_super_resolution(self.super_resolution)
+    }
+
+    /// The pose network's configuration.
+    pub fn pose_net(&self) -> PoseNetConfig {
+        PoseNetConfig::new().with_pose_output_scale(self.pose_output_scale)
+    }
+}
+
+/// Depth and pose networks trained together.
+#[derive(Module, Debug)]
+pub struct MonobaModel {
+    /// Depth network.
+    pub depth: DispNet,
+    /// Pose network.
+    pub pose: PoseNet,
+}
+
+impl MonobaModel {
+    /// Builds both networks from `config`.
+    pub fn new(config: &MonobaConfig, device: &burn::tensor::Device) -> Self {
+        Self {
+            depth: config.depth_net().init(device),
+            pose: config.pose_net().init(device),
+        }
+    }
+}
+
+/// A batch of snippets.
+#[derive(Debug, Clone)]
+pub struct Batch {
+    /// `[B, N, 3, H, W]`, RGB in `[0, 1]`, frames in time order.
+    pub frames: Tensor<5>,
+    /// `[B, 3, 3]` intrinsics at the input resolution (pixel-centre convention).
+    pub intrinsics: Tensor<3>,
+}
+
+/// The objective's term values (after clipping and averaging), each summed over the scales
+/// with the scale weights `1 / 2^(s−1)` (unweighted by α, β).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct LossBreakdown {
+    /// Σ_s ρ(L_re^f) / 2^(s−1).
+    pub photometric_forward: f64,
+    /// Σ_s ρ(L_re^b) / 2^(s−1) (0 when `backward_sequence` is off).
+    pub photometric_backward: f64,
+    /// Σ_s ρ(L_dc^f) / 2^(s−1) (0 when `depth_consistency` is off).
+    pub depth_consistency_forward: f64,
+    /// Σ_s ρ(L_dc^b) / 2^(s−1).
+    pub depth_consistency_backward: f64,
+    /// Σ_s L_ds / 2^(s−1).
+    pub smoothness: f64,
+    /// The objective's value.
+    pub total: f64,
+}
+
+/// Per-scale inputs shared by the loss terms.
+struct ScaleData {
+    /// Images `[N]` of `[B,3,h,w]`.
+    images: Vec<Tensor<4>>,
+    /// Depths `[N]` of `[B,1,h,w]`.
+    depths: Vec<Tensor<4>>,
+    /// Disparities (normalised) `[N]` of `[B,1,h,w]`.
+    disps: Vec<Tensor<4>>,
+    intrinsics: Tensor<3>,
+    inv_intrinsics: Tensor<3>,
+}
+
+/// Resizes `image [B,C,H,W]` (no gradient) to `height x width`.
+///
+/// Convention: `align_corners = false` throughout. Exact halvings use 2x2 average pooling
+/// (equal to bilinear down-sampling by 2 for even sizes); anything else, the 2x up-sampling of
+/// super-resolution included, is bilinear interpolation.
+fn resize_image(image: Tensor<4>, height: usize, width: usize) -> Tensor<4> {
+    let [_, _, h, w] = image.dims();
+    if (h, w) == (height, width) {
+        return image;
+    }
+    if h % 2 == 0 && w % 2 == 0 && h / 2 >= height && w / 2 >= width {
+        return resize_image(downsample2(image), height, width);
+    }
+    interpolate(
+        image,
+        InterpolateOptions::new(InterpolateMode::Bilinear)
+            .with_align_corners(false)
+            .with_output_size([height, width]),
+    )
+}
+
+/// Costs of one warp of `source` into `target`, each `(cost [B,1,h,w], valid [B,1,h,w])`.
+struct PairCosts {
+    photometric: Option<(Tensor<4>, Tensor<4>)>,
+    depth_consistency: Option<(Tensor<4>, Tensor<4>)>,
+}
+
+/// Warps frame `source` into frame `target` with `D_target` and `source_from_target`, and
+/// returns the photometric cost (if `photometric`) and the depth-consistency cost of
+/// `D_target` against `D_source` (if `depth_consistency`). When both are asked, one
+/// back-projection, transform, projection and grid serve both terms.
+fn pair_costs(
+    data: &ScaleData,
+    target: usize,
+    source: usize,
+    source_from_target: Tensor<3>,
+    grid: &Tensor<3>,
+    ssim_weight: f64,
+    (photometric, depth_consistency): (bool, bool),
+) -> PairCosts {
+    let [b, _, h, w] = data.depths[target].dims();
+    let points = backproject(
+        data.depths[target].clone(),
+        data.inv_intrinsics.clone(),
+        Some(grid.clone()),
+    );
+    let points = transform_points(source_from_target, points);
+    let (pixels, z) = project(points, data.intrinsics.clone());
+    let sgrid = pixels_to_grid(pixels.clone(), h, w, h, w);
+    let valid = valid_mask(pixels, z.clone(), h, w, h, w);
+    // The image and the depth map are sampled separately on the shared grid: the image is a
+    // constant, so its sampling needs no scatter in the backward pass (cheaper on Flex than
+    // one sampling of the concatenated, tracked channels).
+    let photo = photometric.then(|| {
+        let warped = sample_bilinear(data.images[source].clone(), sgrid.clone());
+        (
+            photometric_cost(warped, data.images[target].clone(), ssim_weight),
+            valid.clone(),
+        )
+    });
+    let depth = depth_consistency.then(|| {
+        let sampled_depth = sample_bilinear(data.depths[source].clone(), sgrid.clone());
+        let z = z.reshape([b, 1, h, w]).clamp_min(1e-3);
+        (depth_consistency_cost(z, sampled_depth), valid.clone())
+    });
+    PairCosts {
+        photometric: photo,
+        depth_consistency: depth,
+    }
+}
+
+/// Adds `term_weight · scale_weight · t` to `total`; returns `scale_weight · t` (host value).
+fn add_term(
+    total: &mut Option<Tensor<1>>,
+    t: Tensor<1>,
+    scale_weight: f64,
+    term_weight: f64,
+) -> f64 {
+    let value = to_f64_vec(t.clone().detach())[0] * scale_weight;
+    let t = t.mul_scalar(scale_weight * term_weight);
+    *total = Some(match total.take() {
+        Some(acc) => acc + t,
+        None => t,
+    });
+    value
+}
+
+fn rho(costs: Vec<(Tensor<4>, Tensor<4>)>, clip: Option<f64>) -> Tensor<1> {
+    let (c, m): (Vec<_>, Vec<_>) = costs.into_iter().unzip();
+    clipped_masked_mean(Tensor::cat(c, 0), Tensor::cat(m, 0), clip).0
+}
+
+/// Runs the full forward of a snippet batch and returns the objective and its breakdown.
+///
+/// `depth_net` sees every frame (batched as `[B·N,3,H,W]`), `pose_net` every consecutive pair
+/// `(i, i+1)`, giving `T(i+1 ← i)`.
+pub fn objective(
+    depth_net: &DispNet,
+    pose_net: &PoseNet,
+    batch: &Batch,
+    config: &MonobaConfig,
+) -> (Tensor<1>, LossBreakdown) {
+    let [b, n, c, h, w] = batch.frames.dims();
+    assert_eq!(
+        c,
+        3,
+        "objective: frames must be [B,N,3,H,W], got {:?}",
+        batch.frames.dims()
+    );
+    assert_eq!(
+        n, config.snippet_frames,
+        "objective: snippet of {n} frames, config says {}",
+        config.snippet_frames
+    );
+    assert!(n >= 2, "objective: a snippet needs at least 2 frames");
+    let frames = batch.frames.clone();
+
+    // Depth for all frames, frame-major so frame i is rows [i*B, (i+1)*B).
+    let images = frames.clone().swap_dims(0, 1).reshape([n * b, 3, h, w]);
+    let out = depth_net.forward(images);
+
+    // Poses of consecutive pairs, pair-major.
+    let a = frames
+        .clone()
+        .narrow(1, 0, n - 1)
+        .swap_dims(0, 1)
+        .reshape([(n - 1) * b, 3, h, w]);
+    let bb = frames
+        .narrow(1, 1, n - 1)
+        .swap_dims(0, 1)
+        .reshape([(n - 1) * b, 3, h, w]);
+    let pose = pose_vector_to_transform(pose_net.forward(a, bb)); // [(N-1)B,4,4]
+    let next_from_current: Vec<Tensor<3>> = (0..n - 1)
+        .map(|i| pose.clone().narrow(0, i * b, b))
+        .collect();
+
+    let clip = config.clip_loss.then_some(config.clip_percentile);
+    let mut total: Option<Tensor<1>> = None;
+    let mut bd = LossBreakdown::default();
+    for (s, disp) in out.disparities.iter().enumerate() {
+        let scale_weight = 1.0 / f64::powi(2.0, s as i32);
+        let [_, _, hs, ws] = disp.dims();
+        let disp_norm = normalize_inverse_depth(disp.clone());
+        let depth_all = disp_norm.clone().recip();
+        let k = scale_intrinsics(
+            batch.intrinsics.clone(),
+            ws as f64 / w as f64,
+            hs as f64 / h as f64,
+        );
+        let data = ScaleData {
+            images: (0..n)
+                .map(|i| {
+                    resize_image(
+                        batch.frames.clone().narrow(1, i, 1).reshape([b, 3, h, w]),
+                        hs,
+                        ws,
+                    )
+                    .detach()
+                })
+                .collect(),
+            depths: (0..n)
+                .map(|i| depth_all.clone().narrow(0, i * b, b))
+                .collect(),
+            disps: (0..n)
+                .map(|i| disp_norm.clone().narrow(0, i * b, b))
+                .collect(),
+            inv_intrinsics: invert_intrinsics(k.clone()),
+            intrinsics: k,
+        };
+        let grid = pixel_grid(hs, ws, &disp.device(), disp.dtype());
+
+        // Consecutive pairs: photometric (and depth consistency, from the same warp),
+        // forward (target i, source i+1) and backward (target i+1, source i).
+        let dc = config.depth_consistency;
+        let (mut photo_f, mut photo_b, mut dc_f, mut dc_b) = (vec![], vec![], vec![], vec![]);
+        let push = |costs: PairCosts, photo: &mut Vec<_>, depth: &mut Vec<_>| {
+            photo.extend(costs.photometric);
+            depth.extend(costs.depth_consistency);
+        };
+        for (i, next_from_i) in next_from_current.iter().enumerate() {
+            let forward = pair_costs(
+                &data,
+                i,
+                i + 1,
+                next_from_i.clone(),
+                &grid,
+                config.ssim_weight,
+                (true, dc),
+            );
+            push(forward, &mut photo_f, &mut dc_f);
+            if config.backward_sequence {
+                let backward = pair_costs(
+                    &data,
+                    i + 1,
+                    i,
+                    invert_rigid(next_from_i.clone()),
+                    &grid,
+                    config.ssim_weight,
+                    (true, dc),
+                );
+                push(backward, &mut photo_b, &mut dc_b);
+            }
+        }
+        // Depth consistency of the non-consecutive pairs (t, t+n), n >= 2.
+        if dc {
+            for t in 0..n {
+                for t2 in t + 2..n {
+                    let t2_from_t = chain_transforms(&next_from_current, t, t2);
+                    if config.backward_sequence {
+                        let backward = pair_costs(
+                            &data,
+                            t2,
+                            t,
+                            invert_rigid(t2_from_t.clone()),
+                            &grid,
+                            0.0,
+                            (false, true),
+                        );
+                        push(backward, &mut vec![], &mut dc_b);
+                    }
+                    let forward = pair_costs(&data, t, t2, t2_from_t, &grid, 0.0, (false, true));
+                    push(forward, &mut vec![], &mut dc_f);
+                }
+            }
+        }
+        bd.photometric_forward += add_term(&mut total, rho(photo_f, clip), scale_weight, 1.0);
+        if !photo_b.is_empty() {
+            bd.photometric_backward += add_term(&mut total, rho(photo_b, clip), scale_weight, 1.0);
+        }
+        let alpha = config.depth_consistency_weight;
+        if !dc_f.is_empty() {
+            bd.depth_consistency_forward +=
+                add_term(&mut total, rho(dc_f, clip), scale_weight, alpha);
+        }
+        if !dc_b.is_empty() {
+            bd.depth_consistency_backward +=
+                add_term(&mut total, rho(dc_b, clip), scale_weight, alpha);
+        }
+
+        // Smoothness, averaged over frames.
+        let mut smooth: Option<Tensor<1>> = None;
+        for i in 0..n {
+            let l = smoothness_loss(data.disps[i].clone(), data.images[i].clone());
+            smooth = Some(match smooth {
+                Some(acc) => acc + l,
+                None => l,
+            });
+        }
+        let smooth = smooth.expect("n >= 2").mul_scalar(1.0 / n as f64);
+        bd.smoothness += add_term(&mut total, smooth, scale_weight, config.smoothness_weight);
+    }
+    let total = total.expect("at least one scale");
+    bd.total = to_f64_vec(total.clone().detach())[0];
+    (total, bd)
+}

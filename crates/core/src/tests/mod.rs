@@ -1,0 +1,8 @@
+//! Tests of the crate (one test binary: the lib's).
+
+mod common;
+mod geometry_tests;
+mod gradient_tests;
+mod loss_tests;
+mod net_tests;
+mod objective_tests;

@@ -1,0 +1,163 @@
+//! Networks: output shapes, parameter counts, pose output, DDVO normalisation.
+
+use burn::module::Module;
+use burn::tensor::Tensor;
+
+use super::common::flex;
+use crate::geometry::to_f64_vec;
+use crate::nets::*;
+
+fn conv_params(k: usize, cin: usize, cout: usize) -> usize {
+    k * k * cin * cout + cout
+}
+
+/// DispNet's parameters from its layer shapes (k, c_in, c_out), bias included.
+fn dispnet_params_by_hand(super_resolution: bool) -> usize {
+    // Encoder: (c_in, c_out, k) for cnv1..cnv7, each conv + conv_b.
+    let enc = [
+        (3, 32, 7),
+        (32, 64, 5),
+        (64, 128, 3),
+        (128, 256, 3),
+        (256, 512, 3),
+        (512, 512, 3),
+        (512, 512, 3),
+    ];
+    let encoder: usize = enc
+        .iter()
+        .map(|&(i, o, k)| conv_params(k, i, o) + conv_params(k, o, o))
+        .sum();
+    // Decoder: (c_prev, c, iconv extra inputs = skip + up-sampled disparity), 3x3 everywhere.
+    let dec = [
+        (512, 512, 512),
+        (512, 512, 512),
+        (512, 256, 256),
+        (256, 128, 128),
+        (128, 64, 64 + 1),
+        (64, 32, 32 + 1),
+        (32, 16, 1),
+    ];
+    let decoder: usize = dec
+        .iter()
+        .map(|&(p, c, e)| conv_params(3, p, c) + conv_params(3, c + e, c))
+        .sum();
+    // Inverse-depth heads 3x3 → 1 on icnv4..icnv1; with SR, the SR layer (3x3 transposed,
+    // 16 + 3 → 1) replaces the icnv1 head.
+    let heads: usize = [128, 64, 32].iter().map(|&c| conv_params(3, c, 1)).sum();
+    let last = if super_resolution {
+        conv_params(3, 16 + 3, 1)
+    } else {
+        conv_params(3, 16, 1)
+    };
+    encoder + decoder + heads + last
+}
+
+fn posenet_params_by_hand() -> usize {
+    let layers = [
+        (6, 16, 7),
+        (16, 32, 5),
+        (32, 64, 3),
+        (64, 128, 3),
+        (128, 256, 3),
+        (256, 256, 3),
+        (256, 256, 3),
+    ];
+    layers
+        .iter()
+        .map(|&(i, o, k)| conv_params(k, i, o))
+        .sum::<usize>()
+        + conv_params(1, 256, 6)
+}
+
+#[test]
+fn parameter_counts_equal_the_hand_computed_counts() {
+    let d = flex();
+    let sr = DispNetConfig::new().init(&d).num_params();
+    let plain = DispNetConfig::new()
+        .with_super_resolution(false)
+        .init(&d)
+        .num_params();
+    let pose = PoseNetConfig::new().init(&d).num_params();
+    println!("DispNet + SR: {sr} parameters; DispNet: {plain}; PoseNet: {pose}");
+    assert_eq!(sr, dispnet_params_by_hand(true));
+    assert_eq!(plain, dispnet_params_by_hand(false));
+    assert_eq!(pose, posenet_params_by_hand());
+    // The hand derivation's totals, for the record.
+    assert_eq!(sr, 31_596_927);
+    assert_eq!(plain, 31_596_900);
+    assert_eq!(pose, 1_586_774);
+}
+
+fn check_shapes(h: usize, w: usize) {
+    let d = flex();
+    let x = Tensor::<4>::ones([1, 3, h, w], &d).mul_scalar(0.5);
+    let out = DispNetConfig::new().init(&d).forward(x.clone());
+    let dims: Vec<[usize; 4]> = out.disparities.iter().map(|t| t.dims()).collect();
+    assert_eq!(
+        dims,
+        vec![
+            [1, 1, 2 * h, 2 * w],
+            [1, 1, h, w],
+            [1, 1, h / 2, w / 2],
+            [1, 1, h / 4, w / 4]
+        ],
+        "super-resolution scales at {h}x{w}"
+    );
+    let out = DispNetConfig::new()
+        .with_super_resolution(false)
+        .init(&d)
+        .forward(x);
+    let dims: Vec<[usize; 4]> = out.disparities.iter().map(|t| t.dims()).collect();
+    assert_eq!(
+        dims,
+        vec![
+            [1, 1, h, w],
+            [1, 1, h / 2, w / 2],
+            [1, 1, h / 4, w / 4],
+            [1, 1, h / 8, w / 8]
+        ],
+        "plain DispNet scales at {h}x{w}"
+    );
+    for t in out.disparities {
+        let v = to_f64_vec(t);
+        assert!(v
+            .iter()
+            .all(|d| (MIN_DISP..=MIN_DISP + DISP_SCALING).contains(d)));
+    }
+}
+
+#[test]
+fn dispnet_scales_at_64x192() {
+    // 64x192 is not divisible by 128: exercises the decoder's crops.
+    check_shapes(64, 192);
+}
+
+#[test]
+fn dispnet_scales_at_128x416() {
+    // Fast enough in debug here (deps are built with opt-level 3), so not ignored.
+    // 128x416 → 256x832, 128x416, 64x208, 32x104.
+    check_shapes(128, 416);
+}
+
+#[test]
+fn pose_net_outputs_six_scaled_values_per_pair() {
+    let d = flex();
+    let net = PoseNetConfig::new().init(&d);
+    let a = Tensor::<4>::ones([2, 3, 32, 96], &d).mul_scalar(0.3);
+    let b = Tensor::<4>::ones([2, 3, 32, 96], &d).mul_scalar(0.7);
+    let p = net.forward(a, b);
+    assert_eq!(p.dims(), [2, 6]);
+    // With scale 0.01 the initial output is small.
+    assert!(to_f64_vec(p).iter().all(|v| v.abs() < 0.1));
+}
+
+#[test]
+fn ddvo_normalisation_gives_unit_mean_per_image() {
+    let d = flex();
+    let disp = Tensor::<4>::from_floats([[[[1.0, 3.0]]], [[[10.0, 30.0]]]], &d);
+    let n = to_f64_vec(normalize_inverse_depth(disp));
+    let expected = [0.5, 1.5, 0.5, 1.5];
+    for (a, b) in n.iter().zip(expected) {
+        assert!((a - b).abs() < 1e-6, "{n:?}");
+    }
+}

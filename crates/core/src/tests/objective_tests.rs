@@ -1,0 +1,120 @@
+//! The full objective on a tiny snippet batch: finite, gradients reach both networks, and each
+//! ablation switch removes its term.
+
+use burn::tensor::{Device, Tensor, TensorData};
+
+use super::common::{intrinsics_host, Rng};
+use crate::geometry::to_f64_vec;
+use crate::objective::*;
+
+fn tiny_batch(device: &Device, b: usize, n: usize, h: usize, w: usize) -> Batch {
+    let frames = Rng(7).vec(b * n * 3 * h * w, 0.0, 1.0);
+    let frames: Vec<f32> = frames.into_iter().map(|v| v as f32).collect();
+    let k: Vec<f32> = intrinsics_host(h, w)
+        .repeat(b)
+        .into_iter()
+        .map(|v| v as f32)
+        .collect();
+    Batch {
+        frames: Tensor::from_data(TensorData::new(frames, [b, n, 3, h, w]), device),
+        intrinsics: Tensor::from_data(TensorData::new(k, [b, 3, 3]), device),
+    }
+}
+
+fn tiny_config() -> MonobaConfig {
+    MonobaConfig::paper_128x416().with_height(32).with_width(96)
+}
+
+#[test]
+fn presets_hold_the_papers_values() {
+    let c = MonobaConfig::paper_128x416();
+    assert_eq!((c.height, c.width, c.snippet_frames), (128, 416, 3));
+    assert!(c.super_resolution && c.backward_sequence && c.depth_consistency && c.clip_loss);
+    assert_eq!(
+        (
+            c.clip_percentile,
+            c.depth_consistency_weight,
+            c.smoothness_weight
+        ),
+        (95.0, 1.0, 0.01)
+    );
+    assert_eq!(
+        (c.ssim_weight, c.pose_output_scale, c.learning_rate),
+        (0.85, 0.01, 1e-4)
+    );
+    let c = MonobaConfig::paper_192x640();
+    assert_eq!((c.height, c.width), (192, 640));
+}
+
+#[test]
+fn objective_is_finite_and_reaches_both_networks() {
+    let ad = Device::flex().autodiff();
+    let config = tiny_config();
+    let model = MonobaModel::new(&config, &ad);
+    let batch = tiny_batch(&ad, 2, 3, 32, 96);
+    let (loss, bd) = objective(&model.depth, &model.pose, &batch, &config);
+    println!("{bd:?}");
+    assert!(bd.total.is_finite() && bd.total > 0.0);
+    assert!(bd.photometric_forward > 0.0 && bd.photometric_backward > 0.0);
+    assert!(bd.depth_consistency_forward > 0.0 && bd.depth_consistency_backward > 0.0);
+    assert!(bd.smoothness >= 0.0);
+    let recomposed = bd.photometric_forward
+        + bd.photometric_backward
+        + config.depth_consistency_weight
+            * (bd.depth_consistency_forward + bd.depth_consistency_backward)
+        + config.smoothness_weight * bd.smoothness;
+    assert!(
+        (recomposed - bd.total).abs() < 1e-4 * bd.total,
+        "{recomposed} vs {}",
+        bd.total
+    );
+    let grads = loss.backward();
+    let grads = burn::optim::GradientsParams::from_grads(grads, &model);
+    // Every parameter tensor gets a gradient: DispNet+SR has 14 encoder convs, 7 up-convs,
+    // 7 iconvs, 3 heads and the SR layer (32 layers), PoseNet 8, each weight + bias.
+    assert_eq!(grads.len(), 2 * (32 + 8), "gradients reach every parameter");
+}
+
+#[test]
+fn ablation_switches_remove_their_terms() {
+    let ad = Device::flex();
+    let config = tiny_config()
+        .with_backward_sequence(false)
+        .with_depth_consistency(false)
+        .with_super_resolution(false)
+        .with_clip_loss(false)
+        .with_snippet_frames(2)
+        .with_height(40)
+        .with_width(100);
+    let model = MonobaModel::new(&config, &ad);
+    // 40x100 is not a multiple of 2^7: decoder crops and odd-sized scales (5x13 at 1/8).
+    let batch = tiny_batch(&ad, 1, 2, 40, 100);
+    let (loss, bd) = objective(&model.depth, &model.pose, &batch, &config);
+    assert_eq!(bd.photometric_backward, 0.0);
+    assert_eq!(bd.depth_consistency_forward, 0.0);
+    assert_eq!(bd.depth_consistency_backward, 0.0);
+    assert!(bd.photometric_forward > 0.0);
+    assert!((to_f64_vec(loss)[0] - bd.total).abs() < 1e-9);
+}
+
+#[test]
+fn clip_loss_lowers_the_objective_and_empty_masks_are_safe() {
+    let d = Device::flex();
+    let config = tiny_config();
+    let model = MonobaModel::new(&config, &d);
+    let batch = tiny_batch(&d, 1, 3, 32, 96);
+    let (_, clipped) = objective(&model.depth, &model.pose, &batch, &config);
+    let (_, plain) = objective(
+        &model.depth,
+        &model.pose,
+        &batch,
+        &config.clone().with_clip_loss(false),
+    );
+    println!("clip on {:.6}, off {:.6}", clipped.total, plain.total);
+    assert!(clipped.photometric_forward < plain.photometric_forward);
+    assert!(clipped.total < plain.total);
+    // A cost set with no valid pixel contributes 0 (no percentile, no division by zero).
+    let cost = Tensor::<4>::ones([1, 1, 2, 2], &d);
+    let (v, tau) = crate::losses::clipped_masked_mean(cost.clone(), cost.zeros_like(), Some(95.0));
+    assert_eq!((to_f64_vec(v)[0], tau), (0.0, None));
+}
