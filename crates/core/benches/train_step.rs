@@ -12,7 +12,9 @@
 //!
 //! Measured on the 2-core development machine (Xeon with AVX-512, burn 0.22.1 Flex with
 //! `simd` + `rayon`, PyTorch 2.15.0 eager with 2 threads), B = 4, 128x416:
-//! burn 9.9–10.3 s/step, PyTorch 4.8–4.9 s/step, ratio ≈ 2.1x (goal ≤ 1.5x not reached).
+//! burn 9.9–10.3 s/step (mean), PyTorch 4.7–4.9 s/step, ratio 2.1–2.2x on means, 2.4x on the
+//! fastest steps (goal ≤ 1.5x not reached). The machine is shared: runs while others build
+//! are meaningless, PyTorch being the more sensitive to it.
 //! Profile: the DispNet forward + backward on the 12 frames is 4.7 s on Flex against ~1.6 s
 //! in PyTorch: single conv layers are 3–4x slower than PyTorch's (oneDNN) both forward and
 //! forward + backward (7x7 32→32 at 64x208, B = 12: 0.21 / 0.72 s against 0.06 / 0.18 s).
