@@ -3,6 +3,7 @@
 #   1. generate the synthetic street world (KITTI raw layout, exact depth and pose truth);
 #   2. export its Eigen-protocol ground truth from its velodyne scans;
 #   3. evaluate the world's dense depth truth against it (checks the whole data chain);
+#   3b. check the tree and prepare its training snippets (its test drive excluded);
 #   4. on the real KITTI sample in ../shared/data (if present): export lidar ground truth;
 #   5. pose evaluation on a real KITTI odometry trajectory (ground truth against itself: ATE 0).
 # Outputs go to out/ (ignored by git). Until training lands, no network is involved.
@@ -21,6 +22,10 @@ echo "== 2. ground truth from its lidar (Eigen protocol: lidar x, round(u)-1, mo
 
 echo "== 3. dense truth (camera z) scored against the lidar ground truth"
 "$monoba" eval --gt out/synth_gt.npz --pred "out/synth/truth/$test_drive/depth" --pred-kind depth
+
+echo "== 3b. tree check and training snippets"
+"$monoba" check out/synth | tail -n 1
+"$monoba" prepare --kitti-raw out/synth --out out/prepared --force
 
 shared=${MONOBA_SHARED_DATA:-../shared/data}
 if [ -d "$shared/kitti_raw_sample" ]; then
