@@ -245,8 +245,16 @@ fn thumbnail(img: &image::RgbImage) -> Vec<f32> {
 }
 
 struct Written {
-    thumb: Vec<f32>,
+    /// Only when the image-change rule decides this sequence's static frames.
+    thumb: Option<Vec<f32>>,
     path: PathBuf,
+}
+
+/// Which rule finds the static frames of one sequence (see [`StaticRule`]).
+enum StaticBy<'a> {
+    List(&'a StaticFrames, &'a str),
+    Speed,
+    ImageChange,
 }
 
 /// Prepares `sequences` into `out`; `on_frame` is called once per frame written.
@@ -285,7 +293,17 @@ pub fn prepare(
         let k_path = dir.join("intrinsics.txt");
         std::fs::write(&k_path, k_text.join(" ") + "\n")
             .map_err(|e| DataError::io("write", &k_path, e))?;
-        // Decode, resize and write every frame in parallel; keep a thumbnail for the static rule.
+        let rule = &config.static_rule;
+        let static_by = match (&rule.list, &seq.drive) {
+            (Some(list), Some(drive)) => StaticBy::List(list, drive),
+            _ if !seq.frames.is_empty() && seq.frames.iter().all(|f| f.speed_mps.is_some()) => {
+                StaticBy::Speed
+            }
+            _ => StaticBy::ImageChange,
+        };
+        let keep_thumbnails = matches!(static_by, StaticBy::ImageChange);
+        // Decode, resize and write every frame in parallel; keep a thumbnail when the
+        // image-change rule needs one.
         let written: Vec<Written> = seq
             .frames
             .par_iter()
@@ -331,34 +349,41 @@ pub fn prepare(
                 })?;
                 on_frame();
                 Ok(Written {
-                    thumb: thumbnail(&resized),
+                    thumb: keep_thumbnails.then(|| thumbnail(&resized)),
                     path,
                 })
             })
             .collect::<Result<_>>()?;
         summary.frames_written += written.len();
         // Static frames, by the most reliable rule available for this sequence.
-        let rule = &config.static_rule;
         let mut keep = vec![true; seq.frames.len()];
-        if let (Some(list), Some(drive)) = (&rule.list, &seq.drive) {
-            for (i, f) in seq.frames.iter().enumerate() {
-                keep[i] = !list.contains(drive, f.id);
-            }
-        } else if seq.frames.iter().all(|f| f.speed_mps.is_some()) && !seq.frames.is_empty() {
-            for (i, f) in seq.frames.iter().enumerate() {
-                keep[i] = f.speed_mps.unwrap_or(0.0) >= rule.min_speed_mps;
-            }
-        } else {
-            let mut last: Option<usize> = None;
-            for i in 0..written.len() {
-                if let Some(j) = last {
-                    let (a, b) = (&written[i].thumb, &written[j].thumb);
-                    let change =
-                        a.iter().zip(b).map(|(x, y)| (x - y).abs()).sum::<f32>() / a.len() as f32;
-                    keep[i] = change as f64 >= rule.min_image_change;
+        match static_by {
+            StaticBy::List(list, drive) => {
+                for (i, f) in seq.frames.iter().enumerate() {
+                    keep[i] = !list.contains(drive, f.id);
                 }
-                if keep[i] {
-                    last = Some(i);
+            }
+            StaticBy::Speed => {
+                for (i, f) in seq.frames.iter().enumerate() {
+                    keep[i] = f.speed_mps.unwrap_or(0.0) >= rule.min_speed_mps;
+                }
+            }
+            StaticBy::ImageChange => {
+                let thumbs: Vec<&[f32]> = written
+                    .iter()
+                    .map(|w| w.thumb.as_deref().expect("thumbnails kept for this rule"))
+                    .collect();
+                let mut last: Option<usize> = None;
+                for i in 0..thumbs.len() {
+                    if let Some(j) = last {
+                        let (a, b) = (thumbs[i], thumbs[j]);
+                        let change = a.iter().zip(b).map(|(x, y)| (x - y).abs()).sum::<f32>()
+                            / a.len() as f32;
+                        keep[i] = change as f64 >= rule.min_image_change;
+                    }
+                    if keep[i] {
+                        last = Some(i);
+                    }
                 }
             }
         }
