@@ -21,6 +21,9 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// The whole job on the built-in synthetic world: synth, ground truth, prepare, train,
+    /// predict, evaluate (about 12 minutes on 2 CPU cores).
+    Demo(cmd::demo::Args),
     /// Generate the built-in synthetic street world in KITTI raw layout (exact depth and pose truth).
     Synth(cmd::synth::Args),
     /// Check a KITTI raw tree: every missing frame, calibration file or scan, before long work.
@@ -35,6 +38,10 @@ enum Command {
     EvalMake3d(cmd::eval_make3d::Args),
     /// Evaluate poses: SfMLearner's 5-frame snippet ATE or monodepth2's chained tracks.
     EvalPose(cmd::eval_pose::Args),
+    /// Train depth and pose networks on prepared snippets (progress, log, curves, checkpoints).
+    Train(cmd::train::Args),
+    /// Depth for images, a folder or a split: colour-mapped PNG, .npy, PLY point clouds.
+    Predict(cmd::predict::Args),
 }
 
 fn main() {
@@ -47,6 +54,9 @@ fn main() {
         Command::Eval(a) => cmd::eval::run(a),
         Command::EvalMake3d(a) => cmd::eval_make3d::run(a),
         Command::EvalPose(a) => cmd::eval_pose::run(a),
+        Command::Train(a) => cmd::train::run(a),
+        Command::Predict(a) => cmd::predict::run(a),
+        Command::Demo(a) => cmd::demo::run(a),
     };
     if let Err(e) = result {
         eprintln!("error: {e:#}");

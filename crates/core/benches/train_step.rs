@@ -6,7 +6,8 @@
 //! cannot run (no torch), only burn's time is printed.
 //!
 //! `cargo bench -p monoba-core --bench train_step` (env: `MONOBA_BENCH_STEPS`, default 3;
-//! `MONOBA_BENCH_BATCH`, `MONOBA_BENCH_HEIGHT`, `MONOBA_BENCH_WIDTH` to shrink it;
+//! `MONOBA_BENCH_BATCH`, `MONOBA_BENCH_HEIGHT`, `MONOBA_BENCH_WIDTH`, `MONOBA_BENCH_DIVISOR`
+//! (network channels divided by it) to shrink it;
 //! `MONOBA_BENCH_PROFILE=1` adds a split of the step: networks alone, one warp, SSIM,
 //! `avg_pool2d`, `grid_sample_2d`, the gather sampler).
 //!
@@ -49,7 +50,10 @@ fn main() {
     let h = env_usize("MONOBA_BENCH_HEIGHT", 128);
     let w = env_usize("MONOBA_BENCH_WIDTH", 416);
     let n = 3;
-    let config = MonobaConfig::paper_128x416().with_height(h).with_width(w);
+    let config = MonobaConfig::paper_128x416()
+        .with_height(h)
+        .with_width(w)
+        .with_channel_divisor(env_usize("MONOBA_BENCH_DIVISOR", 1));
     let device = Device::flex().autodiff();
     let mut model = MonobaModel::new(&config, &device);
     let mut optim = AdamConfig::new()

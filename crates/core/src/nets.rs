@@ -104,6 +104,11 @@ impl EncoderBlock {
     }
 }
 
+/// `channels / divisor`, at least 4: the narrow networks of the CPU presets.
+pub fn narrowed(channels: usize, divisor: usize) -> usize {
+    (channels / divisor.max(1)).max(4)
+}
+
 /// Configuration of [`DispNet`].
 #[derive(Config, Debug)]
 pub struct DispNetConfig {
@@ -111,42 +116,50 @@ pub struct DispNetConfig {
     /// (128x416 → 256x832). Off: SfMLearner's plain DispNet (4 scales at 1, 1/2, 1/4, 1/8).
     #[config(default = true)]
     pub super_resolution: bool,
+    /// Every layer's channels divided by this (at least 4 kept): 1 is SfMLearner's network;
+    /// larger values give the narrow networks of the CPU presets (same depth and topology).
+    #[config(default = 1)]
+    pub channel_divisor: usize,
 }
 
 impl DispNetConfig {
     /// Builds the network.
     pub fn init(&self, device: &Device) -> DispNet {
+        let d = self.channel_divisor;
+        let enc = DISPNET_ENCODER_CHANNELS.map(|c| narrowed(c, d));
+        let dec = DISPNET_DECODER_CHANNELS.map(|c| narrowed(c, d));
         let mut encoder = Vec::new();
         let mut cin = 3;
-        for (c, k) in DISPNET_ENCODER_CHANNELS.iter().zip(DISPNET_ENCODER_KERNELS) {
+        for (c, k) in enc.iter().zip(DISPNET_ENCODER_KERNELS) {
             encoder.push(EncoderBlock::new(cin, *c, k, device));
             cin = *c;
         }
         // Decoder level l = 7..1 (index 0..6): upconv from the coarser level, then iconv on
         // concat(up, skip, [up-sampled coarser disparity]).
-        let skips = [512, 512, 256, 128, 64, 32, 0]; // cnv6b..cnv1b, none at level 1
+        // Skips: cnv6b..cnv1b, none at level 1.
+        let skips = [enc[5], enc[4], enc[3], enc[2], enc[1], enc[0], 0];
         let mut upconvs = Vec::new();
         let mut iconvs = Vec::new();
-        let mut prev = 512;
-        for (i, c) in DISPNET_DECODER_CHANNELS.iter().enumerate() {
+        let mut prev = enc[6];
+        for (i, c) in dec.iter().enumerate() {
             upconvs.push(upconv(prev, *c, device));
             let disp_in = if i >= 4 { 1 } else { 0 }; // levels 3, 2, 1 get the coarser disp
             iconvs.push(conv(c + skips[i] + disp_in, *c, 3, 1, device));
             prev = *c;
         }
-        // Heads at levels 4, 3, 2, 1 (icnv4 = 128, icnv3 = 64, icnv2 = 32, icnv1 = 16 channels).
-        // With super-resolution the level-1 head (disp1) feeds nothing, so it is not built: the
-        // SR layer replaces it.
+        // Heads at levels 4, 3, 2, 1 (icnv4 = 128, icnv3 = 64, icnv2 = 32, icnv1 = 16 channels
+        // at divisor 1). With super-resolution the level-1 head (disp1) feeds nothing, so it is
+        // not built: the SR layer replaces it.
         let head_channels: &[usize] = if self.super_resolution {
-            &[128, 64, 32]
+            &dec[3..6]
         } else {
-            &[128, 64, 32, 16]
+            &dec[3..7]
         };
         let heads = head_channels
             .iter()
             .map(|c| conv(*c, 1, 3, 1, device))
             .collect();
-        let super_resolution = self.super_resolution.then(|| upconv(16 + 3, 1, device));
+        let super_resolution = self.super_resolution.then(|| upconv(dec[6] + 3, 1, device));
         DispNet {
             encoder,
             upconvs,
@@ -266,6 +279,9 @@ pub struct PoseNetConfig {
     /// SfMLearner's output scale: the 1x1 conv's global average is multiplied by this.
     #[config(default = 0.01)]
     pub pose_output_scale: f64,
+    /// Every layer's channels divided by this (at least 4 kept), as [`DispNetConfig`]'s.
+    #[config(default = 1)]
+    pub channel_divisor: usize,
 }
 
 impl PoseNetConfig {
@@ -274,12 +290,13 @@ impl PoseNetConfig {
         let mut convs = Vec::new();
         let mut cin = 6;
         for (c, k) in POSENET_CHANNELS.iter().zip(POSENET_KERNELS) {
-            convs.push(conv(cin, *c, k, 2, device));
-            cin = *c;
+            let c = narrowed(*c, self.channel_divisor);
+            convs.push(conv(cin, c, k, 2, device));
+            cin = c;
         }
         PoseNet {
             convs,
-            pose_pred: conv(256, 6, 1, 1, device),
+            pose_pred: conv(cin, 6, 1, 1, device),
             pose_output_scale: self.pose_output_scale,
         }
     }

@@ -79,6 +79,10 @@ pub struct MonobaConfig {
     /// Adam learning rate (paper: 1e-4, β = (0.9, 0.999), as SfMLearner).
     #[config(default = 1e-4)]
     pub learning_rate: f64,
+    /// Channels of both networks divided by this (1: the paper's networks; the CPU demo
+    /// preset narrows them, see `nets::narrowed`).
+    #[config(default = 1)]
+    pub channel_divisor: usize,
 }
 
 impl MonobaConfig {
@@ -94,12 +98,16 @@ impl MonobaConfig {
 
     /// The depth network's configuration.
     pub fn depth_net(&self) -> DispNetConfig {
-        DispNetConfig::new().with_super_resolution(self.super_resolution)
+        DispNetConfig::new()
+            .with_super_resolution(self.super_resolution)
+            .with_channel_divisor(self.channel_divisor)
     }
 
     /// The pose network's configuration.
     pub fn pose_net(&self) -> PoseNetConfig {
-        PoseNetConfig::new().with_pose_output_scale(self.pose_output_scale)
+        PoseNetConfig::new()
+            .with_pose_output_scale(self.pose_output_scale)
+            .with_channel_divisor(self.channel_divisor)
     }
 }
 

@@ -130,7 +130,7 @@ impl DepthEvalOptions {
 }
 
 /// The seven standard metrics.
-#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, serde::Deserialize)]
 pub struct DepthMetrics {
     pub abs_rel: f64,
     pub sq_rel: f64,

@@ -161,3 +161,36 @@ fn ddvo_normalisation_gives_unit_mean_per_image() {
         assert!((a - b).abs() < 1e-6, "{n:?}");
     }
 }
+
+#[test]
+fn narrow_networks_keep_the_topology_and_shapes() {
+    let d = flex();
+    let wide = DispNetConfig::new().init(&d);
+    let narrow = DispNetConfig::new().with_channel_divisor(4).init(&d);
+    // Every layer narrows by 4: weights ~1/16 (biases and the 3-channel input shrink less).
+    let ratio = narrow.num_params() as f64 / wide.num_params() as f64;
+    println!(
+        "DispNet + SR /4: {} parameters ({ratio:.4} of the paper's)",
+        narrow.num_params()
+    );
+    assert!((0.05..0.08).contains(&ratio), "ratio {ratio}");
+    let x = Tensor::<4>::ones([2, 3, 64, 128], &d).mul_scalar(0.5);
+    let dims: Vec<[usize; 4]> = narrow
+        .forward(x.clone())
+        .disparities
+        .iter()
+        .map(|t| t.dims())
+        .collect();
+    assert_eq!(
+        dims,
+        vec![
+            [2, 1, 128, 256],
+            [2, 1, 64, 128],
+            [2, 1, 32, 64],
+            [2, 1, 16, 32]
+        ]
+    );
+    let pose = PoseNetConfig::new().with_channel_divisor(4).init(&d);
+    assert_eq!(pose.forward(x.clone(), x).dims(), [2, 6]);
+    assert!(pose.num_params() * 10 < PoseNetConfig::new().init(&d).num_params());
+}

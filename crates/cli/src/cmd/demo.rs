@@ -1,0 +1,257 @@
+//! `monoba demo`: the whole job on the built-in synthetic world, no download. Each step runs
+//! the very subcommand it prints, so every line can be re-run by hand.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{Context, Result};
+use clap::{Args as _, FromArgMatches};
+use monoba_train::log::{read, Record, ValidationRecord};
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// Output folder (world, ground truth, snippets, run, predictions).
+    #[arg(long, default_value = "out/demo")]
+    out: PathBuf,
+    /// Training budget in minutes (the whole demo takes about 1.5 minutes more).
+    #[arg(long, default_value_t = 10.0)]
+    minutes: f64,
+    /// Training input width and height (the cpu-demo preset's network at this size).
+    #[arg(long, default_value_t = 104)]
+    width: usize,
+    #[arg(long, default_value_t = 32)]
+    height: usize,
+    /// Seed of the world and of training.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Keep a synthetic world already generated in --out (same seed) instead of regenerating it.
+    #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
+    reuse_world: bool,
+}
+
+/// Parses `argv` as the flags of one subcommand.
+fn parse<A: clap::Args + FromArgMatches>(name: &'static str, argv: &[String]) -> Result<A> {
+    let cmd = A::augment_args(clap::Command::new(name).no_binary_name(true));
+    let matches = cmd
+        .try_get_matches_from(argv)
+        .with_context(|| format!("demo: bad flags for `{name}`"))?;
+    Ok(A::from_arg_matches(&matches)?)
+}
+
+fn step<A: clap::Args + FromArgMatches>(
+    title: &str,
+    name: &'static str,
+    argv: Vec<String>,
+    run: impl FnOnce(A) -> Result<()>,
+) -> Result<()> {
+    println!("\n== {title}\n$ monoba {name} {}", argv.join(" "));
+    let t0 = Instant::now();
+    run(parse::<A>(name, &argv)?).with_context(|| format!("demo step `monoba {name}`"))?;
+    println!("({:.1} s)", t0.elapsed().as_secs_f64());
+    Ok(())
+}
+
+fn s(p: &Path) -> String {
+    p.display().to_string()
+}
+
+fn argv(parts: &[&str]) -> Vec<String> {
+    parts.iter().map(|p| p.to_string()).collect()
+}
+
+fn metrics_row(label: &str, v: &ValidationRecord) -> String {
+    match &v.metrics {
+        Some(m) => format!(
+            "| {label:<22} | {:>6} | {:.4} | {:.4} | {:.3} | {:.4} | {:.4} | {:.4} | {:.4} |",
+            v.step, m.abs_rel, m.sq_rel, m.rmse, m.rmse_log, m.a1, m.a2, m.a3
+        ),
+        None => format!("| {label:<22} | {:>6} | (no ground truth) |", v.step),
+    }
+}
+
+pub fn run(args: Args) -> Result<()> {
+    let start = Instant::now();
+    let out = &args.out;
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    let world = out.join("synth");
+    let gt = out.join("test_gt.npz");
+    let prepared = out.join("prepared");
+    let run_dir = out.join("run");
+    let predictions = out.join("predictions");
+    let split = world.join("splits/test_files.txt");
+    let seed = args.seed.to_string();
+
+    let marker = world.join(monoba_synth::MARKER_FILE);
+    let same_seed = std::fs::read_to_string(&marker)
+        .map(|t| t.contains(&format!("seed: {seed}")) || t.contains(&format!("\"seed\": {seed}")))
+        .unwrap_or(false);
+    if args.reuse_world && same_seed {
+        println!("== 1. synthetic world: reusing {}", world.display());
+    } else {
+        step::<super::synth::Args>(
+            "1. synthetic street world (KITTI raw layout, exact depth and pose truth)",
+            "synth",
+            argv(&["--out", &s(&world), "--seed", &seed, "--force"]),
+            super::synth::run,
+        )?;
+    }
+    step::<super::export_gt::Args>(
+        "2. Eigen-protocol ground truth of its test drive, from its velodyne scans",
+        "export-gt",
+        argv(&[
+            "--kitti-raw",
+            &s(&world),
+            "--split",
+            &s(&split),
+            "--out",
+            &s(&gt),
+        ]),
+        super::export_gt::run,
+    )?;
+    let (w, h) = (args.width.to_string(), args.height.to_string());
+    step::<super::prepare::Args>(
+        "3. training snippets (test drive excluded)",
+        "prepare",
+        argv(&[
+            "--kitti-raw",
+            &s(&world),
+            "--out",
+            &s(&prepared),
+            "--width",
+            &w,
+            "--height",
+            &h,
+            "--force",
+        ]),
+        super::prepare::run,
+    )?;
+    // The run folder is the demo's own: a fresh run each time.
+    if run_dir.join("config.json").is_file() {
+        std::fs::remove_dir_all(&run_dir)
+            .with_context(|| format!("clearing the previous demo run {}", run_dir.display()))?;
+    }
+    let minutes = args.minutes.to_string();
+    step::<super::train::Args>(
+        "4. training (cpu-demo preset: the paper's objective, narrow network)",
+        "train",
+        argv(&[
+            "--data",
+            &s(&prepared),
+            "--run",
+            &s(&run_dir),
+            "--preset",
+            "cpu-demo",
+            "--width",
+            &w,
+            "--height",
+            &h,
+            "--max-minutes",
+            &minutes,
+            "--seed",
+            &seed,
+            "--eval-kitti-raw",
+            &s(&world),
+            "--eval-split",
+            &s(&split),
+            "--eval-gt",
+            &s(&gt),
+        ]),
+        super::train::run,
+    )?;
+    step::<super::predict::Args>(
+        "5. depth for the test frames",
+        "predict",
+        argv(&[
+            "--checkpoint",
+            &s(&run_dir),
+            "--split",
+            &s(&split),
+            "--kitti-raw",
+            &s(&world),
+            "--out",
+            &s(&predictions),
+            "--npy",
+            "false",
+        ]),
+        super::predict::run,
+    )?;
+    step::<super::eval::Args>(
+        "6. Eigen-protocol evaluation of the test frames",
+        "eval",
+        argv(&[
+            "--gt",
+            &s(&gt),
+            "--pred",
+            &s(&predictions.join("disparities.npy")),
+        ]),
+        super::eval::run,
+    )?;
+    // One frame as a coloured point cloud, with the camera's rectified projection.
+    let first = std::fs::read_to_string(&split)?;
+    let entry = monoba_kitti::splits::parse_split_line(first.lines().next().unwrap_or(""))
+        .map_err(|e| anyhow::anyhow!("{}: {e}", split.display()))?;
+    let drive = entry.drive_in(&world);
+    let cam =
+        monoba_kitti::calib::CamToCam::from_file(&drive.date_dir().join("calib_cam_to_cam.txt"))?;
+    let p = cam.camera(2).rect_projection;
+    let k_path = out.join("cam02_projection.txt");
+    let k_text: Vec<String> = (0..3)
+        .flat_map(|r| (0..4).map(move |c| (r, c)))
+        .map(|(r, c)| format!("{:.9e}", p[(r, c)]))
+        .collect();
+    std::fs::write(&k_path, k_text.join(" ") + "\n")?;
+    let image = drive.image(2, entry.frame)?;
+    step::<super::predict::Args>(
+        "7. one frame as colour-mapped depth, .npy and a PLY point cloud",
+        "predict",
+        argv(&[
+            "--checkpoint",
+            &s(&run_dir),
+            "--input",
+            &s(&image),
+            "--out",
+            &s(&predictions.join("cloud")),
+            "--ply",
+            "--intrinsics",
+            &s(&k_path),
+            "--stack",
+            "false",
+        ]),
+        super::predict::run,
+    )?;
+
+    let records = read(&run_dir.join(monoba_train::log::LOG_FILE))?;
+    let vals: Vec<&ValidationRecord> = records
+        .iter()
+        .filter_map(|r| match r {
+            Record::Validation(v) => Some(v),
+            _ => None,
+        })
+        .collect();
+    println!(
+        "\n== result: Eigen protocol on the synthetic test drive ({} frames)",
+        vals.last().map_or(0, |v| v.images)
+    );
+    println!("| model                  |  step  | abs_rel | sq_rel | rmse  | rmse_log |  a1    |  a2    |  a3    |");
+    println!("|------------------------|--------|---------|--------|-------|----------|--------|--------|--------|");
+    if let (Some(first), Some(last)) = (vals.first(), vals.last()) {
+        println!("{}", metrics_row("untrained", first));
+        println!("{}", metrics_row("trained", last));
+        if let (Some(a), Some(b)) = (&first.metrics, &last.metrics) {
+            println!(
+                "abs_rel {:.4} -> {:.4}: {:.2} of the untrained value",
+                a.abs_rel,
+                b.abs_rel,
+                b.abs_rel / a.abs_rel
+            );
+        }
+    }
+    println!(
+        "\nrun folder {} (log.jsonl, curves.png, samples/, checkpoints/); predictions in {}; \
+         demo took {:.1} min",
+        run_dir.display(),
+        predictions.display(),
+        start.elapsed().as_secs_f64() / 60.0
+    );
+    Ok(())
+}

@@ -1,0 +1,296 @@
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::{Context, Result};
+use monoba_train::log::{StepRecord, ValidationRecord};
+use monoba_train::trainer::{train, Observer, RunPaths, StartInfo};
+use monoba_train::validation::EvalSet;
+use monoba_train::TrainConfig;
+
+use super::device::{device, DeviceArg};
+
+#[derive(Clone, Copy, clap::ValueEnum, Debug)]
+pub enum Preset {
+    /// The paper: 128x416, batch 4, DispNet + SR, 20 epochs (lr 1e-4, 1e-5 after 15).
+    Paper,
+    /// The paper's 192x640 setting, batch 3.
+    Paper192x640,
+    /// Sized for a CPU: 64x208, a quarter of the channels, lr 4e-4, a 10-minute budget.
+    CpuDemo,
+}
+
+/// Options of training, shared by `train` and `demo`.
+#[derive(clap::Args, Debug, Clone)]
+pub struct TrainFlags {
+    /// The starting configuration (flags below override it).
+    #[arg(long, value_enum, default_value = "paper")]
+    pub preset: Preset,
+    /// A JSON config (as saved in a run's config.json) instead of a preset.
+    #[arg(long, conflicts_with = "preset")]
+    pub config: Option<PathBuf>,
+    /// Input width of the networks (the prepared frames' width).
+    #[arg(long)]
+    pub width: Option<usize>,
+    /// Input height of the networks.
+    #[arg(long)]
+    pub height: Option<usize>,
+    #[arg(long)]
+    pub epochs: Option<usize>,
+    #[arg(long)]
+    pub batch_size: Option<usize>,
+    /// Initial learning rate.
+    #[arg(long)]
+    pub learning_rate: Option<f64>,
+    /// Stop after this many steps in all.
+    #[arg(long)]
+    pub max_steps: Option<usize>,
+    /// Stop after this many minutes of training in all.
+    #[arg(long)]
+    pub max_minutes: Option<f64>,
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Network channels divided by this (1: the paper's networks).
+    #[arg(long)]
+    pub channel_divisor: Option<usize>,
+    /// Clip loss (paper Sec. 3.4). `--clip-loss false` for the ablation.
+    #[arg(long, action = clap::ArgAction::Set)]
+    pub clip_loss: Option<bool>,
+    /// Percentile of the clip loss (paper: 95).
+    #[arg(long)]
+    pub clip_percentile: Option<f64>,
+    /// Cross-sequence depth consistency (paper Sec. 3.2). `false` for the ablation.
+    #[arg(long, action = clap::ArgAction::Set)]
+    pub depth_consistency: Option<bool>,
+    /// Super-resolution depth (paper Sec. 3.3). `false` for the ablation.
+    #[arg(long, action = clap::ArgAction::Set)]
+    pub super_resolution: Option<bool>,
+    /// Backward (reversed) sequence terms (paper Sec. 3.1).
+    #[arg(long, action = clap::ArgAction::Set)]
+    pub backward_sequence: Option<bool>,
+    /// Contrast and brightness augmentation (paper Sec. 4.1).
+    #[arg(long, action = clap::ArgAction::Set)]
+    pub augment: Option<bool>,
+    /// Steps between validations.
+    #[arg(long)]
+    pub validate_every: Option<usize>,
+    /// Steps between checkpoints (also every --checkpoint-minutes).
+    #[arg(long)]
+    pub checkpoint_every: Option<usize>,
+    #[arg(long)]
+    pub checkpoint_minutes: Option<f64>,
+    #[arg(long, value_enum, default_value = "cpu")]
+    pub device: DeviceArg,
+}
+
+impl TrainFlags {
+    pub fn config(&self) -> Result<TrainConfig> {
+        let mut c = match &self.config {
+            Some(p) => TrainConfig::read(p)?,
+            None => match self.preset {
+                Preset::Paper => TrainConfig::paper_128x416(),
+                Preset::Paper192x640 => TrainConfig::paper_192x640(),
+                Preset::CpuDemo => TrainConfig::cpu_demo(),
+            },
+        };
+        macro_rules! set {
+            ($flag:expr, $field:expr) => {
+                if let Some(v) = $flag {
+                    $field = v;
+                }
+            };
+        }
+        set!(self.width, c.model.width);
+        set!(self.height, c.model.height);
+        set!(self.epochs, c.epochs);
+        set!(self.batch_size, c.batch_size);
+        set!(self.learning_rate, c.model.learning_rate);
+        set!(self.seed, c.seed);
+        set!(self.channel_divisor, c.model.channel_divisor);
+        set!(self.clip_loss, c.model.clip_loss);
+        set!(self.clip_percentile, c.model.clip_percentile);
+        set!(self.depth_consistency, c.model.depth_consistency);
+        set!(self.super_resolution, c.model.super_resolution);
+        set!(self.backward_sequence, c.model.backward_sequence);
+        set!(self.augment, c.augment);
+        set!(self.validate_every, c.validate_every_steps);
+        set!(self.checkpoint_every, c.checkpoint_every_steps);
+        set!(self.checkpoint_minutes, c.checkpoint_every_minutes);
+        if self.max_steps.is_some() {
+            c.max_steps = self.max_steps;
+        }
+        if self.max_minutes.is_some() {
+            c.max_minutes = self.max_minutes;
+        }
+        c.validate()?;
+        Ok(c)
+    }
+}
+
+/// Ground truth for validation during training.
+#[derive(clap::Args, Debug, Clone)]
+pub struct EvalFlags {
+    /// KITTI raw root holding the evaluation split's images (with --eval-split, --eval-gt).
+    #[arg(long, requires_all = ["eval_split", "eval_gt"])]
+    pub eval_kitti_raw: Option<PathBuf>,
+    /// Evaluation split (e.g. the synthetic world's splits/test_files.txt or Eigen's).
+    #[arg(long)]
+    pub eval_split: Option<PathBuf>,
+    /// Its ground truth from `monoba export-gt`.
+    #[arg(long)]
+    pub eval_gt: Option<PathBuf>,
+    /// Validate on every n-th frame of the split only.
+    #[arg(long, default_value_t = 1)]
+    pub eval_stride: usize,
+}
+
+impl EvalFlags {
+    pub fn open(&self) -> Result<Option<EvalSet>> {
+        match (&self.eval_kitti_raw, &self.eval_split, &self.eval_gt) {
+            (Some(root), Some(split), Some(gt)) => Ok(Some(
+                EvalSet::open(root, split, gt)
+                    .with_context(|| format!("opening the evaluation split {}", split.display()))?
+                    .subsample(self.eval_stride),
+            )),
+            _ => Ok(None),
+        }
+    }
+}
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// A `monoba prepare` output.
+    #[arg(long)]
+    data: PathBuf,
+    /// The run folder: config, log, curves, samples and checkpoints.
+    #[arg(long)]
+    run: PathBuf,
+    /// Continue the run in --run from its last checkpoint (its saved config; --max-steps and
+    /// --max-minutes may extend the budget).
+    #[arg(long)]
+    resume: bool,
+    #[command(flatten)]
+    train: TrainFlags,
+    #[command(flatten)]
+    eval: EvalFlags,
+}
+
+/// Progress bar and messages on the terminal.
+pub struct Progress {
+    bar: indicatif::ProgressBar,
+    started: Instant,
+    first_step: usize,
+}
+
+impl Progress {
+    /// A line above the bar, or on stdout when the bar is hidden (not a terminal).
+    pub fn say(&self, text: impl AsRef<str>) {
+        if self.bar.is_hidden() {
+            println!("{}", text.as_ref());
+        } else {
+            self.bar.println(text.as_ref());
+        }
+    }
+
+    pub fn new() -> Self {
+        Self {
+            bar: indicatif::ProgressBar::hidden(),
+            started: Instant::now(),
+            first_step: 0,
+        }
+    }
+}
+
+pub fn print_validation(v: &ValidationRecord) -> String {
+    let mut s = format!("validation at step {}:", v.step);
+    if let Some(m) = &v.metrics {
+        s += &format!(
+            " abs_rel {:.4} sq_rel {:.4} rmse {:.3} rmse_log {:.4} a1 {:.4} ({} images)",
+            m.abs_rel, m.sq_rel, m.rmse, m.rmse_log, m.a1, v.images
+        );
+    }
+    if let Some(l) = v.val_loss {
+        s += &format!(" val loss {l:.4}");
+    }
+    s + &format!(" [{:.1} s]", v.seconds)
+}
+
+impl Observer for Progress {
+    fn on_start(&mut self, info: &StartInfo) {
+        self.bar = super::progress(info.total_steps as u64, "train");
+        self.bar.set_style(
+            indicatif::ProgressStyle::with_template(
+                "{prefix} [{bar:30}] {pos}/{len} {msg} eta {eta}",
+            )
+            .expect("valid template")
+            .progress_chars("=> "),
+        );
+        self.bar.set_prefix("train");
+        self.bar.set_position(info.first_step as u64);
+        self.first_step = info.first_step;
+        self.started = Instant::now();
+        let from = match &info.resumed_from {
+            Some(d) => format!(", resumed from {}", d.display()),
+            None => String::new(),
+        };
+        self.say(format!(
+            "{} train snippets, {} steps per epoch, {} steps planned, {} parameters{from}",
+            info.train_snippets, info.steps_per_epoch, info.total_steps, info.parameters
+        ));
+    }
+    fn on_step(&mut self, r: &StepRecord) {
+        self.bar.set_position(r.step as u64);
+        let done = (r.step - self.first_step).max(1) as f64;
+        self.bar.set_message(format!(
+            "loss {:.4} | {:.2} s/step (data wait {:.0} ms) | epoch {}",
+            r.loss,
+            self.started.elapsed().as_secs_f64() / done,
+            r.data_wait_s * 1e3,
+            r.epoch
+        ));
+    }
+    fn on_validation(&mut self, v: &ValidationRecord) {
+        self.say(print_validation(v));
+    }
+    fn on_checkpoint(&mut self, dir: &std::path::Path) {
+        self.bar
+            .set_message(format!("checkpoint {}", dir.display()));
+    }
+    fn on_message(&mut self, text: &str) {
+        self.say(text);
+    }
+}
+
+pub fn run(args: Args) -> Result<()> {
+    let config = args.train.config()?;
+    let eval = args.eval.open()?;
+    let device = device(args.train.device)?.autodiff();
+    let mut progress = Progress::new();
+    let summary = train(
+        &config,
+        &RunPaths {
+            data: args.data.clone(),
+            run: args.run.clone(),
+            inject_nan_at_step: std::env::var("MONOBA_INJECT_NAN_AT_STEP")
+                .ok()
+                .and_then(|v| v.parse().ok()),
+        },
+        eval.as_ref(),
+        args.resume,
+        &device,
+        &mut progress,
+    )?;
+    progress.bar.finish_and_clear();
+    println!(
+        "trained {} steps ({:.2} epochs) in {:.1} min: {:.3} s compute + {:.3} s data wait per step; \
+         checkpoint {}",
+        summary.steps,
+        summary.epochs_completed,
+        summary.elapsed_seconds / 60.0,
+        summary.mean_compute_s,
+        summary.mean_data_wait_s,
+        summary.last_checkpoint.display()
+    );
+    println!("log: {}", args.run.join("log.jsonl").display());
+    println!("curves: {}", args.run.join("curves.png").display());
+    Ok(())
+}

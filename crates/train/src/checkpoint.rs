@@ -1,0 +1,316 @@
+//! Crash-safe checkpoints.
+//!
+//! Layout of a run folder:
+//!
+//! ```text
+//! RUN/config.json                      the run's TrainConfig
+//! RUN/checkpoints/step-00001200/       one checkpoint: model.bpk, optimizer.bpk (burnpack,
+//!                                      data only), state.json, config.json
+//! RUN/checkpoints/latest               the name of the newest complete checkpoint
+//! ```
+//!
+//! A checkpoint is written into a hidden temporary folder, every file flushed to disk
+//! (`fsync`), then the folder renamed into place and `latest` replaced by a rename: a crash
+//! (even `kill -9`) at any moment leaves the previous checkpoint and `latest` intact, never a
+//! half-written one under a real name. `state.json` records each weight file's length and
+//! FNV-1a 64 hash, checked on load, so disk-level damage is reported, not loaded.
+
+use std::fs::File;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+use burn::module::Module;
+use burn::optim::ModuleOptimizer;
+use burn::store::ModuleRecord;
+use burn::tensor::{Bytes, Device};
+use monoba_core::MonobaModel;
+use serde::{Deserialize, Serialize};
+
+use crate::{Result, TrainConfig, TrainError};
+
+pub const MODEL_FILE: &str = "model.bpk";
+pub const OPTIMIZER_FILE: &str = "optimizer.bpk";
+pub const STATE_FILE: &str = "state.json";
+pub const CONFIG_FILE: &str = "config.json";
+pub const LATEST_FILE: &str = "latest";
+const FOLDER: &str = "checkpoints";
+
+/// Where a run stands: enough to continue it exactly.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TrainState {
+    /// Optimiser steps done.
+    pub step: usize,
+    /// The epoch and step within it of the next batch.
+    pub epoch: usize,
+    pub step_in_epoch: usize,
+    /// Seed of the run's orders and augmentations (with epoch and step, its whole RNG state:
+    /// see `crate::rng`).
+    pub seed: u64,
+    /// Training seconds so far, over all resumes.
+    pub elapsed_seconds: f64,
+    /// The objective of the last step (none before the first).
+    pub last_loss: Option<f64>,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+struct FileDigest {
+    bytes: u64,
+    fnv1a64: String,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+struct StateFile {
+    state: TrainState,
+    model: FileDigest,
+    optimizer: FileDigest,
+}
+
+fn fnv1a64(bytes: &[u8]) -> u64 {
+    let mut h = 0xcbf2_9ce4_8422_2325u64;
+    for b in bytes {
+        h ^= *b as u64;
+        h = h.wrapping_mul(0x0000_0100_0000_01b3);
+    }
+    h
+}
+
+fn digest(bytes: &[u8]) -> FileDigest {
+    FileDigest {
+        bytes: bytes.len() as u64,
+        fnv1a64: format!("{:016x}", fnv1a64(bytes)),
+    }
+}
+
+/// Writes `bytes` to `path` and flushes them to disk.
+fn write_synced(path: &Path, bytes: &[u8]) -> Result<()> {
+    let mut f = File::create(path).map_err(|e| TrainError::io("create", path, e))?;
+    f.write_all(bytes)
+        .and_then(|_| f.sync_all())
+        .map_err(|e| TrainError::io("write", path, e))
+}
+
+fn sync_dir(path: &Path) -> Result<()> {
+    File::open(path)
+        .and_then(|d| d.sync_all())
+        .map_err(|e| TrainError::io("sync", path, e))
+}
+
+/// Replaces `path` atomically with `bytes` (temp file in the same folder + rename).
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let tmp = path.with_file_name(format!(".{name}.tmp"));
+    write_synced(&tmp, bytes)?;
+    std::fs::rename(&tmp, path).map_err(|e| TrainError::io("rename into", path, e))
+}
+
+/// The checkpoints folder of a run.
+pub fn checkpoints_dir(run: &Path) -> PathBuf {
+    run.join(FOLDER)
+}
+
+fn step_name(step: usize) -> String {
+    format!("step-{step:08}")
+}
+
+/// Saves a checkpoint of `model`, `optimizer` and `state`, then keeps only the newest
+/// `keep` checkpoints. Returns its folder.
+pub fn save(
+    run: &Path,
+    model: &MonobaModel,
+    optimizer: &ModuleOptimizer,
+    state: &TrainState,
+    config: &TrainConfig,
+    keep: usize,
+) -> Result<PathBuf> {
+    let folder = checkpoints_dir(run);
+    std::fs::create_dir_all(&folder).map_err(|e| TrainError::io("create", &folder, e))?;
+    let name = step_name(state.step);
+    let dir = folder.join(&name);
+    if dir.is_dir() {
+        return Ok(dir); // this step is already saved (e.g. periodic and final coincide)
+    }
+    let tmp = folder.join(format!(".{name}.tmp"));
+    if tmp.exists() {
+        std::fs::remove_dir_all(&tmp).map_err(|e| TrainError::io("clear", &tmp, e))?;
+    }
+    std::fs::create_dir(&tmp).map_err(|e| TrainError::io("create", &tmp, e))?;
+    let model_bytes = model
+        .clone()
+        .into_record()
+        .into_bytes()
+        .map_err(|e| TrainError::checkpoint(&dir, format!("serialising the model: {e}")))?;
+    let optim_bytes = optimizer
+        .into_bytes()
+        .map_err(|e| TrainError::checkpoint(&dir, format!("serialising the optimiser: {e}")))?;
+    write_synced(&tmp.join(MODEL_FILE), &model_bytes)?;
+    write_synced(&tmp.join(OPTIMIZER_FILE), &optim_bytes)?;
+    write_synced(&tmp.join(CONFIG_FILE), config.to_json().as_bytes())?;
+    let state_file = StateFile {
+        state: state.clone(),
+        model: digest(&model_bytes),
+        optimizer: digest(&optim_bytes),
+    };
+    write_synced(
+        &tmp.join(STATE_FILE),
+        serde_json::to_string_pretty(&state_file)
+            .expect("serialisable")
+            .as_bytes(),
+    )?;
+    sync_dir(&tmp)?;
+    std::fs::rename(&tmp, &dir).map_err(|e| TrainError::io("rename into", &dir, e))?;
+    write_atomic(&folder.join(LATEST_FILE), format!("{name}\n").as_bytes())?;
+    sync_dir(&folder)?;
+    prune(&folder, keep, &name)?;
+    Ok(dir)
+}
+
+/// Complete checkpoint folders, oldest first.
+pub fn list(run: &Path) -> Result<Vec<PathBuf>> {
+    let folder = checkpoints_dir(run);
+    if !folder.is_dir() {
+        return Ok(vec![]);
+    }
+    let mut dirs: Vec<PathBuf> = std::fs::read_dir(&folder)
+        .map_err(|e| TrainError::io("read", &folder, e))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| {
+            p.is_dir()
+                && p.file_name()
+                    .is_some_and(|n| n.to_string_lossy().starts_with("step-"))
+        })
+        .collect();
+    dirs.sort();
+    Ok(dirs)
+}
+
+fn prune(folder: &Path, keep: usize, newest: &str) -> Result<()> {
+    let run = folder.parent().expect("checkpoints folder has a parent");
+    let dirs = list(run)?;
+    let excess = dirs.len().saturating_sub(keep);
+    for d in dirs.into_iter().take(excess) {
+        if d.file_name().is_some_and(|n| n == newest) {
+            continue;
+        }
+        std::fs::remove_dir_all(&d).map_err(|e| TrainError::io("remove", &d, e))?;
+    }
+    Ok(())
+}
+
+/// A checkpoint read from disk, verified against its digests.
+pub struct Checkpoint {
+    pub dir: PathBuf,
+    pub state: TrainState,
+    pub config: TrainConfig,
+    model: Vec<u8>,
+    optimizer: Option<Vec<u8>>,
+}
+
+fn read_file(path: &Path) -> Result<Vec<u8>> {
+    std::fs::read(path).map_err(|e| TrainError::io("read", path, e))
+}
+
+fn verify(path: &Path, bytes: &[u8], expected: &FileDigest) -> Result<()> {
+    let got = digest(bytes);
+    if got.bytes != expected.bytes || got.fnv1a64 != expected.fnv1a64 {
+        return Err(TrainError::checkpoint(
+            path,
+            format!(
+                "damaged: {} bytes with hash {}, state.json recorded {} bytes with hash {}",
+                got.bytes, got.fnv1a64, expected.bytes, expected.fnv1a64
+            ),
+        ));
+    }
+    Ok(())
+}
+
+impl Checkpoint {
+    /// Reads the checkpoint folder `dir` (with its optimiser state if `with_optimizer`).
+    pub fn read(dir: &Path, with_optimizer: bool) -> Result<Self> {
+        let state_path = dir.join(STATE_FILE);
+        let text = std::fs::read_to_string(&state_path)
+            .map_err(|e| TrainError::io("read", &state_path, e))?;
+        let sf: StateFile = serde_json::from_str(&text)
+            .map_err(|e| TrainError::checkpoint(&state_path, format!("corrupt: {e}")))?;
+        let config = TrainConfig::read(&dir.join(CONFIG_FILE))?;
+        let model_path = dir.join(MODEL_FILE);
+        let model = read_file(&model_path)?;
+        verify(&model_path, &model, &sf.model)?;
+        let optimizer = if with_optimizer {
+            let p = dir.join(OPTIMIZER_FILE);
+            let bytes = read_file(&p)?;
+            verify(&p, &bytes, &sf.optimizer)?;
+            Some(bytes)
+        } else {
+            None
+        };
+        Ok(Self {
+            dir: dir.to_path_buf(),
+            state: sf.state,
+            config,
+            model,
+            optimizer,
+        })
+    }
+
+    /// The newest checkpoint of a run (by `latest`, else the newest complete folder), or
+    /// `None` when the run has none.
+    pub fn latest(run: &Path, with_optimizer: bool) -> Result<Option<Self>> {
+        let latest = checkpoints_dir(run).join(LATEST_FILE);
+        let dir = match std::fs::read_to_string(&latest) {
+            Ok(name) => checkpoints_dir(run).join(name.trim()),
+            Err(_) => match list(run)?.pop() {
+                Some(d) => d,
+                None => return Ok(None),
+            },
+        };
+        Self::read(&dir, with_optimizer).map(Some)
+    }
+
+    /// Reads a checkpoint named by a run folder (its latest), a checkpoint folder, or a
+    /// `model.bpk` file inside one.
+    pub fn resolve(path: &Path, with_optimizer: bool) -> Result<Self> {
+        if path.is_file() {
+            let dir = path.parent().unwrap_or(Path::new("."));
+            return Self::read(dir, with_optimizer);
+        }
+        if path.join(STATE_FILE).is_file() {
+            return Self::read(path, with_optimizer);
+        }
+        Self::latest(path, with_optimizer)?.ok_or_else(|| {
+            TrainError::checkpoint(
+                path,
+                "no checkpoint here (expected a run folder with checkpoints/, a checkpoint \
+                 folder, or its model.bpk)",
+            )
+        })
+    }
+
+    /// The weight file's bytes (burnpack), as verified on reading.
+    pub fn model_bytes(&self) -> &[u8] {
+        &self.model
+    }
+
+    /// The model of the checkpoint on `device`.
+    pub fn model(&self, device: &Device) -> Result<MonobaModel> {
+        let record = ModuleRecord::from_bytes(Bytes::from_bytes_vec(self.model.clone()))
+            .map_err(|e| TrainError::checkpoint(&self.dir.join(MODEL_FILE), e.to_string()))?;
+        let fresh = MonobaModel::new(&self.config.model, device);
+        fresh
+            .try_load_record(record)
+            .map_err(|e| TrainError::checkpoint(&self.dir.join(MODEL_FILE), e.to_string()))
+    }
+
+    /// `optimizer` with the checkpoint's state loaded.
+    pub fn optimizer(&self, optimizer: ModuleOptimizer) -> Result<ModuleOptimizer> {
+        let bytes = self
+            .optimizer
+            .clone()
+            .ok_or_else(|| TrainError::checkpoint(&self.dir, "read without its optimiser state"))?;
+        optimizer
+            .from_bytes(Bytes::from_bytes_vec(bytes))
+            .map_err(|e| TrainError::checkpoint(&self.dir.join(OPTIMIZER_FILE), e.to_string()))
+    }
+}

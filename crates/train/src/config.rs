@@ -1,0 +1,320 @@
+//! [`TrainConfig`]: the model/objective settings of `monoba-core` plus the optimisation,
+//! augmentation, budget and bookkeeping of a run. Saved as `config.json` beside the weights.
+
+use burn::prelude::Config;
+use monoba_core::MonobaConfig;
+
+use crate::{Result, TrainError};
+
+/// Everything a training run needs to know; the defaults are the paper's (Sec. 4.1).
+#[derive(Config, Debug)]
+pub struct TrainConfig {
+    /// Networks and objective (`monoba_core::MonobaConfig`); its `learning_rate` is the
+    /// initial rate.
+    pub model: MonobaConfig,
+    /// Snippets per batch (paper: 4 at 128x416, 3 at 192x640).
+    #[config(default = 4)]
+    pub batch_size: usize,
+    /// Epochs (paper: 20).
+    #[config(default = 20)]
+    pub epochs: usize,
+    /// After this many epochs the learning rate becomes `decayed_learning_rate`
+    /// (paper: 1e-4 for 15 epochs, then 1e-5).
+    #[config(default = 15)]
+    pub decay_epoch: usize,
+    /// Learning rate after `decay_epoch` (paper: 1e-5).
+    #[config(default = 1e-5)]
+    pub decayed_learning_rate: f64,
+    /// Adam β1, β2 and ε (paper: 0.9, 0.999; ε is PyTorch's and TensorFlow-SfMLearner's 1e-8).
+    #[config(default = 0.9)]
+    pub adam_beta1: f32,
+    #[config(default = 0.999)]
+    pub adam_beta2: f32,
+    #[config(default = 1e-8)]
+    pub adam_epsilon: f32,
+    /// Stop after this many optimiser steps in all (budget; none: run all epochs).
+    #[config(default = "None")]
+    pub max_steps: Option<usize>,
+    /// Stop once this many minutes of training have passed, counted over resumes (budget).
+    #[config(default = "None")]
+    pub max_minutes: Option<f64>,
+    /// Photometric augmentation of each snippet, the same for all its frames (paper).
+    #[config(default = true)]
+    pub augment: bool,
+    /// Contrast factor range (paper: ×[0.8, 1.2]), applied to 0..255 intensities.
+    #[config(default = 0.8)]
+    pub contrast_min: f64,
+    #[config(default = 1.2)]
+    pub contrast_max: f64,
+    /// Brightness offset range ±this, in 0..255 intensity units (paper: ±10).
+    #[config(default = 10.0)]
+    pub brightness: f64,
+    /// Seed of the epoch orders and augmentations (and of weight initialisation).
+    #[config(default = 0)]
+    pub seed: u64,
+    /// Write a checkpoint every this many steps...
+    #[config(default = 1000)]
+    pub checkpoint_every_steps: usize,
+    /// ...or after this many minutes since the last one, whichever comes first.
+    #[config(default = 10.0)]
+    pub checkpoint_every_minutes: f64,
+    /// Checkpoints kept on disk (the newest ones).
+    #[config(default = 2)]
+    pub keep_checkpoints: usize,
+    /// Validate (Eigen metrics on the evaluation split, val loss) every this many steps;
+    /// also at the end.
+    #[config(default = 1000)]
+    pub validate_every_steps: usize,
+    /// Validation snippets whose loss is averaged (0: no val loss).
+    #[config(default = 32)]
+    pub val_snippets: usize,
+    /// Batches decoded ahead by the loader thread.
+    #[config(default = 4)]
+    pub prefetch_batches: usize,
+    /// Decoded frames kept in memory when the whole set fits in this many MiB.
+    #[config(default = 2048)]
+    pub cache_mib: usize,
+}
+
+impl TrainConfig {
+    /// The paper's main setting: 128x416, batch 4, 20 epochs (lr 1e-4, 1e-5 after 15).
+    pub fn paper_128x416() -> Self {
+        Self::new(MonobaConfig::paper_128x416())
+    }
+
+    /// The paper's high-resolution setting: 192x640, batch 3.
+    pub fn paper_192x640() -> Self {
+        Self::new(MonobaConfig::paper_192x640()).with_batch_size(3)
+    }
+
+    /// The CPU demo preset: the paper's objective and every component, on a network with a
+    /// quarter of the channels at 64x208 (a quarter of the pixels), with a 4x higher learning
+    /// rate for the short budget. Sized so that a 2-core machine learns depth in minutes
+    /// (measured numbers in the README).
+    pub fn cpu_demo() -> Self {
+        Self::new(
+            MonobaConfig::paper_128x416()
+                .with_height(64)
+                .with_width(208)
+                .with_channel_divisor(4)
+                .with_learning_rate(4e-4),
+        )
+        .with_decay_epoch(1_000_000)
+        .with_epochs(1_000_000)
+        .with_max_minutes(Some(10.0))
+        .with_checkpoint_every_steps(200)
+        .with_checkpoint_every_minutes(2.0)
+        .with_validate_every_steps(250)
+        .with_val_snippets(8)
+    }
+
+    /// The learning rate of an epoch (step schedule).
+    pub fn learning_rate(&self, epoch: usize) -> f64 {
+        if epoch < self.decay_epoch {
+            self.model.learning_rate
+        } else {
+            self.decayed_learning_rate
+        }
+    }
+
+    /// Rejects values no run can use, naming the field.
+    pub fn validate(&self) -> Result<()> {
+        let bad = |name: &'static str, value: String, reason: &str| {
+            Err(TrainError::BadConfig {
+                name,
+                value,
+                reason: reason.to_string(),
+            })
+        };
+        let m = &self.model;
+        if !(16..=4096).contains(&m.height) || !(16..=4096).contains(&m.width) {
+            return bad(
+                "model size",
+                format!("{}x{}", m.width, m.height),
+                "width and height must be in 16..=4096",
+            );
+        }
+        if m.height % 8 != 0 || m.width % 8 != 0 {
+            return bad(
+                "model size",
+                format!("{}x{}", m.width, m.height),
+                "width and height must be multiples of 8 (the 4 scales halve them 3 times)",
+            );
+        }
+        if !(2..=16).contains(&m.snippet_frames) {
+            return bad(
+                "snippet frames",
+                m.snippet_frames.to_string(),
+                "must be in 2..=16",
+            );
+        }
+        if !(m.clip_percentile > 0.0 && m.clip_percentile <= 100.0) {
+            return bad(
+                "clip percentile",
+                m.clip_percentile.to_string(),
+                "must be in (0, 100]",
+            );
+        }
+        if !(m.channel_divisor >= 1 && m.channel_divisor <= 32) {
+            return bad(
+                "channel divisor",
+                m.channel_divisor.to_string(),
+                "must be in 1..=32",
+            );
+        }
+        for (name, v) in [
+            ("learning rate", m.learning_rate),
+            ("decayed learning rate", self.decayed_learning_rate),
+        ] {
+            if !(v.is_finite() && v > 0.0 && v < 1.0) {
+                return bad(name, v.to_string(), "must be in (0, 1)");
+            }
+        }
+        for (name, v) in [
+            ("depth consistency weight", m.depth_consistency_weight),
+            ("smoothness weight", m.smoothness_weight),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return bad(name, v.to_string(), "must be a non-negative number");
+            }
+        }
+        if !(0.0..=1.0).contains(&m.ssim_weight) {
+            return bad(
+                "ssim weight",
+                m.ssim_weight.to_string(),
+                "must be in [0, 1]",
+            );
+        }
+        if self.batch_size == 0 || self.batch_size > 256 {
+            return bad(
+                "batch size",
+                self.batch_size.to_string(),
+                "must be in 1..=256",
+            );
+        }
+        if self.epochs == 0 {
+            return bad("epochs", "0".into(), "must be at least 1");
+        }
+        if !(self.contrast_min > 0.0 && self.contrast_min <= self.contrast_max) {
+            return bad(
+                "contrast range",
+                format!("[{}, {}]", self.contrast_min, self.contrast_max),
+                "needs 0 < min <= max",
+            );
+        }
+        if !(self.brightness.is_finite() && (0.0..=255.0).contains(&self.brightness)) {
+            return bad(
+                "brightness",
+                self.brightness.to_string(),
+                "must be in [0, 255]",
+            );
+        }
+        if let Some(m) = self.max_minutes {
+            if !(m.is_finite() && m > 0.0) {
+                return bad("max minutes", m.to_string(), "must be a positive number");
+            }
+        }
+        if self.max_steps == Some(0) {
+            return bad("max steps", "0".into(), "must be at least 1");
+        }
+        if self.checkpoint_every_steps == 0 || !(self.checkpoint_every_minutes > 0.0) {
+            return bad(
+                "checkpoint interval",
+                format!(
+                    "{} steps / {} min",
+                    self.checkpoint_every_steps, self.checkpoint_every_minutes
+                ),
+                "both must be positive",
+            );
+        }
+        if self.keep_checkpoints == 0 {
+            return bad("keep checkpoints", "0".into(), "must be at least 1");
+        }
+        if self.validate_every_steps == 0 {
+            return bad("validate every", "0".into(), "must be at least 1 step");
+        }
+        if self.prefetch_batches == 0 {
+            return bad("prefetch batches", "0".into(), "must be at least 1");
+        }
+        Ok(())
+    }
+
+    /// Reads a JSON config file (the format saved beside checkpoints); errors name the file.
+    pub fn read(path: &std::path::Path) -> Result<Self> {
+        let text = std::fs::read_to_string(path).map_err(|e| TrainError::io("read", path, e))?;
+        let config: Self = serde_json::from_str(&text)
+            .map_err(|e| TrainError::bad_input(path, format!("not a training config: {e}")))?;
+        config.validate()?;
+        Ok(config)
+    }
+
+    /// Writes the config as pretty JSON.
+    pub fn to_json(&self) -> String {
+        serde_json::to_string_pretty(self).expect("a config always serialises")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn presets_are_valid_and_follow_the_paper() {
+        let p = TrainConfig::paper_128x416();
+        p.validate().unwrap();
+        assert_eq!((p.model.height, p.model.width, p.batch_size), (128, 416, 4));
+        assert_eq!(p.learning_rate(0), 1e-4);
+        assert_eq!(p.learning_rate(14), 1e-4);
+        assert_eq!(p.learning_rate(15), 1e-5);
+        let h = TrainConfig::paper_192x640();
+        h.validate().unwrap();
+        assert_eq!((h.model.height, h.model.width, h.batch_size), (192, 640, 3));
+        TrainConfig::cpu_demo().validate().unwrap();
+    }
+
+    #[test]
+    fn bad_values_are_named() {
+        let cases: Vec<(TrainConfig, &str)> = vec![
+            (
+                TrainConfig::paper_128x416().with_batch_size(0),
+                "batch size",
+            ),
+            (
+                TrainConfig::new(MonobaConfig::new().with_height(100)),
+                "multiples of 8",
+            ),
+            (
+                TrainConfig::paper_128x416().with_contrast_min(1.5),
+                "contrast range",
+            ),
+            (
+                TrainConfig::new(MonobaConfig::new().with_learning_rate(f64::NAN)),
+                "learning rate",
+            ),
+            (
+                TrainConfig::paper_128x416().with_max_minutes(Some(-1.0)),
+                "max minutes",
+            ),
+            (
+                TrainConfig::new(MonobaConfig::new().with_clip_percentile(0.0)),
+                "clip percentile",
+            ),
+        ];
+        for (config, expected) in cases {
+            let err = config.validate().unwrap_err().to_string();
+            assert!(err.contains(expected), "`{err}` should name `{expected}`");
+        }
+    }
+
+    #[test]
+    fn config_round_trips_through_json() {
+        let c = TrainConfig::cpu_demo().with_seed(42);
+        let back: TrainConfig = serde_json::from_str(&c.to_json()).unwrap();
+        assert_eq!(back.to_json(), c.to_json());
+        let dir = tempfile::tempdir().unwrap();
+        let bad = dir.path().join("bad.json");
+        std::fs::write(&bad, "{ not json").unwrap();
+        let err = TrainConfig::read(&bad).unwrap_err().to_string();
+        assert!(err.contains("bad.json"), "{err}");
+    }
+}

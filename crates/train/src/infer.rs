@@ -1,0 +1,103 @@
+//! Depth for images with a trained depth network.
+//!
+//! Images of any size are resized (bilinear, `image`'s triangle filter) to the network's input
+//! size, run through the depth network in batches, and the finest output inverse depth is
+//! normalised by its mean (DDVO, as in training). Depth is its reciprocal: monocular depth is
+//! known up to one scale per image, so it is relative (mean inverse depth 1) until a scale is
+//! supplied (median scaling against ground truth in evaluation, `--scale` in `predict`).
+
+use burn::module::Module;
+use burn::tensor::{Device, Tensor};
+use image::imageops::FilterType;
+use image::RgbImage;
+use monoba_core::nets::{normalize_inverse_depth, DispNet};
+use monoba_core::MonobaConfig;
+use monoba_eval::DepthMap;
+
+use crate::batcher::image_tensor;
+use crate::checkpoint::Checkpoint;
+use crate::Result;
+
+/// A depth network ready for inference.
+pub struct DepthPredictor {
+    net: DispNet,
+    config: MonobaConfig,
+    device: Device,
+}
+
+impl DepthPredictor {
+    /// From a network (any device, autodiff or not: it is switched to inference).
+    pub fn new(net: &DispNet, config: MonobaConfig) -> Self {
+        let net = net.valid();
+        let device = net
+            .devices()
+            .into_iter()
+            .next()
+            .unwrap_or_else(Device::flex);
+        Self {
+            net,
+            config,
+            device,
+        }
+    }
+
+    /// From a checkpoint on `device`.
+    pub fn from_checkpoint(checkpoint: &Checkpoint, device: &Device) -> Result<Self> {
+        let model = checkpoint.model(device)?;
+        Ok(Self::new(&model.depth, checkpoint.config.model.clone()))
+    }
+
+    /// `(width, height)` the network sees.
+    pub fn input_size(&self) -> (u32, u32) {
+        (self.config.width as u32, self.config.height as u32)
+    }
+
+    /// Normalised inverse depth (mean 1) of each image at the network's finest output size
+    /// (2x the input with super-resolution), `batch` images per forward pass.
+    pub fn inverse_depth(&self, images: &[RgbImage], batch: usize) -> Vec<DepthMap> {
+        let (w, h) = self.input_size();
+        let mut out = Vec::with_capacity(images.len());
+        for chunk in images.chunks(batch.max(1)) {
+            let tensors: Vec<Tensor<4>> = chunk
+                .iter()
+                .map(|img| {
+                    let resized;
+                    let img = if img.dimensions() == (w, h) {
+                        img
+                    } else {
+                        resized = image::imageops::resize(img, w, h, FilterType::Triangle);
+                        &resized
+                    };
+                    image_tensor(img.as_raw(), w as usize, h as usize, &self.device)
+                })
+                .collect();
+            let x = Tensor::cat(tensors, 0);
+            let disp = normalize_inverse_depth(self.net.forward(x).disparities[0].clone());
+            let [b, _, dh, dw] = disp.dims();
+            let values: Vec<f32> = disp
+                .into_data()
+                .convert::<f32>()
+                .try_to_vec::<f32>()
+                .expect("f32 data");
+            for i in 0..b {
+                out.push(DepthMap {
+                    height: dh,
+                    width: dw,
+                    data: values[i * dh * dw..(i + 1) * dh * dw].to_vec(),
+                });
+            }
+        }
+        out
+    }
+}
+
+/// Depth (`1 / inverse depth`) times `scale`, resized (OpenCV bilinear, as evaluation) to
+/// `height x width`.
+pub fn depth_at(inverse_depth: &DepthMap, height: usize, width: usize, scale: f32) -> DepthMap {
+    let disp = monoba_eval::resize::bilinear(inverse_depth, height, width);
+    DepthMap {
+        height,
+        width,
+        data: disp.data.iter().map(|d| scale / d).collect(),
+    }
+}

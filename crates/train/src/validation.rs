@@ -1,0 +1,127 @@
+//! Validation during training: Eigen-protocol metrics of the depth network on an evaluation
+//! split with ground truth, and the objective on held-out snippets.
+//!
+//! The metrics are exactly `monoba eval`'s (monodepth2's protocol: Garg crop, depth in
+//! (1e-3, 80) m, per-image median scaling, prediction resized to the ground truth with OpenCV's
+//! bilinear rule), so the curve's last point equals what `monoba eval` reports for the same
+//! checkpoint.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use burn::module::Module;
+use image::RgbImage;
+use monoba_core::{objective, MonobaConfig, MonobaModel};
+use monoba_eval::arrays::read_maps;
+use monoba_eval::depth::{evaluate, DepthEvalOptions, DepthReport};
+use monoba_eval::DepthMap;
+use monoba_kitti::splits::SplitList;
+
+use crate::batcher::{pack, to_batch, Augmentation};
+use crate::dataset::SnippetDataset;
+use crate::infer::DepthPredictor;
+use crate::{Result, TrainError};
+
+/// Frames of a split with their ground truth, decoded once.
+pub struct EvalSet {
+    pub split: PathBuf,
+    pub images: Vec<RgbImage>,
+    pub gt: Vec<DepthMap>,
+}
+
+impl EvalSet {
+    /// Reads the frames of `split` (monodepth2 or SfMLearner grammar) under the KITTI raw
+    /// tree `root` and the ground truth `gt` (`monoba export-gt` output, in split order).
+    pub fn open(root: &Path, split: &Path, gt: &Path) -> Result<Self> {
+        let list = SplitList::read(split)?;
+        let gt_maps = read_maps(gt)?;
+        if gt_maps.len() != list.entries.len() {
+            return Err(TrainError::bad_input(
+                gt,
+                format!(
+                    "holds {} ground-truth maps, the split {} lists {} frames",
+                    gt_maps.len(),
+                    split.display(),
+                    list.entries.len()
+                ),
+            ));
+        }
+        let mut images = Vec::with_capacity(list.entries.len());
+        for e in &list.entries {
+            let path = e.drive_in(root).image(e.side.camera(), e.frame)?;
+            let img = image::open(&path)
+                .map_err(|err| TrainError::bad_input(&path, format!("cannot decode: {err}")))?
+                .to_rgb8();
+            images.push(img);
+        }
+        Ok(Self {
+            split: split.to_path_buf(),
+            images,
+            gt: gt_maps,
+        })
+    }
+
+    /// Keeps every `stride`-th frame (a quicker periodic validation).
+    pub fn subsample(mut self, stride: usize) -> Self {
+        let stride = stride.max(1);
+        self.images = self.images.into_iter().step_by(stride).collect();
+        self.gt = self.gt.into_iter().step_by(stride).collect();
+        self
+    }
+
+    pub fn len(&self) -> usize {
+        self.images.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.images.is_empty()
+    }
+
+    /// The Eigen-protocol report of `predictor` on this set.
+    pub fn evaluate(&self, predictor: &DepthPredictor) -> Result<DepthReport> {
+        let pred = predictor.inverse_depth(&self.images, 8);
+        Ok(evaluate(&self.gt, &pred, &DepthEvalOptions::default())?)
+    }
+}
+
+/// Mean objective over the first `count` snippets of `dataset` (no augmentation, no
+/// gradient), `batch` at a time.
+pub fn validation_loss(
+    model: &MonobaModel,
+    config: &MonobaConfig,
+    dataset: &SnippetDataset,
+    count: usize,
+    batch: usize,
+) -> Result<Option<f64>> {
+    let count = count.min(dataset.len());
+    if count == 0 {
+        return Ok(None);
+    }
+    let model = model.valid();
+    let device = model
+        .devices()
+        .into_iter()
+        .next()
+        .expect("a model lives on a device");
+    let (w, h) = dataset.size();
+    let mut sum = 0.0;
+    let mut i = 0;
+    while i < count {
+        let end = (i + batch).min(count);
+        let items = (i..end)
+            .map(|j| Ok((dataset.get(j)?, Augmentation::NONE)))
+            .collect::<Result<Vec<_>>>()?;
+        let b = to_batch(&pack(&items, w as usize, h as usize), &device);
+        let (_, bd) = objective(&model.depth, &model.pose, &b, config);
+        sum += bd.total * (end - i) as f64;
+        i = end;
+    }
+    Ok(Some(sum / count as f64))
+}
+
+/// Timing wrapper used by the trainer.
+pub fn timed<T>(f: impl FnOnce() -> Result<T>) -> Result<(T, f64)> {
+    let t0 = Instant::now();
+    let v = f()?;
+    Ok((v, t0.elapsed().as_secs_f64()))
+}

@@ -1,0 +1,294 @@
+//! Training runs on a tiny synthetic world: exact resume, NaN stop, run-folder safety,
+//! damaged checkpoints, validation against ground truth.
+
+use std::path::{Path, PathBuf};
+
+use burn::tensor::Device;
+use monoba_core::MonobaConfig;
+use monoba_data::prepare::{prepare, PrepareConfig};
+use monoba_data::sources::kitti_sequences;
+use monoba_kitti::splits::SplitList;
+use monoba_train::checkpoint::{Checkpoint, MODEL_FILE};
+use monoba_train::infer::DepthPredictor;
+use monoba_train::log::{read, Record};
+use monoba_train::trainer::{train, RunPaths, Silent};
+use monoba_train::validation::EvalSet;
+use monoba_train::{TrainConfig, TrainError};
+
+/// A 2-drive world at 128x40, its test drive's lidar ground truth, and snippets at 48x16.
+struct Fixture {
+    _tmp: tempfile::TempDir,
+    world: PathBuf,
+    prepared: PathBuf,
+    gt: PathBuf,
+    root: PathBuf,
+}
+
+fn fixture() -> Fixture {
+    let tmp = tempfile::tempdir().unwrap();
+    let root = tmp.path().to_path_buf();
+    let world = root.join("world");
+    let cfg = monoba_synth::SynthConfig {
+        drives: 2,
+        frames_per_drive: 8,
+        width: 128,
+        height: 40,
+        lidar_azimuth_step_deg: 2.0,
+        ..Default::default()
+    };
+    monoba_synth::generate(&cfg, &world).unwrap();
+    let split = SplitList::read(&world.join("splits/test_files.txt")).unwrap();
+    let maps = monoba_kitti::gt_depth::export_split(
+        &world,
+        &split,
+        monoba_kitti::gt_depth::GtSource::Velodyne,
+        &Default::default(),
+        &|| {},
+    )
+    .unwrap();
+    let gt = root.join("gt.npz");
+    monoba_eval::arrays::write_gt_npz(&gt, &maps).unwrap();
+    let prepared = root.join("prepared");
+    let config = PrepareConfig {
+        width: 48,
+        height: 16,
+        excluded_drives: split.entries.iter().map(|e| e.drive.clone()).collect(),
+        val_percent: 20,
+        ..Default::default()
+    };
+    prepare(
+        &kitti_sequences(&world).unwrap(),
+        &config,
+        &prepared,
+        &|| {},
+    )
+    .unwrap();
+    Fixture {
+        _tmp: tmp,
+        world,
+        prepared,
+        gt,
+        root,
+    }
+}
+
+fn tiny_config() -> TrainConfig {
+    TrainConfig::new(
+        MonobaConfig::new()
+            .with_height(16)
+            .with_width(48)
+            .with_channel_divisor(8),
+    )
+    .with_batch_size(2)
+    .with_max_steps(Some(6))
+    .with_checkpoint_every_steps(2)
+    .with_validate_every_steps(3)
+    .with_val_snippets(2)
+    .with_keep_checkpoints(10)
+}
+
+fn device() -> Device {
+    Device::flex().autodiff()
+}
+
+fn run(f: &Fixture, name: &str, config: &TrainConfig, resume: bool) -> Result<PathBuf, TrainError> {
+    run_with_nan(f, name, config, resume, None)
+}
+
+fn run_with_nan(
+    f: &Fixture,
+    name: &str,
+    config: &TrainConfig,
+    resume: bool,
+    inject_nan_at_step: Option<usize>,
+) -> Result<PathBuf, TrainError> {
+    let run = f.root.join(name);
+    let eval = EvalSet::open(&f.world, &f.world.join("splits/test_files.txt"), &f.gt).unwrap();
+    train(
+        config,
+        &RunPaths {
+            data: f.prepared.clone(),
+            run: run.clone(),
+            inject_nan_at_step,
+        },
+        Some(&eval),
+        resume,
+        &device(),
+        &mut Silent,
+    )?;
+    Ok(run)
+}
+
+fn step_losses(run: &Path) -> Vec<(usize, f64)> {
+    read(&run.join("log.jsonl"))
+        .unwrap()
+        .into_iter()
+        .filter_map(|r| match r {
+            Record::Step(s) => Some((s.step, s.loss)),
+            _ => None,
+        })
+        .collect()
+}
+
+/// Copies the run folder `from` to `to`, keeping only its first checkpoint (step 0).
+fn copy_first_checkpoint(from: &Path, to: &Path) {
+    std::fs::create_dir_all(to.join("checkpoints")).unwrap();
+    std::fs::copy(from.join("config.json"), to.join("config.json")).unwrap();
+    std::fs::copy(from.join("log.jsonl"), to.join("log.jsonl")).unwrap();
+    let src = from.join("checkpoints/step-00000000");
+    let dst = to.join("checkpoints/step-00000000");
+    std::fs::create_dir_all(&dst).unwrap();
+    for e in std::fs::read_dir(&src).unwrap() {
+        let e = e.unwrap();
+        std::fs::copy(e.path(), dst.join(e.file_name())).unwrap();
+    }
+    std::fs::write(to.join("checkpoints/latest"), "step-00000000\n").unwrap();
+}
+
+#[test]
+fn a_resumed_run_continues_exactly_where_it_stopped() {
+    let f = fixture();
+    // A run stopped after 3 steps (between its checkpoints 2 and 4)...
+    let stopped = run(&f, "stopped", &tiny_config().with_max_steps(Some(3)), false).unwrap();
+    // ...and the same run from the same initial weights, done in one go.
+    let straight = f.root.join("straight");
+    copy_first_checkpoint(&stopped, &straight);
+    run(&f, "straight", &tiny_config(), true).unwrap();
+    let resumed = run(&f, "stopped", &tiny_config(), true).unwrap();
+    assert_eq!(stopped, resumed);
+    let a = Checkpoint::latest(&straight, true).unwrap().unwrap();
+    let b = Checkpoint::latest(&resumed, true).unwrap().unwrap();
+    assert_eq!(a.state.step, 6);
+    assert_eq!(b.state.step, 6);
+    assert_eq!(
+        (a.state.epoch, a.state.step_in_epoch),
+        (b.state.epoch, b.state.step_in_epoch)
+    );
+    let la = step_losses(&straight);
+    let lb = step_losses(&resumed);
+    assert_eq!(
+        la.iter().map(|l| l.0).collect::<Vec<_>>(),
+        (1..=6).collect::<Vec<_>>()
+    );
+    assert_eq!(
+        lb.iter().map(|l| l.0).collect::<Vec<_>>(),
+        (1..=6).collect::<Vec<_>>(),
+        "the resumed log holds every step once"
+    );
+    for ((s, x), (_, y)) in la.iter().zip(&lb) {
+        assert_eq!(x, y, "loss of step {s}: straight {x} vs resumed {y}");
+    }
+    // Weights compared through what they compute (the files differ in parameter ids, which
+    // are drawn per process): the depth of the evaluation frames, bit for bit.
+    let eval = EvalSet::open(&f.world, &f.world.join("splits/test_files.txt"), &f.gt).unwrap();
+    let depth = |c: &Checkpoint| {
+        DepthPredictor::from_checkpoint(c, &Device::flex())
+            .unwrap()
+            .inverse_depth(&eval.images, 4)
+    };
+    let (da, db) = (depth(&a), depth(&b));
+    assert_eq!(da.len(), eval.len());
+    for (x, y) in da.iter().zip(&db) {
+        assert_eq!(
+            x.data, y.data,
+            "depth after 6 steps differs between the runs"
+        );
+    }
+    // ...and a checkpoint of another step does differ (the comparison can fail).
+    let earlier = Checkpoint::read(&straight.join("checkpoints/step-00000004"), false).unwrap();
+    assert_ne!(depth(&earlier)[0].data, da[0].data);
+    assert!(straight.join("curves.png").is_file());
+    assert!(stopped.join("samples/step-00000000.png").is_file());
+}
+
+#[test]
+fn validation_reports_eigen_metrics_against_the_ground_truth() {
+    let f = fixture();
+    let r = run(&f, "val", &tiny_config().with_max_steps(Some(1)), false).unwrap();
+    let vals: Vec<_> = read(&r.join("log.jsonl"))
+        .unwrap()
+        .into_iter()
+        .filter_map(|r| match r {
+            Record::Validation(v) => Some(v),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(vals.iter().map(|v| v.step).collect::<Vec<_>>(), vec![0, 1]);
+    let m = vals[0].metrics.expect("ground truth given");
+    // An untrained network predicts a nearly constant depth: far from the truth, but the
+    // median scaling keeps abs_rel below 1.
+    assert!(m.abs_rel > 0.1 && m.abs_rel < 1.0, "abs_rel {}", m.abs_rel);
+    assert!(vals[0].images > 0 && vals[0].val_loss.is_some());
+}
+
+#[test]
+fn a_non_finite_loss_stops_the_run_and_keeps_the_last_checkpoint() {
+    let f = fixture();
+    // The loss of step 2 is made NaN by the trainer's fault-injection hook (a genuinely
+    // diverging run takes far longer than a test).
+    let config = tiny_config().with_checkpoint_every_steps(1);
+    let err = run_with_nan(&f, "nan", &config, false, Some(2)).unwrap_err();
+    let text = err.to_string();
+    assert!(
+        matches!(err, TrainError::NonFinite { step: 2, .. }),
+        "{text}"
+    );
+    assert!(
+        text.contains("step-00000001"),
+        "names the kept checkpoint: {text}"
+    );
+    let kept = Checkpoint::latest(&f.root.join("nan"), true)
+        .unwrap()
+        .unwrap();
+    assert_eq!(kept.state.step, 1);
+    kept.model(&device()).unwrap();
+    // Degenerate intrinsics are refused before training, naming the file.
+    for seq in std::fs::read_dir(&f.prepared).unwrap() {
+        let p = seq.unwrap().path().join("intrinsics.txt");
+        if p.is_file() {
+            std::fs::write(&p, "1e-30 0 24 0 1e-30 8 0 0 1\n").unwrap();
+        }
+    }
+    let bad = run(&f, "singular", &tiny_config(), false)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        bad.contains("intrinsics.txt") && bad.contains("implausible"),
+        "{bad}"
+    );
+}
+
+#[test]
+fn a_run_folder_is_never_overwritten_and_resume_needs_a_checkpoint() {
+    let f = fixture();
+    let none = run(&f, "fresh", &tiny_config(), true)
+        .unwrap_err()
+        .to_string();
+    assert!(none.contains("holds no checkpoint"), "{none}");
+    run(&f, "once", &tiny_config().with_max_steps(Some(1)), false).unwrap();
+    let again = run(&f, "once", &tiny_config().with_max_steps(Some(1)), false)
+        .unwrap_err()
+        .to_string();
+    assert!(again.contains("--resume"), "{again}");
+    // A wrong training size is named with both sizes.
+    let wrong = TrainConfig::new(MonobaConfig::new().with_height(32).with_width(96));
+    let e = run(&f, "wrong", &wrong, false).unwrap_err().to_string();
+    assert!(e.contains("48x16") && e.contains("96x32"), "{e}");
+}
+
+#[test]
+fn a_damaged_checkpoint_is_reported_not_loaded() {
+    let f = fixture();
+    let r = run(&f, "damage", &tiny_config().with_max_steps(Some(2)), false).unwrap();
+    let ckpt = Checkpoint::latest(&r, true).unwrap().unwrap();
+    let model = ckpt.dir.join(MODEL_FILE);
+    let mut bytes = std::fs::read(&model).unwrap();
+    let mid = bytes.len() / 2;
+    bytes[mid] ^= 0x40;
+    std::fs::write(&model, &bytes).unwrap();
+    let err = Checkpoint::read(&ckpt.dir, false)
+        .err()
+        .expect("damage detected")
+        .to_string();
+    assert!(err.contains("damaged") && err.contains(MODEL_FILE), "{err}");
+}
