@@ -87,24 +87,32 @@ impl TrainConfig {
         Self::new(MonobaConfig::paper_192x640()).with_batch_size(3)
     }
 
-    /// The CPU demo preset: the paper's objective and every component, on a network with a
-    /// quarter of the channels at 64x208 (a quarter of the pixels), with a 4x higher learning
-    /// rate for the short budget. Sized so that a 2-core machine learns depth in minutes
-    /// (measured numbers in the README).
+    /// The CPU demo preset: the paper's objective with every component on, on a network with
+    /// a quarter of the channels at 32x104 input (64x208 depth with super-resolution), with a
+    /// 4x higher learning rate and a 10x larger pose output scale, and a 10-minute budget.
+    ///
+    /// Why these values (measured on the synthetic world, 2-core CPU, see the README):
+    /// - 32x104: the step costs 0.38 s against 1.3 s at 64x208; the loss terms at the
+    ///   super-resolved scale dominate the step, so resolution buys the most steps.
+    /// - pose output scale 0.1: depth is DDVO-normalised (mean inverse depth 1), so a car's
+    ///   ~1 m per frame is a translation of ~0.1 in those units, 10 raw units at SfMLearner's
+    ///   0.01. At 0.01 abs_rel did not move in 1000 steps; at 0.1 it fell from 0.53 to 0.38 by
+    ///   step 584.
     pub fn cpu_demo() -> Self {
         Self::new(
             MonobaConfig::paper_128x416()
-                .with_height(64)
-                .with_width(208)
+                .with_height(32)
+                .with_width(104)
                 .with_channel_divisor(4)
-                .with_learning_rate(4e-4),
+                .with_learning_rate(4e-4)
+                .with_pose_output_scale(0.1),
         )
         .with_decay_epoch(1_000_000)
         .with_epochs(1_000_000)
         .with_max_minutes(Some(10.0))
-        .with_checkpoint_every_steps(200)
+        .with_checkpoint_every_steps(250)
         .with_checkpoint_every_minutes(2.0)
-        .with_validate_every_steps(250)
+        .with_validate_every_steps(200)
         .with_val_snippets(8)
     }
 

@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{Context, Result};
-use clap::{Args as _, FromArgMatches};
+use clap::FromArgMatches;
 use monoba_train::log::{read, Record, ValidationRecord};
 
 #[derive(clap::Args)]

@@ -15,7 +15,7 @@ pub enum Preset {
     Paper,
     /// The paper's 192x640 setting, batch 3.
     Paper192x640,
-    /// Sized for a CPU: 64x208, a quarter of the channels, lr 4e-4, a 10-minute budget.
+    /// Sized for a CPU: 32x104, a quarter of the channels, lr 4e-4, pose scale 0.1, 10 minutes.
     CpuDemo,
 }
 
@@ -49,6 +49,9 @@ pub struct TrainFlags {
     pub max_minutes: Option<f64>,
     #[arg(long)]
     pub seed: Option<u64>,
+    /// Scale of the pose CNN's output (SfMLearner: 0.01).
+    #[arg(long)]
+    pub pose_output_scale: Option<f64>,
     /// Network channels divided by this (1: the paper's networks).
     #[arg(long)]
     pub channel_divisor: Option<usize>,
@@ -106,6 +109,7 @@ impl TrainFlags {
         set!(self.learning_rate, c.model.learning_rate);
         set!(self.seed, c.seed);
         set!(self.channel_divisor, c.model.channel_divisor);
+        set!(self.pose_output_scale, c.model.pose_output_scale);
         set!(self.clip_loss, c.model.clip_loss);
         set!(self.clip_percentile, c.model.clip_percentile);
         set!(self.depth_consistency, c.model.depth_consistency);
@@ -260,9 +264,42 @@ impl Observer for Progress {
     }
 }
 
+/// The evaluation flags of a run, kept in `RUN/eval.json` so `--resume` validates on the same
+/// split without repeating them.
+const EVAL_FILE: &str = "eval.json";
+
+fn eval_flags(args: &Args) -> Result<EvalFlags> {
+    let path = args.run.join(EVAL_FILE);
+    if args.eval.eval_kitti_raw.is_some() {
+        std::fs::create_dir_all(&args.run)
+            .with_context(|| format!("creating {}", args.run.display()))?;
+        let json = serde_json::json!({
+            "kitti_raw": args.eval.eval_kitti_raw,
+            "split": args.eval.eval_split,
+            "gt": args.eval.eval_gt,
+            "stride": args.eval.eval_stride,
+        });
+        std::fs::write(&path, serde_json::to_string_pretty(&json)?)
+            .with_context(|| format!("writing {}", path.display()))?;
+        return Ok(args.eval.clone());
+    }
+    if args.resume && path.is_file() {
+        let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&path)?)
+            .with_context(|| format!("{}: corrupt", path.display()))?;
+        let p = |k: &str| v.get(k).and_then(|x| x.as_str()).map(PathBuf::from);
+        return Ok(EvalFlags {
+            eval_kitti_raw: p("kitti_raw"),
+            eval_split: p("split"),
+            eval_gt: p("gt"),
+            eval_stride: v.get("stride").and_then(|x| x.as_u64()).unwrap_or(1) as usize,
+        });
+    }
+    Ok(args.eval.clone())
+}
+
 pub fn run(args: Args) -> Result<()> {
     let config = args.train.config()?;
-    let eval = args.eval.open()?;
+    let eval = eval_flags(&args)?.open()?;
     let device = device(args.train.device)?.autodiff();
     let mut progress = Progress::new();
     let summary = train(

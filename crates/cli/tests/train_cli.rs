@@ -1,0 +1,272 @@
+//! `monoba train`, `predict` and `eval` as a user runs them, on a tiny synthetic world:
+//! `kill -9` during training then `--resume`, and the prediction outputs.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+use monoba_train::checkpoint::{list, Checkpoint};
+use monoba_train::log::{read, Record};
+
+fn monoba(args: &[&str]) -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_monoba"));
+    c.args(args);
+    c
+}
+
+fn ok(mut c: Command) -> String {
+    let out = c.output().expect("monoba runs");
+    assert!(
+        out.status.success(),
+        "{:?} failed:\n{}\n{}",
+        c,
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+/// World (2 drives x 8 frames, 128x40) and its snippets at 48x16.
+fn world(root: &Path) -> (PathBuf, PathBuf) {
+    let world = root.join("world");
+    let prepared = root.join("prepared");
+    ok(monoba(&[
+        "synth",
+        "--out",
+        s(&world),
+        "--drives",
+        "2",
+        "--frames",
+        "8",
+        "--width",
+        "128",
+        "--height",
+        "40",
+    ]));
+    ok(monoba(&[
+        "prepare",
+        "--kitti-raw",
+        s(&world),
+        "--out",
+        s(&prepared),
+        "--width",
+        "48",
+        "--height",
+        "16",
+        "--val-percent",
+        "20",
+    ]));
+    (world, prepared)
+}
+
+fn train_args<'a>(prepared: &'a Path, run: &'a Path, steps: &'a str) -> Vec<&'a str> {
+    vec![
+        "train",
+        "--data",
+        s(prepared),
+        "--run",
+        s(run),
+        "--width",
+        "48",
+        "--height",
+        "16",
+        "--channel-divisor",
+        "8",
+        "--batch-size",
+        "2",
+        "--max-steps",
+        steps,
+        "--checkpoint-every",
+        "1",
+        "--validate-every",
+        "1000",
+    ]
+}
+
+fn latest_step(run: &Path) -> usize {
+    std::fs::read_to_string(run.join("checkpoints/latest"))
+        .ok()
+        .and_then(|t| t.trim().strip_prefix("step-").and_then(|n| n.parse().ok()))
+        .unwrap_or(0)
+}
+
+#[test]
+fn kill_9_during_training_then_resume_loses_nothing_and_corrupts_nothing() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (_, prepared) = world(tmp.path());
+    let run = tmp.path().join("run");
+    // Three kills at different moments of a run that checkpoints every step.
+    let mut resume = false;
+    for (round, wait_for) in [3usize, 6, 9].into_iter().enumerate() {
+        let mut args = train_args(&prepared, &run, "100000");
+        if resume {
+            args.push("--resume");
+        }
+        let mut child = monoba(&args)
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap();
+        let t0 = Instant::now();
+        while latest_step(&run) < wait_for {
+            assert!(
+                t0.elapsed() < Duration::from_secs(120),
+                "round {round}: no progress"
+            );
+            assert!(
+                child.try_wait().unwrap().is_none(),
+                "round {round}: exited early"
+            );
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        // Mid-step, perhaps mid-checkpoint: SIGKILL, no chance to clean up.
+        std::thread::sleep(Duration::from_millis(7 * round as u64));
+        child.kill().unwrap();
+        child.wait().unwrap();
+        resume = true;
+        // Every checkpoint under a real name is complete and verifies.
+        let dirs = list(&run).unwrap();
+        assert!(!dirs.is_empty());
+        for d in &dirs {
+            let c = Checkpoint::read(d, true).unwrap_or_else(|e| panic!("round {round}: {e}"));
+            assert_eq!(
+                d.file_name().unwrap().to_string_lossy(),
+                format!("step-{:08}", c.state.step)
+            );
+        }
+        let latest = Checkpoint::latest(&run, true).unwrap().unwrap();
+        assert!(latest.state.step >= wait_for);
+    }
+    // Resume to a fixed budget: the run ends there, its log holds each step exactly once.
+    let target = latest_step(&run) + 3;
+    let target_s = target.to_string();
+    let mut args = train_args(&prepared, &run, &target_s);
+    args.push("--resume");
+    let out = ok(monoba(&args));
+    assert!(out.contains(&format!("trained {target} steps")), "{out}");
+    let steps: Vec<usize> = read(&run.join("log.jsonl"))
+        .unwrap()
+        .into_iter()
+        .filter_map(|r| match r {
+            Record::Step(s) => Some(s.step),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(steps, (1..=target).collect::<Vec<_>>());
+    assert!(run.join("curves.png").is_file());
+}
+
+#[test]
+fn predict_writes_colour_maps_depth_point_clouds_and_an_evaluable_stack() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (world, prepared) = world(tmp.path());
+    let run = tmp.path().join("run");
+    ok(monoba(&train_args(&prepared, &run, "2")));
+    let split = world.join("splits/test_files.txt");
+    let n_frames = std::fs::read_to_string(&split).unwrap().lines().count();
+    let pred = tmp.path().join("pred");
+    ok(monoba(&[
+        "predict",
+        "--checkpoint",
+        s(&run),
+        "--split",
+        s(&split),
+        "--kitti-raw",
+        s(&world),
+        "--out",
+        s(&pred),
+    ]));
+    let pngs = std::fs::read_dir(&pred)
+        .unwrap()
+        .filter(|e| {
+            e.as_ref()
+                .unwrap()
+                .file_name()
+                .to_string_lossy()
+                .ends_with("_disp.png")
+        })
+        .count();
+    assert_eq!(pngs, n_frames);
+    let img = image::open(
+        std::fs::read_dir(&pred)
+            .unwrap()
+            .map(|e| e.unwrap().path())
+            .find(|p| p.to_string_lossy().ends_with("_disp.png"))
+            .unwrap(),
+    )
+    .unwrap();
+    assert_eq!(
+        (img.width(), img.height()),
+        (128, 40),
+        "PNG at the input image's size"
+    );
+    let depth: ndarray::Array2<f32> = ndarray_npy::read_npy(
+        std::fs::read_dir(&pred)
+            .unwrap()
+            .map(|e| e.unwrap().path())
+            .find(|p| p.to_string_lossy().ends_with("_depth.npy"))
+            .unwrap(),
+    )
+    .unwrap();
+    assert_eq!(depth.dim(), (40, 128));
+    assert!(depth.iter().all(|d| d.is_finite() && *d > 0.0));
+    // The stack evaluates against ground truth exported from the world's lidar.
+    let gt = tmp.path().join("gt.npz");
+    ok(monoba(&[
+        "export-gt",
+        "--kitti-raw",
+        s(&world),
+        "--split",
+        s(&split),
+        "--out",
+        s(&gt),
+    ]));
+    let table = ok(monoba(&[
+        "eval",
+        "--gt",
+        s(&gt),
+        "--pred",
+        s(&pred.join("disparities.npy")),
+    ]));
+    assert!(table.contains("abs_rel"), "{table}");
+    // A point cloud with the camera's projection; a folder input; a missing input.
+    let image =
+        std::fs::read_dir(world.join("2011_09_26/2011_09_26_drive_0001_sync/image_02/data"))
+            .unwrap()
+            .map(|e| e.unwrap().path())
+            .next()
+            .unwrap();
+    let k = tmp.path().join("k.txt");
+    std::fs::write(&k, "60 60 63.5 19.5\n").unwrap();
+    let cloud = tmp.path().join("cloud");
+    let out = ok(monoba(&[
+        "predict",
+        "--checkpoint",
+        s(&run),
+        "--input",
+        s(&image),
+        "--out",
+        s(&cloud),
+        "--ply",
+        "--intrinsics",
+        s(&k),
+    ]));
+    assert!(out.contains(&format!("{} points", 128 * 40)), "{out}");
+    let bad = monoba(&[
+        "predict",
+        "--checkpoint",
+        s(&run),
+        "--input",
+        s(&tmp.path().join("nope.png")),
+        "--out",
+        s(&cloud),
+    ])
+    .output()
+    .unwrap();
+    assert!(!bad.status.success());
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("nope.png"));
+}
