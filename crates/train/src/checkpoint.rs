@@ -191,10 +191,27 @@ fn prune(folder: &Path, keep: usize, newest: &str) -> Result<()> {
     let dirs = list(run)?;
     let excess = dirs.len().saturating_sub(keep);
     for d in dirs.into_iter().take(excess) {
-        if d.file_name().is_some_and(|n| n == newest) {
+        let Some(name) = d.file_name().map(|n| n.to_string_lossy().into_owned()) else {
+            continue;
+        };
+        if name == newest {
             continue;
         }
-        std::fs::remove_dir_all(&d).map_err(|e| TrainError::io("remove", &d, e))?;
+        // Renamed out of the `step-*` namespace first (atomic), then deleted: a crash
+        // mid-deletion leaves a hidden `.trash-*` folder, never a partial `step-*` one.
+        let trash = folder.join(format!(".trash-{name}"));
+        std::fs::rename(&d, &trash).map_err(|e| TrainError::io("rename", &d, e))?;
+        std::fs::remove_dir_all(&trash).map_err(|e| TrainError::io("remove", &trash, e))?;
+    }
+    // Leftovers of a crash: unfinished temporary checkpoints and half-deleted old ones.
+    for e in std::fs::read_dir(folder).map_err(|e| TrainError::io("read", folder, e))? {
+        let path = e.map_err(|e| TrainError::io("read", folder, e))?.path();
+        let name = path.file_name().map(|n| n.to_string_lossy().into_owned());
+        if name.is_some_and(|n| {
+            n.starts_with(".trash-") || (n.starts_with(".step-") && n.ends_with(".tmp"))
+        }) {
+            let _ = std::fs::remove_dir_all(&path);
+        }
     }
     Ok(())
 }

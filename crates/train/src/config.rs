@@ -89,7 +89,7 @@ impl TrainConfig {
 
     /// The CPU demo preset: the paper's objective with every component on, on a network with
     /// a quarter of the channels at 32x104 input (64x208 depth with super-resolution), with a
-    /// 4x higher learning rate and a 10x larger pose output scale, and a 10-minute budget.
+    /// 10x higher learning rate and a 10x larger pose output scale, and a 12-minute budget.
     ///
     /// Why these values (measured on the synthetic world, 2-core CPU, see the README):
     /// - 32x104: the step costs 0.38 s against 1.3 s at 64x208; the loss terms at the
@@ -98,18 +98,19 @@ impl TrainConfig {
     ///   ~1 m per frame is a translation of ~0.1 in those units, 10 raw units at SfMLearner's
     ///   0.01. At 0.01 abs_rel did not move in 1000 steps; at 0.1 it fell from 0.53 to 0.38 by
     ///   step 584.
+    /// - lr 1e-3: with it abs_rel was 0.275 after 1500 steps, against 0.32 with 4e-4.
     pub fn cpu_demo() -> Self {
         Self::new(
             MonobaConfig::paper_128x416()
                 .with_height(32)
                 .with_width(104)
                 .with_channel_divisor(4)
-                .with_learning_rate(4e-4)
+                .with_learning_rate(1e-3)
                 .with_pose_output_scale(0.1),
         )
         .with_decay_epoch(1_000_000)
         .with_epochs(1_000_000)
-        .with_max_minutes(Some(10.0))
+        .with_max_minutes(Some(12.0))
         .with_checkpoint_every_steps(250)
         .with_checkpoint_every_minutes(2.0)
         .with_validate_every_steps(200)
@@ -142,7 +143,7 @@ impl TrainConfig {
                 "width and height must be in 16..=4096",
             );
         }
-        if m.height % 8 != 0 || m.width % 8 != 0 {
+        if !m.height.is_multiple_of(8) || !m.width.is_multiple_of(8) {
             return bad(
                 "model size",
                 format!("{}x{}", m.width, m.height),
@@ -225,7 +226,9 @@ impl TrainConfig {
         if self.max_steps == Some(0) {
             return bad("max steps", "0".into(), "must be at least 1");
         }
-        if self.checkpoint_every_steps == 0 || !(self.checkpoint_every_minutes > 0.0) {
+        if self.checkpoint_every_steps == 0
+            || !(self.checkpoint_every_minutes.is_finite() && self.checkpoint_every_minutes > 0.0)
+        {
             return bad(
                 "checkpoint interval",
                 format!(

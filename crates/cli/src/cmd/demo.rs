@@ -14,7 +14,7 @@ pub struct Args {
     #[arg(long, default_value = "out/demo")]
     out: PathBuf,
     /// Training budget in minutes (the whole demo takes about 1.5 minutes more).
-    #[arg(long, default_value_t = 10.0)]
+    #[arg(long, default_value_t = 12.0)]
     minutes: f64,
     /// Training input width and height (the cpu-demo preset's network at this size).
     #[arg(long, default_value_t = 104)]

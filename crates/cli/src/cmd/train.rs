@@ -15,7 +15,7 @@ pub enum Preset {
     Paper,
     /// The paper's 192x640 setting, batch 3.
     Paper192x640,
-    /// Sized for a CPU: 32x104, a quarter of the channels, lr 4e-4, pose scale 0.1, 10 minutes.
+    /// Sized for a CPU: 32x104, a quarter of the channels, lr 1e-3, pose scale 0.1, 12 minutes.
     CpuDemo,
 }
 
@@ -299,6 +299,12 @@ fn eval_flags(args: &Args) -> Result<EvalFlags> {
 
 pub fn run(args: Args) -> Result<()> {
     let config = args.train.config()?;
+    if args.resume {
+        println!(
+            "--resume: the run's saved config applies; of the training flags only --max-steps \
+             and --max-minutes change it"
+        );
+    }
     let eval = eval_flags(&args)?.open()?;
     let device = device(args.train.device)?.autodiff();
     let mut progress = Progress::new();
