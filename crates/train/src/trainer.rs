@@ -59,6 +59,8 @@ pub struct StartInfo {
     pub train_snippets: usize,
     pub resumed_from: Option<PathBuf>,
     pub parameters: usize,
+    /// The time budget, if any (the run ends at whichever of it and `total_steps` comes first).
+    pub max_minutes: Option<f64>,
 }
 
 /// How a run ended.
@@ -173,14 +175,16 @@ pub fn train(
             ),
         ));
     }
-    let val_set = match SnippetDataset::open(&paths.data, "val.txt", config.cache_mib) {
-        Ok(v) => Some(v),
-        Err(TrainError::BadInput { .. }) if config.val_snippets == 0 => None,
-        Err(e) if config.val_snippets > 0 => {
-            observer.on_message(&format!("no validation loss: {e}"));
-            None
+    let val_set = if config.val_snippets == 0 {
+        None
+    } else {
+        match SnippetDataset::open(&paths.data, "val.txt", config.cache_mib) {
+            Ok(v) => Some(v),
+            Err(e) => {
+                observer.on_message(&format!("no validation loss: {e}"));
+                None
+            }
         }
-        Err(_) => None,
     };
     let per_epoch = steps_per_epoch(train_set.len(), config.batch_size);
     if per_epoch == 0 {
@@ -202,6 +206,7 @@ pub fn train(
         train_snippets: train_set.len(),
         resumed_from: resumed_from.clone(),
         parameters: model.num_params(),
+        max_minutes: config.max_minutes,
     });
 
     let validate = |model: &MonobaModel, step: usize, elapsed: f64| -> Result<ValidationRecord> {

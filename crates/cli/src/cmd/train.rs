@@ -236,9 +236,13 @@ impl Observer for Progress {
             Some(d) => format!(", resumed from {}", d.display()),
             None => String::new(),
         };
+        let budget = match info.max_minutes {
+            Some(m) => format!("at most {} steps or {m} minutes", info.total_steps),
+            None => format!("{} steps", info.total_steps),
+        };
         self.say(format!(
-            "{} train snippets, {} steps per epoch, {} steps planned, {} parameters{from}",
-            info.train_snippets, info.steps_per_epoch, info.total_steps, info.parameters
+            "{} train snippets, {} steps per epoch, {budget}, {} parameters{from}",
+            info.train_snippets, info.steps_per_epoch, info.parameters
         ));
     }
     fn on_step(&mut self, r: &StepRecord) {
