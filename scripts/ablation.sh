@@ -46,6 +46,6 @@ echo
 echo "| variant | steps | abs_rel | sq_rel | rmse | rmse_log | a1 | a2 | a3 |"
 echo "|---|---|---|---|---|---|---|---|---|"
 for name in full no-clip-loss no-depth-consistency no-super-resolution; do
-  row=$(grep -A1 "abs_rel" "$out/$name/eval.txt" | tail -n 1 | tr -s ' |' ' ')
+  row=$(grep -A1 "^ abs_rel |" "$out/$name/eval.txt" | tail -n 1 | tr -s " |" " " | sed "s/ *$//")
   echo "| $name | $steps |$(echo "$row" | sed 's/ \([^ ]*\)/ \1 |/g')"
 done
