@@ -84,6 +84,13 @@ fn adam(config: &TrainConfig) -> ModuleOptimizer {
         .init()
 }
 
+/// Logs a validation and tells the observer.
+fn report(log: &mut RunLog, observer: &mut dyn Observer, v: &ValidationRecord) -> Result<()> {
+    log.write(&Record::Validation(v.clone()))?;
+    observer.on_validation(v);
+    Ok(())
+}
+
 fn terms(bd: &LossBreakdown) -> String {
     format!(
         "photometric {:.4e} / {:.4e}, depth consistency {:.4e} / {:.4e}, smoothness {:.4e}",
@@ -243,23 +250,18 @@ pub fn train(
         })
     };
 
+    let save = |model: &MonobaModel, optim: &ModuleOptimizer, state: &TrainState| {
+        checkpoint::save(run, model, optim, state, &config, config.keep_checkpoints)
+    };
     let mut first_validation = None;
     if resumed_from.is_none() {
         let v = validate(&model, 0, 0.0)?;
-        log.write(&Record::Validation(v.clone()))?;
-        observer.on_validation(&v);
+        report(&mut log, observer, &v)?;
         first_validation = Some(v);
     }
     let mut last_checkpoint = match &resumed_from {
         Some(d) => d.clone(),
-        None => checkpoint::save(
-            run,
-            &model,
-            &optim,
-            &state,
-            &config,
-            config.keep_checkpoints,
-        )?,
+        None => save(&model, &optim, &state)?,
     };
 
     let options = LoaderOptions {
@@ -339,40 +341,24 @@ pub fn train(
         let finishing = state.step >= total_steps || out_of_time(elapsed());
         if state.step % config.validate_every_steps == 0 && !finishing {
             let v = validate(&model, state.step, elapsed())?;
-            log.write(&Record::Validation(v.clone()))?;
-            observer.on_validation(&v);
+            report(&mut log, observer, &v)?;
             let _ = curves::plot(&crate::log::read(log.path())?, &run.join("curves.png"));
         }
         let ckpt_due = state.step % config.checkpoint_every_steps == 0
             || last_ckpt_time.elapsed().as_secs_f64() >= config.checkpoint_every_minutes * 60.0;
         if ckpt_due && !finishing {
             state.elapsed_seconds = elapsed();
-            last_checkpoint = checkpoint::save(
-                run,
-                &model,
-                &optim,
-                &state,
-                &config,
-                config.keep_checkpoints,
-            )?;
+            last_checkpoint = save(&model, &optim, &state)?;
             last_ckpt_time = Instant::now();
             observer.on_checkpoint(&last_checkpoint);
         }
     }
     drop(loader);
     state.elapsed_seconds = elapsed();
-    last_checkpoint = checkpoint::save(
-        run,
-        &model,
-        &optim,
-        &state,
-        &config,
-        config.keep_checkpoints,
-    )?;
+    last_checkpoint = save(&model, &optim, &state)?;
     observer.on_checkpoint(&last_checkpoint);
     let v = validate(&model, state.step, state.elapsed_seconds)?;
-    log.write(&Record::Validation(v.clone()))?;
-    observer.on_validation(&v);
+    report(&mut log, observer, &v)?;
     let last_validation = Some(v);
     let with_text = curves::plot(&crate::log::read(log.path())?, &run.join("curves.png"))?;
     if !with_text {
