@@ -292,3 +292,41 @@ fn a_damaged_checkpoint_is_reported_not_loaded() {
         .to_string();
     assert!(err.contains("damaged") && err.contains(MODEL_FILE), "{err}");
 }
+
+#[test]
+fn broken_inputs_are_named_before_training() {
+    let f = fixture();
+    // A missing frame of the snippet list.
+    let seq = std::fs::read_dir(&f.prepared)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .find(|p| p.join("intrinsics.txt").is_file())
+        .unwrap();
+    let frame = std::fs::read_dir(&seq)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .find(|p| p.extension().is_some_and(|e| e == "png"))
+        .unwrap();
+    let kept = std::fs::read(&frame).unwrap();
+    std::fs::remove_file(&frame).unwrap();
+    let e = run(&f, "missing-frame", &tiny_config(), false)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("missing"), "{e}");
+    std::fs::write(&frame, kept).unwrap();
+    // A folder that is not a `monoba prepare` output.
+    std::fs::remove_file(f.prepared.join("prepare.json")).unwrap();
+    let e = run(&f, "no-marker", &tiny_config(), false)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("prepare.json"), "{e}");
+    // Ground truth that does not match the evaluation split.
+    let short = f.root.join("short_split.txt");
+    let first = std::fs::read_to_string(f.world.join("splits/test_files.txt")).unwrap();
+    std::fs::write(&short, first.lines().next().unwrap()).unwrap();
+    let e = EvalSet::open(&f.world, &short, &f.gt)
+        .err()
+        .expect("count mismatch")
+        .to_string();
+    assert!(e.contains("gt.npz") && e.contains("short_split.txt"), "{e}");
+}
