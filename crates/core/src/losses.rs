@@ -148,15 +148,22 @@ pub fn percentile(values: &mut [f64], q: f64) -> f64 {
 /// `cost [B,1,H,W]` and `valid [B,1,H,W]` (0/1). With `clip_percentile = Some(q)`, the `q`-th
 /// percentile `τ` of the valid costs is computed on the host from detached values, and the
 /// cost becomes `m·c + (1 − m)·τ` with the detached mask `m = [c ≤ τ]`: clipped costs are set
-/// to `τ` and get exactly zero gradient. Returns `Σ valid · cost' / max(Σ valid, 1)` (shape
-/// `[1]`) and `τ` (if clipped).
+/// to `τ` and get exactly zero gradient. Returns `Σ valid · cost' / max(n, 1)` (shape `[1]`)
+/// and `τ` (if clipped), where `n` is the number of valid pixels, or with `over_all_pixels`
+/// the number of all pixels of the set (see `MonobaConfig::mean_over_all_pixels`).
 pub fn clipped_masked_mean(
     cost: Tensor<4>,
     valid: Tensor<4>,
     clip_percentile: Option<f64>,
+    over_all_pixels: bool,
 ) -> (Tensor<1>, Option<f64>) {
     let valid = valid.detach();
     let count = to_f64_vec(valid.clone().sum())[0];
+    let denominator = if over_all_pixels {
+        valid.shape().num_elements() as f64
+    } else {
+        count
+    };
     let mut threshold = None;
     let cost = match clip_percentile {
         Some(q) if count > 0.0 => {
@@ -185,7 +192,7 @@ pub fn clipped_masked_mean(
     // `mul_scalar` by the reciprocal, not `div_scalar`: burn-autodiff 0.22.1 computes the
     // `div_scalar` backward as `1.0 / rhs.elem::<f32>()`, losing f64 precision.
     (
-        (cost * valid).sum().mul_scalar(1.0 / count.max(1.0)),
+        (cost * valid).sum().mul_scalar(1.0 / denominator.max(1.0)),
         threshold,
     )
 }

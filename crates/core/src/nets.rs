@@ -261,8 +261,32 @@ impl DispNet {
     }
 }
 
-/// DDVO normalisation (Wang et al. 2018): each inverse-depth map `[B,1,H,W]` divided by its
-/// own mean (per image), removing the monocular scale ambiguity.
+/// The DDVO normaliser of a snippet batch's inverse depth: `finest [N·B,1,H,W]` (frame-major,
+/// frame `i` of snippet `j` at row `i·B + j`) → `[N·B,1,1,1]`, each row the mean of its
+/// snippet's N maps.
+///
+/// Source: DDVO's code (Wang et al. 2018, `LKVOLearner`/`SfMLearner.py`) divides every scale
+/// of a snippet's inverse depth by `inv_depth_pyramid[0].mean()`, the mean over all frames of
+/// the snippet at the finest scale. One factor per snippet keeps its frames in one depth scale,
+/// which the cross-sequence depth consistency compares.
+pub fn snippet_inverse_depth_mean(finest: Tensor<4>, frames: usize) -> Tensor<4> {
+    let [nb, _, _, _] = finest.dims();
+    assert!(
+        frames > 0 && nb.is_multiple_of(frames),
+        "snippet_inverse_depth_mean: {nb} maps are not snippets of {frames} frames"
+    );
+    let b = nb / frames;
+    finest
+        .reshape([frames as i64, b as i64, -1])
+        .mean_dim(2)
+        .mean_dim(0) // [1, B, 1]
+        .repeat_dim(0, frames)
+        .reshape([nb, 1, 1, 1])
+}
+
+/// DDVO normalisation per image (Wang et al. 2018): each inverse-depth map `[B,1,H,W]`
+/// divided by its own mean, removing the monocular scale ambiguity. Training normalises a
+/// snippet by one factor instead (see [`snippet_inverse_depth_mean`]).
 pub fn normalize_inverse_depth(disp: Tensor<4>) -> Tensor<4> {
     let [b, _, _, _] = disp.dims();
     let mean = disp

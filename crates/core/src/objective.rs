@@ -17,7 +17,9 @@
 //! images are resized to `f·H x f·W` (2x: bilinear up-sampling, `align_corners = false`;
 //! 1/2^k: repeated 2x2 average pooling) and the intrinsics scaled by
 //! `geometry::scale_intrinsics` (pixel-centre convention).
-//! Depth is `1 / normalize_inverse_depth(disp)` (DDVO normalisation).
+//! Depth is `1 / (disp / m)` (DDVO normalisation), `m` the mean inverse depth of the snippet's
+//! frames at the finest scale, one factor for all scales (`nets::snippet_inverse_depth_mean`),
+//! or with `normalize_over_snippet = false` each map's own mean.
 
 use burn::module::Module;
 use burn::prelude::Config;
@@ -34,7 +36,8 @@ use crate::losses::{
     clipped_masked_mean, depth_consistency_cost, photometric_cost, smoothness_loss,
 };
 use crate::nets::{
-    downsample2, normalize_inverse_depth, DispNet, DispNetConfig, PoseNet, PoseNetConfig,
+    downsample2, normalize_inverse_depth, snippet_inverse_depth_mean, DispNet, DispNetConfig,
+    PoseNet, PoseNetConfig,
 };
 
 /// Every setting of the model and objective; the defaults are the paper's (128x416).
@@ -61,6 +64,18 @@ pub struct MonobaConfig {
     /// Clip loss (paper Sec. 3.4) on the photometric and depth-consistency terms.
     #[config(default = true)]
     pub clip_loss: bool,
+    /// ρ's mean divides by all pixels of a cost set (invalid ones count as zero cost) instead
+    /// of by its valid pixels only. Dividing by the valid count rewards any pixel whose cost is
+    /// below the mean for staying inside the other image, so near pixels that should leave the
+    /// view are pushed far (where they stay in view); see experiments/README.md.
+    #[config(default = false)]
+    pub mean_over_all_pixels: bool,
+    /// DDVO normalisation by one mean per snippet (all its frames, finest scale), as DDVO's
+    /// code does; `false`: each frame's map at each scale by its own mean, which gives the
+    /// frames of a snippet different depth scales and so makes the true depth inconsistent
+    /// under the depth-consistency term (see `objective_at_truth` in experiments/README.md).
+    #[config(default = true)]
+    pub normalize_over_snippet: bool,
     /// Percentile of the clip loss (paper: 95).
     #[config(default = 95.0)]
     pub clip_percentile: f64,
@@ -274,9 +289,9 @@ fn add_term(
     value
 }
 
-fn rho(costs: Vec<(Tensor<4>, Tensor<4>)>, clip: Option<f64>) -> Tensor<1> {
+fn rho(costs: Vec<(Tensor<4>, Tensor<4>)>, clip: Option<f64>, over_all_pixels: bool) -> Tensor<1> {
     let (c, m): (Vec<_>, Vec<_>) = costs.into_iter().unzip();
-    clipped_masked_mean(Tensor::cat(c, 0), Tensor::cat(m, 0), clip).0
+    clipped_masked_mean(Tensor::cat(c, 0), Tensor::cat(m, 0), clip, over_all_pixels).0
 }
 
 /// Runs the full forward of a snippet batch and returns the objective and its breakdown.
@@ -303,17 +318,6 @@ pub fn objective(
     );
     assert!(n >= 2, "objective: a snippet needs at least 2 frames");
     let frames = batch.frames.clone();
-    let loss_frames = batch.loss_frames.clone().unwrap_or_else(|| frames.clone());
-    {
-        let [lb, ln, lc, _, _] = loss_frames.dims();
-        assert_eq!(
-            [lb, ln, lc],
-            [b, n, c],
-            "objective: loss frames {:?} do not match frames {:?}",
-            loss_frames.dims(),
-            frames.dims()
-        );
-    }
 
     // Depth for all frames, frame-major so frame i is rows [i*B, (i+1)*B).
     let images = frames.clone().swap_dims(0, 1).reshape([n * b, 3, h, w]);
@@ -333,14 +337,56 @@ pub fn objective(
     let next_from_current: Vec<Tensor<3>> = (0..n - 1)
         .map(|i| pose.clone().narrow(0, i * b, b))
         .collect();
+    objective_of_outputs(&out.disparities, &next_from_current, batch, config)
+}
 
+/// The objective of given network outputs: `disparities`, the 4 scales (finest first, each
+/// `[N·B,1,h,w]`, frame-major as `DispNet::forward` gives them for the snippet's frames) and
+/// `next_from_current[i]`, `T(i+1 ← i)` `[B,4,4]` for each consecutive pair.
+///
+/// `objective` is this on the networks' outputs; it also scores given depth and poses (the
+/// ground truth of the synthetic world, in the `objective_at_truth` example).
+pub fn objective_of_outputs(
+    disparities: &[Tensor<4>],
+    next_from_current: &[Tensor<3>],
+    batch: &Batch,
+    config: &MonobaConfig,
+) -> (Tensor<1>, LossBreakdown) {
+    let [b, n, _, h, w] = batch.frames.dims();
+    assert_eq!(
+        next_from_current.len(),
+        n - 1,
+        "objective: {} poses for a snippet of {n} frames",
+        next_from_current.len()
+    );
+    let loss_frames = batch
+        .loss_frames
+        .clone()
+        .unwrap_or_else(|| batch.frames.clone());
+    {
+        let [lb, ln, lc, _, _] = loss_frames.dims();
+        assert_eq!(
+            [lb, ln, lc],
+            [b, n, 3],
+            "objective: loss frames {:?} do not match frames {:?}",
+            loss_frames.dims(),
+            batch.frames.dims()
+        );
+    }
     let clip = config.clip_loss.then_some(config.clip_percentile);
+    let all = config.mean_over_all_pixels;
     let mut total: Option<Tensor<1>> = None;
     let mut bd = LossBreakdown::default();
-    for (s, disp) in out.disparities.iter().enumerate() {
+    let snippet_mean = config
+        .normalize_over_snippet
+        .then(|| snippet_inverse_depth_mean(disparities[0].clone(), n));
+    for (s, disp) in disparities.iter().enumerate() {
         let scale_weight = 1.0 / f64::powi(2.0, s as i32);
         let [_, _, hs, ws] = disp.dims();
-        let disp_norm = normalize_inverse_depth(disp.clone());
+        let disp_norm = match &snippet_mean {
+            Some(mean) => disp.clone() / mean.clone(),
+            None => normalize_inverse_depth(disp.clone()),
+        };
         let depth_all = disp_norm.clone().recip();
         let k = scale_intrinsics(
             batch.intrinsics.clone(),
@@ -402,7 +448,7 @@ pub fn objective(
         if dc {
             for t in 0..n {
                 for t2 in t + 2..n {
-                    let t2_from_t = chain_transforms(&next_from_current, t, t2);
+                    let t2_from_t = chain_transforms(next_from_current, t, t2);
                     if config.backward_sequence {
                         let backward = pair_costs(
                             &data,
@@ -420,18 +466,19 @@ pub fn objective(
                 }
             }
         }
-        bd.photometric_forward += add_term(&mut total, rho(photo_f, clip), scale_weight, 1.0);
+        bd.photometric_forward += add_term(&mut total, rho(photo_f, clip, all), scale_weight, 1.0);
         if !photo_b.is_empty() {
-            bd.photometric_backward += add_term(&mut total, rho(photo_b, clip), scale_weight, 1.0);
+            bd.photometric_backward +=
+                add_term(&mut total, rho(photo_b, clip, all), scale_weight, 1.0);
         }
         let alpha = config.depth_consistency_weight;
         if !dc_f.is_empty() {
             bd.depth_consistency_forward +=
-                add_term(&mut total, rho(dc_f, clip), scale_weight, alpha);
+                add_term(&mut total, rho(dc_f, clip, all), scale_weight, alpha);
         }
         if !dc_b.is_empty() {
             bd.depth_consistency_backward +=
-                add_term(&mut total, rho(dc_b, clip), scale_weight, alpha);
+                add_term(&mut total, rho(dc_b, clip, all), scale_weight, alpha);
         }
 
         // Smoothness, averaged over frames.

@@ -253,10 +253,35 @@ impl TrainConfig {
     /// Reads a JSON config file (the format saved beside checkpoints); errors name the file.
     pub fn read(path: &std::path::Path) -> Result<Self> {
         let text = std::fs::read_to_string(path).map_err(|e| TrainError::io("read", path, e))?;
-        let config: Self = serde_json::from_str(&text)
+        let config = Self::from_json(&text)
             .map_err(|e| TrainError::bad_input(path, format!("not a training config: {e}")))?;
         config.validate()?;
         Ok(config)
+    }
+
+    /// Parses a config; a field the text does not name takes its `#[config(default)]` value,
+    /// so a config written by an earlier version still loads (a run resumed from it trains
+    /// with the current defaults of the fields it lacks).
+    pub fn from_json(text: &str) -> std::result::Result<Self, serde_json::Error> {
+        let given: serde_json::Value = serde_json::from_str(text)?;
+        let mut merged = serde_json::to_value(Self::new(MonobaConfig::new()))?;
+        fn overlay(base: &mut serde_json::Value, given: serde_json::Value) {
+            match (base, given) {
+                (serde_json::Value::Object(b), serde_json::Value::Object(g)) => {
+                    for (k, v) in g {
+                        match b.get_mut(&k) {
+                            Some(slot) => overlay(slot, v),
+                            None => {
+                                b.insert(k, v);
+                            }
+                        }
+                    }
+                }
+                (slot, v) => *slot = v,
+            }
+        }
+        overlay(&mut merged, given);
+        serde_json::from_value(merged)
     }
 
     /// Writes the config as pretty JSON.
@@ -327,5 +352,28 @@ mod tests {
         std::fs::write(&bad, "{ not json").unwrap();
         let err = TrainConfig::read(&bad).unwrap_err().to_string();
         assert!(err.contains("bad.json"), "{err}");
+    }
+
+    #[test]
+    fn a_config_written_before_a_field_existed_reads_with_its_default() {
+        let mut c = TrainConfig::cpu_demo().with_seed(7);
+        c.model.mean_over_all_pixels = true;
+        let mut v: serde_json::Value = serde_json::from_str(&c.to_json()).unwrap();
+        v["model"]
+            .as_object_mut()
+            .unwrap()
+            .remove("mean_over_all_pixels");
+        v.as_object_mut().unwrap().remove("keep_checkpoints");
+        let back = TrainConfig::from_json(&v.to_string()).unwrap();
+        assert!(!back.model.mean_over_all_pixels);
+        assert_eq!(
+            back.keep_checkpoints,
+            TrainConfig::new(MonobaConfig::new()).keep_checkpoints
+        );
+        assert_eq!(back.seed, 7);
+        assert_eq!(back.max_minutes, c.max_minutes);
+        // A field the text names keeps the text's value, also when it differs from the default.
+        let full = TrainConfig::from_json(&c.to_json()).unwrap();
+        assert!(full.model.mean_over_all_pixels);
     }
 }

@@ -58,6 +58,13 @@ pub struct TrainFlags {
     /// Clip loss (paper Sec. 3.4). `--clip-loss false` for the ablation.
     #[arg(long, action = clap::ArgAction::Set)]
     pub clip_loss: Option<bool>,
+    /// The masked means of the photometric and depth-consistency terms divide by all pixels
+    /// (invalid ones count as zero), not by the valid ones only.
+    #[arg(long, action = clap::ArgAction::Set)]
+    pub mean_over_all_pixels: Option<bool>,
+    /// DDVO normalisation by one mean per snippet (DDVO's code); `false`: per frame.
+    #[arg(long, action = clap::ArgAction::Set)]
+    pub normalize_over_snippet: Option<bool>,
     /// Percentile of the clip loss (paper: 95).
     #[arg(long)]
     pub clip_percentile: Option<f64>,
@@ -112,6 +119,8 @@ impl TrainFlags {
         set!(self.pose_output_scale, c.model.pose_output_scale);
         set!(self.clip_loss, c.model.clip_loss);
         set!(self.clip_percentile, c.model.clip_percentile);
+        set!(self.normalize_over_snippet, c.model.normalize_over_snippet);
+        set!(self.mean_over_all_pixels, c.model.mean_over_all_pixels);
         set!(self.depth_consistency, c.model.depth_consistency);
         set!(self.super_resolution, c.model.super_resolution);
         set!(self.backward_sequence, c.model.backward_sequence);

@@ -115,7 +115,8 @@ fn clip_loss_lowers_the_objective_and_empty_masks_are_safe() {
     assert!(clipped.total < plain.total);
     // A cost set with no valid pixel contributes 0 (no percentile, no division by zero).
     let cost = Tensor::<4>::ones([1, 1, 2, 2], &d);
-    let (v, tau) = crate::losses::clipped_masked_mean(cost.clone(), cost.zeros_like(), Some(95.0));
+    let (v, tau) =
+        crate::losses::clipped_masked_mean(cost.clone(), cost.zeros_like(), Some(95.0), false);
     assert_eq!((to_f64_vec(v)[0], tau), (0.0, None));
 }
 
@@ -163,4 +164,58 @@ fn loss_frames_feed_every_scale_and_default_to_the_input_frames() {
     let (_, a) = objective(&model.depth, &model.pose, &batch, &no_sr);
     let (_, c) = objective(&model.depth, &model.pose, &with_sharp, &no_sr);
     assert!((a.total - c.total).abs() < 1e-5 * a.total, "{a:?} vs {c:?}");
+}
+
+#[test]
+fn snippet_mean_is_one_factor_per_snippet_over_all_its_frames() {
+    let d = super::common::flex();
+    // N = 2 frames, B = 2 snippets, frame-major: rows (f0 s0), (f0 s1), (f1 s0), (f1 s1).
+    let maps: Vec<f64> = [1.0, 10.0, 3.0, 30.0]
+        .iter()
+        .flat_map(|v| [*v, *v + 2.0]) // 1x2 maps with means v + 1
+        .collect();
+    let finest = super::common::t64(maps, [4, 1, 1, 2], &d);
+    let mean = to_f64_vec(crate::nets::snippet_inverse_depth_mean(finest, 2));
+    // Snippet 0: frames with means 2 and 4 → 3; snippet 1: 11 and 31 → 21.
+    assert_eq!(mean, vec![3.0, 21.0, 3.0, 21.0]);
+}
+
+/// The true depth and pose of a camera moving 1 m towards a wall at 10 m: depth consistency is
+/// zero when the snippet shares one normaliser (DDVO's code) and not when each frame is
+/// normalised by its own mean (the frames then disagree on the depth scale).
+#[test]
+fn true_depth_is_depth_consistent_only_under_one_normaliser_per_snippet() {
+    let d = super::common::flex();
+    let (h, w) = (16, 48);
+    let (z0, z1) = (10.0, 9.0);
+    let batch = tiny_batch(&d, 1, 2, h, w);
+    let sizes = [(2 * h, 2 * w), (h, w), (h / 2, w / 2), (h / 4, w / 4)];
+    let disparities: Vec<Tensor<4>> = sizes
+        .iter()
+        .map(|&(hs, ws)| {
+            let mut v = vec![(1.0 / z0) as f32; hs * ws];
+            v.extend(vec![(1.0 / z1) as f32; hs * ws]);
+            Tensor::from_data(TensorData::new(v, [2, 1, hs, ws]), &d)
+        })
+        .collect();
+    // Depth is measured in units of 1 / (snippet mean disparity): the translation too.
+    let m = (1.0 / z0 + 1.0 / z1) / 2.0;
+    let pose = crate::geometry::pose_vector_to_transform(Tensor::from_data(
+        TensorData::new(vec![0.0f32, 0.0, (-1.0 * m) as f32, 0.0, 0.0, 0.0], [1, 6]),
+        &d,
+    ));
+    let config = tiny_config().with_clip_loss(false);
+    let dc = |c: &MonobaConfig| {
+        let (_, bd) = objective_of_outputs(&disparities, std::slice::from_ref(&pose), &batch, c);
+        (bd.depth_consistency_forward, bd.depth_consistency_backward)
+    };
+    let (snippet_f, snippet_b) = dc(&config);
+    let (frame_f, frame_b) = dc(&config.clone().with_normalize_over_snippet(false));
+    assert!(
+        snippet_f < 1e-5 && snippet_b < 1e-5,
+        "{snippet_f} {snippet_b}"
+    );
+    // Per frame both maps become depth 1: z' = 1 − m against 1, |Δ|/(z'+d) ≈ 0.055 per scale,
+    // Σ_s 1/2^s ≈ 1.875 of it.
+    assert!(frame_f > 0.05 && frame_b > 0.05, "{frame_f} {frame_b}");
 }
