@@ -162,6 +162,7 @@ fn main() -> Result<()> {
     let mut batches = 0;
     let (mut rotation_errors, mut direction_errors) = (Vec::new(), Vec::new());
     let (mut true_angles, mut scale_ratios) = (Vec::new(), Vec::new());
+    let mut raw_stats = Vec::new();
     for chunk in picked.chunks(4) {
         let b = chunk.len();
         let mut frames = Vec::new();
@@ -289,6 +290,13 @@ fn main() -> Result<()> {
             }
         }
 
+        let raw = monoba_core::geometry::to_f64_vec(out.disparities[0].clone());
+        raw_stats.push((
+            raw.iter().cloned().fold(f64::INFINITY, f64::min),
+            raw.iter().sum::<f64>() / raw.len() as f64,
+            raw.iter().cloned().fold(0.0, f64::max),
+        ));
+
         let runs = [
             (&true_disp, &true_pose),
             (&out.disparities, &model_pose),
@@ -324,6 +332,10 @@ fn main() -> Result<()> {
         );
     }
     let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
+    let lo = raw_stats.iter().map(|s| s.0).fold(f64::INFINITY, f64::min);
+    let hi = raw_stats.iter().map(|s| s.2).fold(0.0, f64::max);
+    let avg = raw_stats.iter().map(|s| s.1).sum::<f64>() / raw_stats.len().max(1) as f64;
+    println!("model's raw disparity (finest scale, before normalisation): min {lo:.4}, mean {avg:.4}, max {hi:.4}");
     println!(
         "model poses: rotation error {:.3}° (true rotations {:.3}°), translation direction error \
          {:.2}°, |t_model| / |t_true| {:.3} (normalised units), {} pairs",

@@ -25,6 +25,12 @@ pub struct TrainConfig {
     /// Learning rate after `decay_epoch` (paper: 1e-5).
     #[config(default = 1e-5)]
     pub decayed_learning_rate: f64,
+    /// With a budget (`max_steps`, `max_minutes`): the learning rate becomes
+    /// `decayed_learning_rate` once this fraction of the budget is spent (steps or minutes,
+    /// whichever is further along), or at `decay_epoch`, whichever comes first. The paper's
+    /// schedule decays after 15 of 20 epochs: 0.75 of the run.
+    #[config(default = "None")]
+    pub decay_at_fraction: Option<f64>,
     /// Adam β1, β2 and ε (paper: 0.9, 0.999; ε is PyTorch's and TensorFlow-SfMLearner's 1e-8).
     #[config(default = 0.9)]
     pub adam_beta1: f32,
@@ -119,7 +125,18 @@ impl TrainConfig {
 
     /// The learning rate of an epoch (step schedule).
     pub fn learning_rate(&self, epoch: usize) -> f64 {
-        if epoch < self.decay_epoch {
+        self.learning_rate_at(epoch, 0, 0.0)
+    }
+
+    /// The learning rate at `epoch`, after `step` steps and `elapsed_s` seconds of training:
+    /// decayed from `decay_epoch` on, or once `decay_at_fraction` of the budget is spent.
+    pub fn learning_rate_at(&self, epoch: usize, step: usize, elapsed_s: f64) -> f64 {
+        let budget_spent = self.decay_at_fraction.is_some_and(|f| {
+            let by_steps = self.max_steps.map_or(0.0, |m| step as f64 / m as f64);
+            let by_time = self.max_minutes.map_or(0.0, |m| elapsed_s / (m * 60.0));
+            by_steps.max(by_time) >= f
+        });
+        if epoch < self.decay_epoch && !budget_spent {
             self.model.learning_rate
         } else {
             self.decayed_learning_rate
@@ -170,6 +187,11 @@ impl TrainConfig {
                 m.channel_divisor.to_string(),
                 "must be in 1..=32",
             );
+        }
+        if let Some(f) = self.decay_at_fraction {
+            if !(f > 0.0 && f <= 1.0) {
+                return bad("decay at fraction", f.to_string(), "must be in (0, 1]");
+            }
         }
         for (name, v) in [
             ("learning rate", m.learning_rate),
@@ -352,6 +374,32 @@ mod tests {
         std::fs::write(&bad, "{ not json").unwrap();
         let err = TrainConfig::read(&bad).unwrap_err().to_string();
         assert!(err.contains("bad.json"), "{err}");
+    }
+
+    #[test]
+    fn learning_rate_decays_at_the_epoch_or_at_the_budget_fraction() {
+        let c = TrainConfig::paper_128x416()
+            .with_max_steps(Some(1000))
+            .with_max_minutes(Some(10.0))
+            .with_decay_at_fraction(Some(0.75));
+        assert_eq!(c.learning_rate_at(0, 749, 0.0), 1e-4);
+        assert_eq!(c.learning_rate_at(0, 750, 0.0), 1e-5);
+        // Minutes: 7.5 of 10 spent.
+        assert_eq!(c.learning_rate_at(0, 10, 449.0), 1e-4);
+        assert_eq!(c.learning_rate_at(0, 10, 450.0), 1e-5);
+        // The epoch rule still applies.
+        assert_eq!(c.learning_rate_at(15, 0, 0.0), 1e-5);
+        // No fraction: the epoch rule alone.
+        let plain = c.clone().with_decay_at_fraction(None);
+        assert_eq!(plain.learning_rate_at(0, 999, 599.0), 1e-4);
+        for bad in [0.0, 1.5, f64::NAN] {
+            let err = c
+                .clone()
+                .with_decay_at_fraction(Some(bad))
+                .validate()
+                .unwrap_err();
+            assert!(err.to_string().contains("decay at fraction"), "{err}");
+        }
     }
 
     #[test]

@@ -298,7 +298,7 @@ pub fn train(
             (state.epoch, state.step_in_epoch)
         );
         let t0 = Instant::now();
-        let lr = config.learning_rate(loaded.epoch);
+        let lr = config.learning_rate_at(loaded.epoch, state.step, elapsed());
         let batch = to_batch(
             &loaded.host,
             config.model.width,

@@ -41,6 +41,13 @@ pub struct TrainFlags {
     /// Initial learning rate.
     #[arg(long)]
     pub learning_rate: Option<f64>,
+    /// Learning rate after the decay (paper: 1e-5).
+    #[arg(long)]
+    pub decayed_learning_rate: Option<f64>,
+    /// Decay the learning rate once this fraction of the budget (--max-steps or
+    /// --max-minutes) is spent (paper: 15 of 20 epochs, 0.75).
+    #[arg(long)]
+    pub decay_at_fraction: Option<f64>,
     /// Stop after this many steps in all.
     #[arg(long)]
     pub max_steps: Option<usize>,
@@ -114,6 +121,10 @@ impl TrainFlags {
         set!(self.epochs, c.epochs);
         set!(self.batch_size, c.batch_size);
         set!(self.learning_rate, c.model.learning_rate);
+        set!(self.decayed_learning_rate, c.decayed_learning_rate);
+        if self.decay_at_fraction.is_some() {
+            c.decay_at_fraction = self.decay_at_fraction;
+        }
         set!(self.seed, c.seed);
         set!(self.channel_divisor, c.model.channel_divisor);
         set!(self.pose_output_scale, c.model.pose_output_scale);
