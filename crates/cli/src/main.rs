@@ -39,7 +39,7 @@ enum Command {
     /// Evaluate poses: SfMLearner's 5-frame snippet ATE or monodepth2's chained tracks.
     EvalPose(cmd::eval_pose::Args),
     /// Train depth and pose networks on prepared snippets (progress, log, curves, checkpoints).
-    Train(cmd::train::Args),
+    Train(Box<cmd::train::Args>),
     /// Depth for images, a folder or a split: colour-mapped PNG, .npy, PLY point clouds.
     Predict(cmd::predict::Args),
 }
@@ -54,7 +54,7 @@ fn main() {
         Command::Eval(a) => cmd::eval::run(a),
         Command::EvalMake3d(a) => cmd::eval_make3d::run(a),
         Command::EvalPose(a) => cmd::eval_pose::run(a),
-        Command::Train(a) => cmd::train::run(a),
+        Command::Train(a) => cmd::train::run(*a),
         Command::Predict(a) => cmd::predict::run(a),
         Command::Demo(a) => cmd::demo::run(a),
     };

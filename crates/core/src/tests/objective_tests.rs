@@ -201,7 +201,7 @@ fn true_depth_is_depth_consistent_only_under_one_normaliser_per_snippet() {
     // Depth is measured in units of 1 / (snippet mean disparity): the translation too.
     let m = (1.0 / z0 + 1.0 / z1) / 2.0;
     let pose = crate::geometry::pose_vector_to_transform(Tensor::from_data(
-        TensorData::new(vec![0.0f32, 0.0, (-1.0 * m) as f32, 0.0, 0.0, 0.0], [1, 6]),
+        TensorData::new(vec![0.0f32, 0.0, (-m) as f32, 0.0, 0.0, 0.0], [1, 6]),
         &d,
     ));
     let config = tiny_config().with_clip_loss(false);
