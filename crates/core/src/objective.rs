@@ -304,6 +304,24 @@ pub fn objective(
     batch: &Batch,
     config: &MonobaConfig,
 ) -> (Tensor<1>, LossBreakdown) {
+    let n = batch.frames.dims()[1];
+    assert_eq!(
+        n, config.snippet_frames,
+        "objective: snippet of {n} frames, config says {}",
+        config.snippet_frames
+    );
+    let (disparities, next_from_current) = network_outputs(depth_net, pose_net, batch);
+    objective_of_outputs(&disparities, &next_from_current, batch, config)
+}
+
+/// The networks' outputs on a snippet batch: the depth network's 4 disparity scales of every
+/// frame (finest first, each `[N·B,1,h,w]`, frame-major: frame `i` is rows `[i·B, (i+1)·B)`)
+/// and `T(i+1 ← i)` `[B,4,4]` of every consecutive pair from the pose network.
+pub fn network_outputs(
+    depth_net: &DispNet,
+    pose_net: &PoseNet,
+    batch: &Batch,
+) -> (Vec<Tensor<4>>, Vec<Tensor<3>>) {
     let [b, n, c, h, w] = batch.frames.dims();
     assert_eq!(
         c,
@@ -311,40 +329,29 @@ pub fn objective(
         "objective: frames must be [B,N,3,H,W], got {:?}",
         batch.frames.dims()
     );
-    assert_eq!(
-        n, config.snippet_frames,
-        "objective: snippet of {n} frames, config says {}",
-        config.snippet_frames
-    );
     assert!(n >= 2, "objective: a snippet needs at least 2 frames");
     let frames = batch.frames.clone();
-
-    // Depth for all frames, frame-major so frame i is rows [i*B, (i+1)*B).
     let images = frames.clone().swap_dims(0, 1).reshape([n * b, 3, h, w]);
     let out = depth_net.forward(images);
-
-    // Poses of consecutive pairs, pair-major.
-    let a = frames
-        .clone()
-        .narrow(1, 0, n - 1)
-        .swap_dims(0, 1)
-        .reshape([(n - 1) * b, 3, h, w]);
-    let bb = frames
-        .narrow(1, 1, n - 1)
-        .swap_dims(0, 1)
-        .reshape([(n - 1) * b, 3, h, w]);
-    let pose = pose_vector_to_transform(pose_net.forward(a, bb)); // [(N-1)B,4,4]
-    let next_from_current: Vec<Tensor<3>> = (0..n - 1)
+    let pairs = |first: usize| {
+        frames
+            .clone()
+            .narrow(1, first, n - 1)
+            .swap_dims(0, 1)
+            .reshape([(n - 1) * b, 3, h, w])
+    };
+    let pose = pose_vector_to_transform(pose_net.forward(pairs(0), pairs(1))); // [(N-1)B,4,4]
+    let next_from_current = (0..n - 1)
         .map(|i| pose.clone().narrow(0, i * b, b))
         .collect();
-    objective_of_outputs(&out.disparities, &next_from_current, batch, config)
+    (out.disparities, next_from_current)
 }
 
 /// The objective of given network outputs: `disparities`, the 4 scales (finest first, each
 /// `[N·B,1,h,w]`, frame-major as `DispNet::forward` gives them for the snippet's frames) and
 /// `next_from_current[i]`, `T(i+1 ← i)` `[B,4,4]` for each consecutive pair.
 ///
-/// `objective` is this on the networks' outputs; it also scores given depth and poses (the
+/// `objective` is this on [`network_outputs`]; it also scores given depth and poses (the
 /// ground truth of the synthetic world, in the `objective_at_truth` example).
 pub fn objective_of_outputs(
     disparities: &[Tensor<4>],

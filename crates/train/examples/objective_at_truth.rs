@@ -23,8 +23,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
 use burn::tensor::{Device, Tensor, TensorData};
-use monoba_core::geometry::pose_vector_to_transform;
-use monoba_core::objective::{objective_of_outputs, LossBreakdown};
+use monoba_core::objective::{network_outputs, objective_of_outputs, LossBreakdown};
 use monoba_core::{Batch, MonobaConfig};
 use monoba_train::checkpoint::Checkpoint;
 use monoba_train::dataset::SnippetDataset;
@@ -234,28 +233,7 @@ fn main() -> Result<()> {
             .collect();
 
         // The model's outputs, as `objective` computes them.
-        let images = batch
-            .frames
-            .clone()
-            .swap_dims(0, 1)
-            .reshape([n * b, 3, h, w]);
-        let out = model.depth.forward(images);
-        let a = batch
-            .frames
-            .clone()
-            .narrow(1, 0, n - 1)
-            .swap_dims(0, 1)
-            .reshape([(n - 1) * b, 3, h, w]);
-        let c = batch
-            .frames
-            .clone()
-            .narrow(1, 1, n - 1)
-            .swap_dims(0, 1)
-            .reshape([(n - 1) * b, 3, h, w]);
-        let pose = pose_vector_to_transform(model.pose.forward(a, c));
-        let model_pose: Vec<Tensor<3>> = (0..n - 1)
-            .map(|i| pose.clone().narrow(0, i * b, b))
-            .collect();
+        let (model_disp, model_pose) = network_outputs(&model.depth, &model.pose, &batch);
 
         // Pose errors of the model: rotation angle of R_trueᵀ R_model, angle between the
         // translation directions (the scales differ by the depth normalisation).
@@ -290,7 +268,7 @@ fn main() -> Result<()> {
             }
         }
 
-        let raw = monoba_core::geometry::to_f64_vec(out.disparities[0].clone());
+        let raw = monoba_core::geometry::to_f64_vec(model_disp[0].clone());
         raw_stats.push((
             raw.iter().cloned().fold(f64::INFINITY, f64::min),
             raw.iter().sum::<f64>() / raw.len() as f64,
@@ -299,9 +277,9 @@ fn main() -> Result<()> {
 
         let runs = [
             (&true_disp, &true_pose),
-            (&out.disparities, &model_pose),
+            (&model_disp, &model_pose),
             (&true_disp, &model_pose),
-            (&out.disparities, &true_pose),
+            (&model_disp, &true_pose),
         ];
         for (k, (d, p)) in runs.iter().enumerate() {
             let (_, bd) = objective_of_outputs(d, p, &batch, &config);
