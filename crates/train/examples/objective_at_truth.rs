@@ -19,63 +19,21 @@
 //! frames, because the objective divides disparity by its mean (DDVO normalisation) and so
 //! measures depth in units of 1 / mean disparity.
 
+use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
 use burn::tensor::{Device, Tensor, TensorData};
 use monoba_core::objective::{network_outputs, objective_of_outputs, LossBreakdown};
-use monoba_core::{Batch, MonobaConfig};
+use monoba_core::MonobaConfig;
+use monoba_eval::pose::{pairwise_from_global, read_kitti_poses};
+use monoba_train::batcher::{pack, to_batch, Augmentation};
 use monoba_train::checkpoint::Checkpoint;
 use monoba_train::dataset::SnippetDataset;
 use ndarray::Array2;
 
 /// Depth of a sky pixel (no hit in the truth), metres.
 const SKY_DEPTH: f64 = 1000.0;
-
-fn read_poses(path: &Path) -> Result<Vec<[f64; 16]>> {
-    let text = std::fs::read_to_string(path).with_context(|| format!("{}", path.display()))?;
-    text.lines()
-        .filter(|l| !l.trim().is_empty())
-        .map(|l| {
-            let v: Vec<f64> = l
-                .split_whitespace()
-                .map(str::parse)
-                .collect::<Result<_, _>>()
-                .with_context(|| format!("{}: bad number", path.display()))?;
-            if v.len() != 12 {
-                bail!("{}: a pose line of {} numbers", path.display(), v.len());
-            }
-            let mut m = [0.0; 16];
-            m[..12].copy_from_slice(&v);
-            m[15] = 1.0;
-            Ok(m)
-        })
-        .collect()
-}
-
-fn mat_mul(a: &[f64; 16], b: &[f64; 16]) -> [f64; 16] {
-    let mut c = [0.0; 16];
-    for i in 0..4 {
-        for j in 0..4 {
-            c[i * 4 + j] = (0..4).map(|k| a[i * 4 + k] * b[k * 4 + j]).sum();
-        }
-    }
-    c
-}
-
-fn rigid_inverse(m: &[f64; 16]) -> [f64; 16] {
-    let mut r = [0.0; 16];
-    for i in 0..3 {
-        for j in 0..3 {
-            r[i * 4 + j] = m[j * 4 + i];
-        }
-    }
-    for i in 0..3 {
-        r[i * 4 + 3] = -(0..3).map(|k| r[i * 4 + k] * m[k * 4 + 3]).sum::<f64>();
-    }
-    r[15] = 1.0;
-    r
-}
 
 /// Mean of 1/depth over each cell of an `h x w` grid laid over the full-size depth map.
 fn disparity_at(depth: &Array2<f32>, h: usize, w: usize) -> Vec<f32> {
@@ -162,17 +120,23 @@ fn main() -> Result<()> {
     let (mut rotation_errors, mut direction_errors) = (Vec::new(), Vec::new());
     let (mut true_angles, mut scale_ratios) = (Vec::new(), Vec::new());
     let mut raw_stats = Vec::new();
+    // T(k+1 ← k) of every frame k of each drive, from its `poses_cam2.txt`.
+    let mut next_from_current = HashMap::new();
     for chunk in picked.chunks(4) {
         let b = chunk.len();
-        let mut frames = Vec::new();
-        let mut intrinsics = Vec::new();
+        let mut items = Vec::new();
         let mut poses = vec![Vec::new(); n - 1];
         // per_frame[frame][scale]: the chunk's snippets' maps in batch order.
         let mut per_frame: Vec<Vec<Vec<f32>>> = vec![vec![Vec::new(); 4]; n];
         for (index, drive, names) in chunk {
-            let item = data.get(*index)?;
-            intrinsics.extend(item.intrinsics.iter().map(|v| *v as f32));
-            let all = read_poses(&truth.join(drive).join("poses_cam2.txt"))?;
+            items.push((data.get(*index)?, Augmentation::NONE));
+            if !next_from_current.contains_key(drive) {
+                let path = truth.join(drive).join("poses_cam2.txt");
+                let first_from_frame =
+                    read_kitti_poses(&path).with_context(|| format!("{}", path.display()))?;
+                next_from_current.insert(drive.clone(), pairwise_from_global(&first_from_frame));
+            }
+            let pairwise = &next_from_current[drive];
             let mut mean_disp = 0.0;
             for (i, name) in names.iter().enumerate() {
                 let path = truth.join(drive).join("depth").join(format!("{name}.npy"));
@@ -189,31 +153,20 @@ fn main() -> Result<()> {
             mean_disp /= names.len() as f64;
             for i in 0..n - 1 {
                 let k: usize = names[i].parse()?;
-                let first_from_i = all[k];
-                let first_from_next = all[k + 1];
-                let mut next_from_i = mat_mul(&rigid_inverse(&first_from_next), &first_from_i);
-                for r in 0..3 {
-                    next_from_i[r * 4 + 3] *= mean_disp;
-                }
-                poses[i].extend(next_from_i.iter().map(|v| *v as f32));
-            }
-            for frame in &item.frames {
-                frames.push(frame.clone());
-            }
-        }
-        // Planar [B,N,3,H,W] in [0,1], as the batcher (no augmentation).
-        let mut planar = vec![0f32; b * n * 3 * h * w];
-        for (j, frame) in frames.iter().enumerate() {
-            for (p, px) in frame.chunks_exact(3).enumerate() {
-                for c in 0..3 {
-                    planar[(j * 3 + c) * h * w + p] = px[c] as f32 / 255.0;
+                let next_from_i = pairwise
+                    .get(k)
+                    .with_context(|| format!("{drive}: no true pose after frame {k}"))?;
+                // Row-major, the translation in units of 1 / mean disparity.
+                for r in 0..4 {
+                    for c in 0..4 {
+                        let scale = if c == 3 && r < 3 { mean_disp } else { 1.0 };
+                        poses[i].push((next_from_i[(r, c)] * scale) as f32);
+                    }
                 }
             }
         }
-        let batch = Batch::new(
-            Tensor::from_data(TensorData::new(planar, [b, n, 3, h, w]), &device),
-            Tensor::from_data(TensorData::new(intrinsics, [b, 3, 3]), &device),
-        );
+        // As the batcher makes them, without augmentation.
+        let batch = to_batch(&pack(&items, w, h), w, h, &device);
         let true_disp: Vec<Tensor<4>> = sizes
             .iter()
             .enumerate()

@@ -123,11 +123,6 @@ impl TrainConfig {
         .with_val_snippets(8)
     }
 
-    /// The learning rate of an epoch (step schedule).
-    pub fn learning_rate(&self, epoch: usize) -> f64 {
-        self.learning_rate_at(epoch, 0, 0.0)
-    }
-
     /// The learning rate at `epoch`, after `step` steps and `elapsed_s` seconds of training:
     /// decayed from `decay_epoch` on, or once `decay_at_fraction` of the budget is spent.
     pub fn learning_rate_at(&self, epoch: usize, step: usize, elapsed_s: f64) -> f64 {
@@ -191,6 +186,13 @@ impl TrainConfig {
         if let Some(f) = self.decay_at_fraction {
             if !(f > 0.0 && f <= 1.0) {
                 return bad("decay at fraction", f.to_string(), "must be in (0, 1]");
+            }
+            if self.max_steps.is_none() && self.max_minutes.is_none() {
+                return bad(
+                    "decay at fraction",
+                    f.to_string(),
+                    "needs a budget to be a fraction of (max steps or max minutes)",
+                );
             }
         }
         for (name, v) in [
@@ -321,9 +323,9 @@ mod tests {
         let p = TrainConfig::paper_128x416();
         p.validate().unwrap();
         assert_eq!((p.model.height, p.model.width, p.batch_size), (128, 416, 4));
-        assert_eq!(p.learning_rate(0), 1e-4);
-        assert_eq!(p.learning_rate(14), 1e-4);
-        assert_eq!(p.learning_rate(15), 1e-5);
+        assert_eq!(p.learning_rate_at(0, 0, 0.0), 1e-4);
+        assert_eq!(p.learning_rate_at(14, 0, 0.0), 1e-4);
+        assert_eq!(p.learning_rate_at(15, 0, 0.0), 1e-5);
         let h = TrainConfig::paper_192x640();
         h.validate().unwrap();
         assert_eq!((h.model.height, h.model.width, h.batch_size), (192, 640, 3));
@@ -392,6 +394,17 @@ mod tests {
         // No fraction: the epoch rule alone.
         let plain = c.clone().with_decay_at_fraction(None);
         assert_eq!(plain.learning_rate_at(0, 999, 599.0), 1e-4);
+        let no_budget = c
+            .clone()
+            .with_max_steps(None)
+            .with_max_minutes(None)
+            .validate()
+            .unwrap_err()
+            .to_string();
+        assert!(
+            no_budget.contains("decay at fraction") && no_budget.contains("budget"),
+            "{no_budget}"
+        );
         for bad in [0.0, 1.5, f64::NAN] {
             let err = c
                 .clone()
