@@ -37,7 +37,9 @@ use std::time::Instant;
 
 use burn::optim::{AdamConfig, GradientsParams};
 use burn::tensor::{Device, Tensor, TensorData};
-use monoba_core::{objective, Batch, MonobaConfig, MonobaModel};
+use monoba_core::{
+    automatic_step_threads, objective, objective_gradients, Batch, MonobaConfig, MonobaModel,
+};
 
 fn env_usize(name: &str, default: usize) -> usize {
     std::env::var(name)
@@ -108,11 +110,22 @@ fn main() {
         Tensor::from_data(TensorData::new(k, [b, 3, 3]), &device),
     );
 
+    // As `monoba train` runs a step: the batch split over the cores on Flex (0 = automatic).
+    let threads = match env_usize("MONOBA_BENCH_THREADS", 0) {
+        0 => automatic_step_threads(&device),
+        t => t,
+    };
     let mut step = |model: MonobaModel| -> (MonobaModel, f64, [f64; 3]) {
         let t0 = Instant::now();
-        let (loss, bd) = objective(&model.depth, &model.pose, &batch, &config);
-        let t1 = Instant::now();
-        let grads = GradientsParams::from_grads(loss.backward(), &model);
+        let (grads, bd, t1) = if threads > 1 {
+            // Forward and backward run together on the threads: all of it is "backward".
+            let (grads, bd) = objective_gradients(&model, &batch, threads, &config);
+            (grads, bd, t0)
+        } else {
+            let (loss, bd) = objective(&model.depth, &model.pose, &batch, &config);
+            let t1 = Instant::now();
+            (GradientsParams::from_grads(loss.backward(), &model), bd, t1)
+        };
         let t2 = Instant::now();
         let model = optim.step(config.learning_rate, model, grads);
         let t3 = Instant::now();
@@ -145,8 +158,9 @@ fn main() {
     }
     let burn_s = start.elapsed().as_secs_f64() / steps as f64;
     println!(
-        "burn 0.22.1 {}: {burn_s:.3} s/step, min {burn_min:.3} (forward {:.3}, backward {:.3}, \
-         adam {:.3}); B={b} N={n} {h}x{w}; loss {loss0:.4} -> {loss:.4}",
+        "burn 0.22.1 {} ({threads} step threads): {burn_s:.3} s/step, min {burn_min:.3} \
+         (forward {:.3}, backward {:.3}, adam {:.3}); B={b} N={n} {h}x{w}; loss {loss0:.4} -> \
+         {loss:.4}",
         std::env::var("MONOBA_BENCH_DEVICE").unwrap_or_else(|_| "flex".into()),
         parts[0],
         parts[1],

@@ -296,15 +296,14 @@ pub fn grid_sample_options(padding: GridSamplePaddingMode) -> GridSampleOptions 
 /// Value and gradients equal burn's `grid_sample_2d` with these options
 /// ([`sample_bilinear_reference`], pinned by the tests). How: burn 0.22.1's autodiff has no
 /// grid-sample backward of its own and runs a decomposition of a dozen tracked ops. Here, on
-/// the Flex (CPU) backend, one pass over the host data gives the value and its analytic
+/// the Flex backend (and LibTorch on the CPU), one pass over the host data gives the value and its analytic
 /// derivatives `∂out/∂u`, `∂out/∂v`; the gradient reaches the grid through
 /// `value + ∂out/∂x · (x − x₀) + ∂out/∂y · (y − y₀)` (zero in value, exact first-order term
 /// in gradient), and the image, when tracked, through a `select` of its four neighbours with
 /// constant bilinear weights. On other backends burn's own op runs.
 pub fn sample_bilinear(image: Tensor<4>, grid: Tensor<4>) -> Tensor<4> {
     let device = image.device();
-    let on_flex = device.clone().without_autodiff() == Device::flex();
-    if !on_flex || (!image.is_autodiff() && !grid.is_autodiff()) {
+    if !host_memory(&device) || (!image.is_autodiff() && !grid.is_autodiff()) {
         return sample_bilinear_reference(image, grid);
     }
     let [b, c, h, w] = image.dims();
@@ -363,6 +362,19 @@ pub fn sample_bilinear(image: Tensor<4>, grid: Tensor<4>) -> Tensor<4> {
         out = out + make(d_dx, [b, c, ho, wo]) * dx + make(d_dy, [b, c, ho, wo]) * dy;
     }
     out
+}
+
+/// Whether `device` keeps its tensors in host memory, where [`sample_bilinear`]'s one-pass
+/// host kernel beats burn's decomposed grid-sample backward: Flex, and LibTorch on the CPU
+/// (there the decomposition is a dozen LibTorch ops with their own backward).
+fn host_memory(device: &Device) -> bool {
+    let plain = device.clone().without_autodiff();
+    #[cfg(feature = "tch")]
+    #[allow(deprecated)]
+    if plain == Device::libtorch() {
+        return true;
+    }
+    plain == Device::flex()
 }
 
 /// A tensor's values on the host in its own element type.

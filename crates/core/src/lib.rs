@@ -37,7 +37,10 @@ pub mod losses;
 pub mod nets;
 pub mod objective;
 
-pub use objective::{objective, Batch, LossBreakdown, MonobaConfig, MonobaModel};
+pub use objective::{
+    automatic_step_threads, objective, objective_gradients, Batch, LossBreakdown, MonobaConfig,
+    MonobaModel,
+};
 
 #[cfg(test)]
 mod tests;

@@ -22,6 +22,7 @@
 //! or with `normalize_over_snippet = false` each map's own mean.
 
 use burn::module::Module;
+use burn::optim::{GradientsAccumulator, GradientsParams};
 use burn::prelude::Config;
 use burn::tensor::module::interpolate;
 use burn::tensor::ops::{InterpolateMode, InterpolateOptions};
@@ -169,6 +170,112 @@ impl Batch {
             intrinsics,
             loss_frames: None,
         }
+    }
+
+    /// Snippets in the batch.
+    pub fn len(&self) -> usize {
+        self.frames.dims()[0]
+    }
+
+    /// Whether the batch holds no snippet.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// Splits the batch into at most `parts` consecutive shares of whole snippets, as even as
+    /// possible (the first ones one snippet larger), none empty.
+    pub fn split(&self, parts: usize) -> Vec<Batch> {
+        let b = self.len();
+        let parts = parts.clamp(1, b.max(1));
+        let (base, extra) = (b / parts, b % parts);
+        let mut start = 0;
+        (0..parts)
+            .map(|i| {
+                let n = base + usize::from(i < extra);
+                let share = Batch {
+                    frames: self.frames.clone().narrow(0, start, n),
+                    intrinsics: self.intrinsics.clone().narrow(0, start, n),
+                    loss_frames: self.loss_frames.clone().map(|f| f.narrow(0, start, n)),
+                };
+                start += n;
+                share
+            })
+            .collect()
+    }
+}
+
+/// The objective's gradients over `batch` and its term values, computed on `threads`
+/// threads, each on its share of the batch (whole snippets) with its own copy of the model and
+/// its own autodiff graph (`Module::fork`); `threads <= 1` is the plain
+/// `objective(..).backward()`.
+///
+/// Each share's loss is weighted by its share of the snippets, so the summed gradients are
+/// those of the batch's objective for every term but the clip loss, whose percentile is then
+/// taken over each share's cost set instead of the whole batch's.
+///
+/// Why: on a CPU backend many of the step's kernels run on one core (Flex multi-threads a
+/// kernel only above a size threshold; monoba's sampler is a host loop), so one step on one
+/// thread leaves the other cores idle.
+pub fn objective_gradients(
+    model: &MonobaModel,
+    batch: &Batch,
+    threads: usize,
+    config: &MonobaConfig,
+) -> (GradientsParams, LossBreakdown) {
+    let run = |model: &MonobaModel, batch: &Batch, weight: f64| {
+        let (loss, bd) = objective(&model.depth, &model.pose, batch, config);
+        let loss = if weight == 1.0 {
+            loss
+        } else {
+            loss.mul_scalar(weight)
+        };
+        (GradientsParams::from_grads(loss.backward(), model), bd)
+    };
+    let b = batch.len();
+    if threads <= 1 || b <= 1 {
+        return run(model, batch, 1.0);
+    }
+    let device = batch.frames.device();
+    let shares = batch.split(threads);
+    let results: Vec<(GradientsParams, LossBreakdown, f64)> = std::thread::scope(|scope| {
+        let handles: Vec<_> = shares
+            .into_iter()
+            .map(|share| {
+                let replica = model.clone().fork(&device);
+                let weight = share.len() as f64 / b as f64;
+                let run = &run;
+                scope.spawn(move || {
+                    let (grads, bd) = run(&replica, &share, weight);
+                    (grads, bd, weight)
+                })
+            })
+            .collect();
+        handles
+            .into_iter()
+            .map(|h| h.join().expect("a training step thread panicked"))
+            .collect()
+    });
+    let mut accumulator = GradientsAccumulator::new();
+    let mut total = LossBreakdown::default();
+    for (grads, bd, weight) in results {
+        accumulator.accumulate(model, grads);
+        total.photometric_forward += weight * bd.photometric_forward;
+        total.photometric_backward += weight * bd.photometric_backward;
+        total.depth_consistency_forward += weight * bd.depth_consistency_forward;
+        total.depth_consistency_backward += weight * bd.depth_consistency_backward;
+        total.smoothness += weight * bd.smoothness;
+        total.total += weight * bd.total;
+    }
+    (accumulator.grads(), total)
+}
+
+/// Threads for [`objective_gradients`] on `device` when the user asks for "automatic" (0):
+/// the CPU's cores on Flex, 1 on any other backend (a GPU or LibTorch runs its own threads).
+pub fn automatic_step_threads(device: &burn::tensor::Device) -> usize {
+    if device.clone().without_autodiff() == burn::tensor::Device::flex() {
+        std::thread::available_parallelism().map_or(1, |n| n.get())
+    } else {
+        1
     }
 }
 

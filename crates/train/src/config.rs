@@ -80,6 +80,16 @@ pub struct TrainConfig {
     /// Decoded frames kept in memory when the whole set fits in this many MiB.
     #[config(default = 2048)]
     pub cache_mib: usize,
+    /// Threads that compute one step's gradients, each on its share of the batch (data
+    /// parallelism on one machine; the gradients are averaged by snippet count). 0: automatic,
+    /// the CPU's cores (capped at the batch size) on the Flex backend and 1 on any other.
+    ///
+    /// Why: at the demo's sizes Flex's kernels stay below their own multi-threading
+    /// thresholds, so a single-threaded step left the second core of a 2-core machine idle
+    /// (user time = wall time). With more than one thread, the clip loss's percentile is
+    /// taken over each share's cost set instead of the whole batch's.
+    #[config(default = 0)]
+    pub step_threads: usize,
 }
 
 impl TrainConfig {
@@ -121,6 +131,15 @@ impl TrainConfig {
         .with_checkpoint_every_minutes(2.0)
         .with_validate_every_steps(200)
         .with_val_snippets(8)
+    }
+
+    /// The number of threads a step runs on `device` (see [`Self::step_threads`]).
+    pub fn resolved_step_threads(&self, device: &burn::tensor::Device) -> usize {
+        let threads = match self.step_threads {
+            0 => monoba_core::automatic_step_threads(device),
+            n => n,
+        };
+        threads.clamp(1, self.batch_size.max(1))
     }
 
     /// The learning rate at `epoch`, after `step` steps and `elapsed_s` seconds of training:

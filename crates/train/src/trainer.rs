@@ -12,9 +12,9 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use burn::module::Module;
-use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
+use burn::optim::{AdamConfig, ModuleOptimizer};
 use burn::tensor::Device;
-use monoba_core::{objective, LossBreakdown, MonobaModel};
+use monoba_core::{objective_gradients, LossBreakdown, MonobaModel};
 
 use crate::batcher::{loss_resolution_factor, to_batch};
 use crate::checkpoint::{self, write_atomic, Checkpoint, TrainState};
@@ -281,6 +281,7 @@ pub fn train(
         )),
         prefetch: config.prefetch_batches,
     };
+    let step_threads = config.resolved_step_threads(device);
     let mut loader = Loader::start(train_set.clone(), options, state.epoch, state.step_in_epoch);
     let session_start = Instant::now();
     let elapsed_before = state.elapsed_seconds;
@@ -305,7 +306,7 @@ pub fn train(
             config.model.height,
             device,
         );
-        let (loss, mut bd) = objective(&model.depth, &model.pose, &batch, &config.model);
+        let (grads, mut bd) = objective_gradients(&model, &batch, step_threads, &config.model);
         if paths.inject_nan_at_step == Some(state.step + 1) {
             bd.total = f64::NAN;
         }
@@ -318,7 +319,6 @@ pub fn train(
                 last: format!(": {}", last_checkpoint.display()),
             });
         }
-        let grads = GradientsParams::from_grads(loss.backward(), &model);
         model = optim.step(lr, model, grads);
         let compute_s = t0.elapsed().as_secs_f64();
         state.step += 1;

@@ -219,3 +219,58 @@ fn true_depth_is_depth_consistent_only_under_one_normaliser_per_snippet() {
     // Σ_s 1/2^s ≈ 1.875 of it.
     assert!(frame_f > 0.05 && frame_b > 0.05, "{frame_f} {frame_b}");
 }
+
+#[test]
+fn split_batch_keeps_whole_snippets_in_order() {
+    let d = Device::flex();
+    let batch = tiny_batch(&d, 5, 3, 16, 24);
+    let parts = batch.split(2);
+    assert_eq!(parts.iter().map(Batch::len).collect::<Vec<_>>(), [3, 2]);
+    let joined = Tensor::cat(parts.iter().map(|p| p.frames.clone()).collect(), 0);
+    assert_eq!(to_f64_vec(joined), to_f64_vec(batch.frames.clone()));
+    let k = Tensor::cat(parts.iter().map(|p| p.intrinsics.clone()).collect(), 0);
+    assert_eq!(to_f64_vec(k), to_f64_vec(batch.intrinsics.clone()));
+    assert_eq!(batch.split(9).len(), 5);
+    assert_eq!(batch.split(1)[0].len(), 5);
+}
+
+/// With every term a mean over all pixels (no clip percentile, `mean_over_all_pixels`), the
+/// objective of a batch is the snippet-weighted mean of its shares' objectives, so the
+/// gradients computed on 2 threads equal the single-threaded ones: checked through one SGD
+/// step from each, which must give the same network (and move it far more than they differ).
+#[test]
+fn gradients_on_two_threads_equal_one_thread() {
+    use burn::optim::SgdConfig;
+    let ad = Device::flex().autodiff();
+    let config = tiny_config()
+        .with_clip_loss(false)
+        .with_mean_over_all_pixels(true);
+    let model = MonobaModel::new(&config, &ad);
+    // 3 snippets: shares of 2 and 1, so the weighting matters.
+    let batch = tiny_batch(&ad, 3, 3, 32, 96);
+    let (g1, bd1) = objective_gradients(&model, &batch, 1, &config);
+    let (g2, bd2) = objective_gradients(&model, &batch, 2, &config);
+    assert!(
+        (bd1.total - bd2.total).abs() < 1e-5 * bd1.total,
+        "{bd1:?} {bd2:?}"
+    );
+    let step = |grads| {
+        let mut sgd = SgdConfig::new().init();
+        sgd.step(1.0, model.clone(), grads)
+    };
+    let (m1, m2) = (step(g1), step(g2));
+    let probe = batch.frames.clone().narrow(1, 0, 1).squeeze_dim::<4>(1);
+    let out = |m: &MonobaModel| to_f64_vec(m.depth.forward(probe.clone()).disparities[0].clone());
+    let (before, o1, o2) = (out(&model), out(&m1), out(&m2));
+    let max_diff = |a: &[f64], b: &[f64]| {
+        a.iter()
+            .zip(b)
+            .map(|(x, y)| (x - y).abs())
+            .fold(0.0, f64::max)
+    };
+    let moved = max_diff(&before, &o1);
+    let differ = max_diff(&o1, &o2);
+    println!("SGD step moved the disparity by {moved:.3e}; 1 vs 2 threads differ by {differ:.3e}");
+    assert!(moved > 1e-3, "the step did not move the network: {moved}");
+    assert!(differ < 1e-3 * moved, "{differ} against {moved}");
+}
