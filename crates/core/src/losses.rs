@@ -157,24 +157,48 @@ pub fn clipped_masked_mean(
     clip_percentile: Option<f64>,
     over_all_pixels: bool,
 ) -> (Tensor<1>, Option<f64>) {
+    clipped_masked_mean_of_share(cost, valid, clip_percentile, over_all_pixels, None)
+}
+
+/// [`clipped_masked_mean`] of one share of a cost set split over threads: the pixel counts
+/// and the percentile are those of the whole set (gathered from every share through
+/// `share`), so the shares' results sum to the whole set's. `None`: the set is whole.
+pub fn clipped_masked_mean_of_share(
+    cost: Tensor<4>,
+    valid: Tensor<4>,
+    clip_percentile: Option<f64>,
+    over_all_pixels: bool,
+    share: Option<&ShareExchange>,
+) -> (Tensor<1>, Option<f64>) {
     let valid = valid.detach();
-    let count = to_f64_vec(valid.clone().sum())[0];
-    let denominator = if over_all_pixels {
-        valid.shape().num_elements() as f64
-    } else {
-        count
+    let local = [
+        to_f64_vec(valid.clone().sum())[0],
+        valid.shape().num_elements() as f64,
+    ];
+    let [count, all] = match share {
+        Some(x) => x
+            .gather(local.to_vec())
+            .chunks_exact(2)
+            .fold([0.0, 0.0], |acc, c| [acc[0] + c[0], acc[1] + c[1]]),
+        None => local,
     };
+    let denominator = if over_all_pixels { all } else { count };
     let mut threshold = None;
     let cost = match clip_percentile {
+        // `count` is the whole set's, so every share takes this branch or none does.
         Some(q) if count > 0.0 => {
             let c = to_f64_vec(cost.clone().detach());
             let v = to_f64_vec(valid.clone());
-            let mut kept: Vec<f64> = c
+            let kept: Vec<f64> = c
                 .iter()
                 .zip(&v)
                 .filter(|(_, m)| **m > 0.5)
                 .map(|(c, _)| *c)
                 .collect();
+            let mut kept = match share {
+                Some(x) => x.gather(kept),
+                None => kept,
+            };
             let tau = percentile(&mut kept, q);
             threshold = Some(tau);
             let keep = cost
@@ -195,4 +219,51 @@ pub fn clipped_masked_mean(
         (cost * valid).sum().mul_scalar(1.0 / denominator.max(1.0)),
         threshold,
     )
+}
+
+/// What the shares of one batch, split over threads, exchange so that batch-wide statistics
+/// (a cost set's pixel count and clip percentile) are those of the whole batch: each share's
+/// thread calls [`ShareExchange::gather`] at the same points in the same order (the shares
+/// run the same objective on the same shapes).
+#[derive(Clone)]
+pub struct ShareExchange {
+    shared: std::sync::Arc<ExchangeState>,
+    index: usize,
+}
+
+struct ExchangeState {
+    barrier: std::sync::Barrier,
+    slots: std::sync::Mutex<Vec<Vec<f64>>>,
+}
+
+impl ShareExchange {
+    /// One exchange per share of a batch split into `parts`, in share order.
+    pub fn for_parts(parts: usize) -> Vec<ShareExchange> {
+        let shared = std::sync::Arc::new(ExchangeState {
+            barrier: std::sync::Barrier::new(parts),
+            slots: std::sync::Mutex::new(vec![Vec::new(); parts]),
+        });
+        (0..parts)
+            .map(|index| ShareExchange {
+                shared: shared.clone(),
+                index,
+            })
+            .collect()
+    }
+
+    /// Every share's `values`, concatenated in share order; blocks until all shares called.
+    pub fn gather(&self, values: Vec<f64>) -> Vec<f64> {
+        let lock = || {
+            self.shared
+                .slots
+                .lock()
+                .unwrap_or_else(std::sync::PoisonError::into_inner)
+        };
+        lock()[self.index] = values;
+        self.shared.barrier.wait();
+        let all = lock().concat();
+        // No share may overwrite its slot before every share has read them all.
+        self.shared.barrier.wait();
+        all
+    }
 }

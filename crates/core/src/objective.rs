@@ -34,7 +34,8 @@ use crate::geometry::{
     transform_points, valid_mask,
 };
 use crate::losses::{
-    clipped_masked_mean, depth_consistency_cost, photometric_cost, smoothness_loss,
+    clipped_masked_mean_of_share, depth_consistency_cost, photometric_cost, smoothness_loss,
+    ShareExchange,
 };
 use crate::nets::{
     downsample2, normalize_inverse_depth, snippet_inverse_depth_mean, DispNet, DispNetConfig,
@@ -209,12 +210,13 @@ impl Batch {
 /// its own autodiff graph (`Module::fork`); `threads <= 1` is the plain
 /// `objective(..).backward()`.
 ///
-/// Each share's loss is weighted by its share of the snippets, so the summed gradients are
-/// those of the batch's objective for every term but the clip loss, whose percentile is then
-/// taken over each share's cost set instead of the whole batch's.
+/// The result is the whole batch's objective, not an average of the shares' own: the shares
+/// exchange each cost set's pixel count and clip percentile ([`ShareExchange`]), and each
+/// share's plain means are weighted by its fraction of the snippets, so the shares' losses
+/// and gradients sum to those of one thread (equal up to float rounding; tested).
 ///
 /// Why: on a CPU backend many of the step's kernels run on one core (Flex multi-threads a
-/// kernel only above a size threshold; monoba's sampler is a host loop), so one step on one
+/// kernel only above a size threshold; monoba's sampler is a host loop), so a step on one
 /// thread leaves the other cores idle.
 pub fn objective_gradients(
     model: &MonobaModel,
@@ -222,31 +224,37 @@ pub fn objective_gradients(
     threads: usize,
     config: &MonobaConfig,
 ) -> (GradientsParams, LossBreakdown) {
-    let run = |model: &MonobaModel, batch: &Batch, weight: f64| {
-        let (loss, bd) = objective(&model.depth, &model.pose, batch, config);
-        let loss = if weight == 1.0 {
-            loss
-        } else {
-            loss.mul_scalar(weight)
-        };
-        (GradientsParams::from_grads(loss.backward(), model), bd)
-    };
     let b = batch.len();
     if threads <= 1 || b <= 1 {
-        return run(model, batch, 1.0);
+        let (loss, bd) = objective(&model.depth, &model.pose, batch, config);
+        return (GradientsParams::from_grads(loss.backward(), model), bd);
     }
     let device = batch.frames.device();
     let shares = batch.split(threads);
-    let results: Vec<(GradientsParams, LossBreakdown, f64)> = std::thread::scope(|scope| {
+    let exchanges = ShareExchange::for_parts(shares.len());
+    let results: Vec<(GradientsParams, LossBreakdown)> = std::thread::scope(|scope| {
         let handles: Vec<_> = shares
             .into_iter()
-            .map(|share| {
+            .zip(exchanges)
+            .map(|(share, exchange)| {
                 let replica = model.clone().fork(&device);
-                let weight = share.len() as f64 / b as f64;
-                let run = &run;
+                let fraction = share.len() as f64 / b as f64;
                 scope.spawn(move || {
-                    let (grads, bd) = run(&replica, &share, weight);
-                    (grads, bd, weight)
+                    let n = share.frames.dims()[1];
+                    assert_eq!(n, config.snippet_frames, "objective: snippet frames");
+                    let (disparities, poses) =
+                        network_outputs(&replica.depth, &replica.pose, &share);
+                    let (loss, bd) = objective_of_share(
+                        &disparities,
+                        &poses,
+                        &share,
+                        config,
+                        Some(Share {
+                            exchange: &exchange,
+                            fraction,
+                        }),
+                    );
+                    (GradientsParams::from_grads(loss.backward(), &replica), bd)
                 })
             })
             .collect();
@@ -257,14 +265,14 @@ pub fn objective_gradients(
     });
     let mut accumulator = GradientsAccumulator::new();
     let mut total = LossBreakdown::default();
-    for (grads, bd, weight) in results {
+    for (grads, bd) in results {
         accumulator.accumulate(model, grads);
-        total.photometric_forward += weight * bd.photometric_forward;
-        total.photometric_backward += weight * bd.photometric_backward;
-        total.depth_consistency_forward += weight * bd.depth_consistency_forward;
-        total.depth_consistency_backward += weight * bd.depth_consistency_backward;
-        total.smoothness += weight * bd.smoothness;
-        total.total += weight * bd.total;
+        total.photometric_forward += bd.photometric_forward;
+        total.photometric_backward += bd.photometric_backward;
+        total.depth_consistency_forward += bd.depth_consistency_forward;
+        total.depth_consistency_backward += bd.depth_consistency_backward;
+        total.smoothness += bd.smoothness;
+        total.total += bd.total;
     }
     (accumulator.grads(), total)
 }
@@ -396,9 +404,21 @@ fn add_term(
     value
 }
 
-fn rho(costs: Vec<(Tensor<4>, Tensor<4>)>, clip: Option<f64>, over_all_pixels: bool) -> Tensor<1> {
+fn rho(
+    costs: Vec<(Tensor<4>, Tensor<4>)>,
+    clip: Option<f64>,
+    over_all_pixels: bool,
+    share: Option<&ShareExchange>,
+) -> Tensor<1> {
     let (c, m): (Vec<_>, Vec<_>) = costs.into_iter().unzip();
-    clipped_masked_mean(Tensor::cat(c, 0), Tensor::cat(m, 0), clip, over_all_pixels).0
+    clipped_masked_mean_of_share(
+        Tensor::cat(c, 0),
+        Tensor::cat(m, 0),
+        clip,
+        over_all_pixels,
+        share,
+    )
+    .0
 }
 
 /// Runs the full forward of a snippet batch and returns the objective and its breakdown.
@@ -466,6 +486,29 @@ pub fn objective_of_outputs(
     batch: &Batch,
     config: &MonobaConfig,
 ) -> (Tensor<1>, LossBreakdown) {
+    objective_of_share(disparities, next_from_current, batch, config, None)
+}
+
+/// One share of a batch split over threads (see [`objective_gradients`]): how it meets the
+/// other shares, and its fraction of the batch's snippets.
+struct Share<'a> {
+    exchange: &'a ShareExchange,
+    fraction: f64,
+}
+
+/// [`objective_of_outputs`] of `batch`, or, with `share`, its part of the objective of the
+/// whole batch `batch` is a share of: the masked means divide by the whole batch's pixel
+/// counts and clip at its percentile, and the plain means (smoothness) are weighted by the
+/// share's fraction, so the shares' objectives sum to the batch's.
+fn objective_of_share(
+    disparities: &[Tensor<4>],
+    next_from_current: &[Tensor<3>],
+    batch: &Batch,
+    config: &MonobaConfig,
+    share: Option<Share<'_>>,
+) -> (Tensor<1>, LossBreakdown) {
+    let exchange = share.as_ref().map(|s| s.exchange);
+    let fraction = share.as_ref().map_or(1.0, |s| s.fraction);
     let [b, n, _, h, w] = batch.frames.dims();
     assert_eq!(
         next_from_current.len(),
@@ -580,19 +623,36 @@ pub fn objective_of_outputs(
                 }
             }
         }
-        bd.photometric_forward += add_term(&mut total, rho(photo_f, clip, all), scale_weight, 1.0);
+        bd.photometric_forward += add_term(
+            &mut total,
+            rho(photo_f, clip, all, exchange),
+            scale_weight,
+            1.0,
+        );
         if !photo_b.is_empty() {
-            bd.photometric_backward +=
-                add_term(&mut total, rho(photo_b, clip, all), scale_weight, 1.0);
+            bd.photometric_backward += add_term(
+                &mut total,
+                rho(photo_b, clip, all, exchange),
+                scale_weight,
+                1.0,
+            );
         }
         let alpha = config.depth_consistency_weight;
         if !dc_f.is_empty() {
-            bd.depth_consistency_forward +=
-                add_term(&mut total, rho(dc_f, clip, all), scale_weight, alpha);
+            bd.depth_consistency_forward += add_term(
+                &mut total,
+                rho(dc_f, clip, all, exchange),
+                scale_weight,
+                alpha,
+            );
         }
         if !dc_b.is_empty() {
-            bd.depth_consistency_backward +=
-                add_term(&mut total, rho(dc_b, clip, all), scale_weight, alpha);
+            bd.depth_consistency_backward += add_term(
+                &mut total,
+                rho(dc_b, clip, all, exchange),
+                scale_weight,
+                alpha,
+            );
         }
 
         // Smoothness, averaged over frames.
@@ -604,7 +664,7 @@ pub fn objective_of_outputs(
                 None => l,
             });
         }
-        let smooth = smooth.expect("n >= 2").mul_scalar(1.0 / n as f64);
+        let smooth = smooth.expect("n >= 2").mul_scalar(fraction / n as f64);
         bd.smoothness += add_term(&mut total, smooth, scale_weight, config.smoothness_weight);
     }
     let total = total.expect("at least one scale");

@@ -81,13 +81,13 @@ pub struct TrainConfig {
     #[config(default = 2048)]
     pub cache_mib: usize,
     /// Threads that compute one step's gradients, each on its share of the batch (data
-    /// parallelism on one machine; the gradients are averaged by snippet count). 0: automatic,
-    /// the CPU's cores (capped at the batch size) on the Flex backend and 1 on any other.
+    /// parallelism on one machine, the batch's objective unchanged: see
+    /// `monoba_core::objective_gradients`). 0: automatic, the CPU's cores (capped at the batch
+    /// size) on the Flex backend and 1 on any other.
     ///
     /// Why: at the demo's sizes Flex's kernels stay below their own multi-threading
     /// thresholds, so a single-threaded step left the second core of a 2-core machine idle
-    /// (user time = wall time). With more than one thread, the clip loss's percentile is
-    /// taken over each share's cost set instead of the whole batch's.
+    /// (user time = wall time).
     #[config(default = 0)]
     pub step_threads: usize,
 }

@@ -13,7 +13,13 @@ pub struct Args {
     /// Output folder (world, ground truth, snippets, run, predictions).
     #[arg(long, default_value = "out/demo")]
     out: PathBuf,
-    /// Training budget in minutes (the whole demo takes about 1.5 minutes more).
+    /// Training steps (batch 4). 2000 steps, where the validation curve of the synthetic
+    /// world's test drive levels off (it wanders upwards after ~2400, `experiments/README.md`),
+    /// take ~8.5 minutes on 2 cores.
+    #[arg(long, default_value_t = 2000)]
+    steps: usize,
+    /// Training budget in minutes, whichever of it and --steps comes first (the whole demo
+    /// takes about 1.5 minutes more).
     #[arg(long, default_value_t = 12.0)]
     minutes: f64,
     /// Training input width and height (the cpu-demo preset's network at this size).
@@ -131,6 +137,7 @@ pub fn run(args: Args) -> Result<()> {
             .with_context(|| format!("clearing the previous demo run {}", run_dir.display()))?;
     }
     let minutes = args.minutes.to_string();
+    let steps = args.steps.to_string();
     step::<super::train::Args>(
         "4. training (cpu-demo preset: the paper's objective, narrow network)",
         "train",
@@ -145,6 +152,8 @@ pub fn run(args: Args) -> Result<()> {
             &w,
             "--height",
             &h,
+            "--max-steps",
+            &steps,
             "--max-minutes",
             &minutes,
             "--seed",

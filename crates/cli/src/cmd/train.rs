@@ -95,6 +95,10 @@ pub struct TrainFlags {
     pub checkpoint_every: Option<usize>,
     #[arg(long)]
     pub checkpoint_minutes: Option<f64>,
+    /// Threads that compute a step, each on its share of the batch (0: the CPU's cores on
+    /// the CPU backend, 1 on the others).
+    #[arg(long)]
+    pub step_threads: Option<usize>,
     #[arg(long, value_enum, default_value = "cpu")]
     pub device: DeviceArg,
 }
@@ -138,6 +142,7 @@ impl TrainFlags {
         set!(self.augment, c.augment);
         set!(self.validate_every, c.validate_every_steps);
         set!(self.checkpoint_every, c.checkpoint_every_steps);
+        set!(self.step_threads, c.step_threads);
         set!(self.checkpoint_minutes, c.checkpoint_every_minutes);
         if self.max_steps.is_some() {
             c.max_steps = self.max_steps;

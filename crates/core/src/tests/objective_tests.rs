@@ -234,26 +234,35 @@ fn split_batch_keeps_whole_snippets_in_order() {
     assert_eq!(batch.split(1)[0].len(), 5);
 }
 
-/// With every term a mean over all pixels (no clip percentile, `mean_over_all_pixels`), the
-/// objective of a batch is the snippet-weighted mean of its shares' objectives, so the
-/// gradients computed on 2 threads equal the single-threaded ones: checked through one SGD
-/// step from each, which must give the same network (and move it far more than they differ).
+/// The paper's objective (clip loss at the batch's 95th percentile, masked means over the
+/// batch's valid pixels) computed on 2 threads, each on a share of the batch, equals the
+/// single-threaded one: the terms, and the gradients, checked through one SGD step from each,
+/// which must give the same network (and move it far more than the two differ).
 #[test]
 fn gradients_on_two_threads_equal_one_thread() {
     use burn::optim::SgdConfig;
     let ad = Device::flex().autodiff();
-    let config = tiny_config()
-        .with_clip_loss(false)
-        .with_mean_over_all_pixels(true);
+    let config = tiny_config();
+    assert!(config.clip_loss && !config.mean_over_all_pixels);
     let model = MonobaModel::new(&config, &ad);
     // 3 snippets: shares of 2 and 1, so the weighting matters.
     let batch = tiny_batch(&ad, 3, 3, 32, 96);
     let (g1, bd1) = objective_gradients(&model, &batch, 1, &config);
     let (g2, bd2) = objective_gradients(&model, &batch, 2, &config);
-    assert!(
-        (bd1.total - bd2.total).abs() < 1e-5 * bd1.total,
-        "{bd1:?} {bd2:?}"
-    );
+    let close = |a: f64, b: f64| (a - b).abs() <= 1e-5 * a.abs().max(1e-3);
+    for (a, b) in [
+        (bd1.total, bd2.total),
+        (bd1.photometric_forward, bd2.photometric_forward),
+        (bd1.photometric_backward, bd2.photometric_backward),
+        (bd1.depth_consistency_forward, bd2.depth_consistency_forward),
+        (
+            bd1.depth_consistency_backward,
+            bd2.depth_consistency_backward,
+        ),
+        (bd1.smoothness, bd2.smoothness),
+    ] {
+        assert!(close(a, b), "{bd1:?}\n{bd2:?}");
+    }
     let step = |grads| {
         let mut sgd = SgdConfig::new().init();
         sgd.step(1.0, model.clone(), grads)
