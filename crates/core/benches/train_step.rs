@@ -31,6 +31,13 @@
 //! separately (0.30 s against 0.41 s for one sampling of the concatenated channels). No effect:
 //! the `x86-v4` feature (AVX-512 gemm), a hand-written gather sampler. burn's `fusion` and
 //! `autotune` features apply to the CubeCL backends only, not to Flex.
+//!
+//! 2026-12-15, the step as `monoba train` runs it (`objective_gradients`, the batch split over
+//! the 2 cores, the whole batch's objective): burn+Flex 6.84 s against PyTorch 2.15.0 3.88 s,
+//! 1.76x on means (2.01x fastest steps); on 1 thread 8.90 s against 4.47 s, 1.99x. With
+//! `--features tch` (LibTorch 2.9.0, monoba's host-kernel sampler now also on LibTorch CPU):
+//! 5.04 s against PyTorch 2.15.0 5.01 s (1.01x), 5.10 s against PyTorch 2.9.0 5.91 s (0.86x).
+//! The depth net's forward + backward is 5.3 s of Flex's 1-thread step.
 
 use std::process::Command;
 use std::time::Instant;
