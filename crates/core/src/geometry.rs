@@ -296,8 +296,8 @@ pub fn grid_sample_options(padding: GridSamplePaddingMode) -> GridSampleOptions 
 /// Value and gradients equal burn's `grid_sample_2d` with these options
 /// ([`sample_bilinear_reference`], pinned by the tests). How: burn 0.22.1's autodiff has no
 /// grid-sample backward of its own and runs a decomposition of a dozen tracked ops. Here, on
-/// the Flex backend (and LibTorch on the CPU), one pass over the host data gives the value and its analytic
-/// derivatives `∂out/∂u`, `∂out/∂v`; the gradient reaches the grid through
+/// the Flex backend (and LibTorch on the CPU), one pass over the host data gives the value
+/// and its analytic derivatives `∂out/∂u`, `∂out/∂v`; the gradient reaches the grid through
 /// `value + ∂out/∂x · (x − x₀) + ∂out/∂y · (y − y₀)` (zero in value, exact first-order term
 /// in gradient), and the image, when tracked, through a `select` of its four neighbours with
 /// constant bilinear weights. On other backends burn's own op runs.

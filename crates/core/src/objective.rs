@@ -240,13 +240,9 @@ pub fn objective_gradients(
                 let replica = model.clone().fork(&device);
                 let fraction = share.len() as f64 / b as f64;
                 scope.spawn(move || {
-                    let n = share.frames.dims()[1];
-                    assert_eq!(n, config.snippet_frames, "objective: snippet frames");
-                    let (disparities, poses) =
-                        network_outputs(&replica.depth, &replica.pose, &share);
-                    let (loss, bd) = objective_of_share(
-                        &disparities,
-                        &poses,
+                    let (loss, bd) = objective_in(
+                        &replica.depth,
+                        &replica.pose,
                         &share,
                         config,
                         Some(Share {
@@ -267,12 +263,7 @@ pub fn objective_gradients(
     let mut total = LossBreakdown::default();
     for (grads, bd) in results {
         accumulator.accumulate(model, grads);
-        total.photometric_forward += bd.photometric_forward;
-        total.photometric_backward += bd.photometric_backward;
-        total.depth_consistency_forward += bd.depth_consistency_forward;
-        total.depth_consistency_backward += bd.depth_consistency_backward;
-        total.smoothness += bd.smoothness;
-        total.total += bd.total;
+        total += &bd;
     }
     (accumulator.grads(), total)
 }
@@ -303,6 +294,19 @@ pub struct LossBreakdown {
     pub smoothness: f64,
     /// The objective's value.
     pub total: f64,
+}
+
+/// Term by term: the breakdown of a sum of objectives (the shares of a batch, or snippets
+/// scored one batch at a time).
+impl std::ops::AddAssign<&LossBreakdown> for LossBreakdown {
+    fn add_assign(&mut self, other: &LossBreakdown) {
+        self.photometric_forward += other.photometric_forward;
+        self.photometric_backward += other.photometric_backward;
+        self.depth_consistency_forward += other.depth_consistency_forward;
+        self.depth_consistency_backward += other.depth_consistency_backward;
+        self.smoothness += other.smoothness;
+        self.total += other.total;
+    }
 }
 
 /// Per-scale inputs shared by the loss terms.
@@ -431,6 +435,18 @@ pub fn objective(
     batch: &Batch,
     config: &MonobaConfig,
 ) -> (Tensor<1>, LossBreakdown) {
+    objective_in(depth_net, pose_net, batch, config, None)
+}
+
+/// [`objective`], or with `share` that share's part of its whole batch's objective (see
+/// [`objective_of_share`]).
+fn objective_in(
+    depth_net: &DispNet,
+    pose_net: &PoseNet,
+    batch: &Batch,
+    config: &MonobaConfig,
+    share: Option<Share<'_>>,
+) -> (Tensor<1>, LossBreakdown) {
     let n = batch.frames.dims()[1];
     assert_eq!(
         n, config.snippet_frames,
@@ -438,7 +454,7 @@ pub fn objective(
         config.snippet_frames
     );
     let (disparities, next_from_current) = network_outputs(depth_net, pose_net, batch);
-    objective_of_outputs(&disparities, &next_from_current, batch, config)
+    objective_of_share(&disparities, &next_from_current, batch, config, share)
 }
 
 /// The networks' outputs on a snippet batch: the depth network's 4 disparity scales of every

@@ -59,15 +59,6 @@ fn disparity_at(depth: &Array2<f32>, h: usize, w: usize) -> Vec<f32> {
     out
 }
 
-fn add(acc: &mut LossBreakdown, b: &LossBreakdown) {
-    acc.photometric_forward += b.photometric_forward;
-    acc.photometric_backward += b.photometric_backward;
-    acc.depth_consistency_forward += b.depth_consistency_forward;
-    acc.depth_consistency_backward += b.depth_consistency_backward;
-    acc.smoothness += b.smoothness;
-    acc.total += b.total;
-}
-
 fn main() -> Result<()> {
     let args: Vec<String> = std::env::args().skip(1).collect();
     if args.len() < 3 {
@@ -236,7 +227,7 @@ fn main() -> Result<()> {
         ];
         for (k, (d, p)) in runs.iter().enumerate() {
             let (_, bd) = objective_of_outputs(d, p, &batch, &config);
-            add(&mut sums[k], &bd);
+            sums[k] += &bd;
         }
         batches += 1;
     }
