@@ -104,9 +104,10 @@ impl EncoderBlock {
     }
 }
 
-/// `channels / divisor`, at least 4: the narrow networks of the CPU presets.
-pub fn narrowed(channels: usize, divisor: usize) -> usize {
-    (channels / divisor.max(1)).max(4)
+/// `channels / divisor`, at least `min_channels` (and never more than `channels`): the narrow
+/// networks of the CPU presets.
+pub fn narrowed(channels: usize, divisor: usize, min_channels: usize) -> usize {
+    (channels / divisor.max(1)).max(min_channels).min(channels)
 }
 
 /// Configuration of [`DispNet`].
@@ -116,18 +117,22 @@ pub struct DispNetConfig {
     /// (128x416 → 256x832). Off: SfMLearner's plain DispNet (4 scales at 1, 1/2, 1/4, 1/8).
     #[config(default = true)]
     pub super_resolution: bool,
-    /// Every layer's channels divided by this (at least 4 kept): 1 is SfMLearner's network;
-    /// larger values give the narrow networks of the CPU presets (same depth and topology).
+    /// Every layer's channels divided by this (at least `min_channels` kept): 1 is
+    /// SfMLearner's network; larger values give the narrow networks of the CPU presets (same
+    /// depth and topology).
     #[config(default = 1)]
     pub channel_divisor: usize,
+    /// The fewest channels a narrowed layer keeps (see [`narrowed`]).
+    #[config(default = 4)]
+    pub min_channels: usize,
 }
 
 impl DispNetConfig {
     /// Builds the network.
     pub fn init(&self, device: &Device) -> DispNet {
-        let d = self.channel_divisor;
-        let enc = DISPNET_ENCODER_CHANNELS.map(|c| narrowed(c, d));
-        let dec = DISPNET_DECODER_CHANNELS.map(|c| narrowed(c, d));
+        let (d, m) = (self.channel_divisor, self.min_channels);
+        let enc = DISPNET_ENCODER_CHANNELS.map(|c| narrowed(c, d, m));
+        let dec = DISPNET_DECODER_CHANNELS.map(|c| narrowed(c, d, m));
         let mut encoder = Vec::new();
         let mut cin = 3;
         for (c, k) in enc.iter().zip(DISPNET_ENCODER_KERNELS) {
@@ -303,9 +308,13 @@ pub struct PoseNetConfig {
     /// SfMLearner's output scale: the 1x1 conv's global average is multiplied by this.
     #[config(default = 0.01)]
     pub pose_output_scale: f64,
-    /// Every layer's channels divided by this (at least 4 kept), as [`DispNetConfig`]'s.
+    /// Every layer's channels divided by this (at least `min_channels` kept), as
+    /// [`DispNetConfig`]'s.
     #[config(default = 1)]
     pub channel_divisor: usize,
+    /// The fewest channels a narrowed layer keeps (see [`narrowed`]).
+    #[config(default = 4)]
+    pub min_channels: usize,
 }
 
 impl PoseNetConfig {
@@ -314,7 +323,7 @@ impl PoseNetConfig {
         let mut convs = Vec::new();
         let mut cin = 6;
         for (c, k) in POSENET_CHANNELS.iter().zip(POSENET_KERNELS) {
-            let c = narrowed(*c, self.channel_divisor);
+            let c = narrowed(*c, self.channel_divisor, self.min_channels);
             convs.push(conv(cin, c, k, 2, device));
             cin = c;
         }

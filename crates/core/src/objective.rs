@@ -100,6 +100,11 @@ pub struct MonobaConfig {
     /// preset narrows them, see `nets::narrowed`).
     #[config(default = 1)]
     pub channel_divisor: usize,
+    /// The fewest channels a narrowed layer keeps (`nets::narrowed`; 4 unless set). With the
+    /// CPU demo's divisor 4, 16 keeps the paper's 16 channels at the finest decoder level and
+    /// the first layers of both networks (see experiments/README.md, mc16*).
+    #[config(default = 4)]
+    pub min_channels: usize,
 }
 
 impl MonobaConfig {
@@ -118,6 +123,7 @@ impl MonobaConfig {
         DispNetConfig::new()
             .with_super_resolution(self.super_resolution)
             .with_channel_divisor(self.channel_divisor)
+            .with_min_channels(self.min_channels)
     }
 
     /// The pose network's configuration.
@@ -125,6 +131,7 @@ impl MonobaConfig {
         PoseNetConfig::new()
             .with_pose_output_scale(self.pose_output_scale)
             .with_channel_divisor(self.channel_divisor)
+            .with_min_channels(self.min_channels)
     }
 }
 

@@ -202,6 +202,13 @@ impl TrainConfig {
                 "must be in 1..=32",
             );
         }
+        if !(1..=512).contains(&m.min_channels) {
+            return bad(
+                "min channels",
+                m.min_channels.to_string(),
+                "must be in 1..=512",
+            );
+        }
         if let Some(f) = self.decay_at_fraction {
             if !(f > 0.0 && f <= 1.0) {
                 return bad("decay at fraction", f.to_string(), "must be in (0, 1]");

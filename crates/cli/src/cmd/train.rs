@@ -62,6 +62,9 @@ pub struct TrainFlags {
     /// Network channels divided by this (1: the paper's networks).
     #[arg(long)]
     pub channel_divisor: Option<usize>,
+    /// The fewest channels a narrowed layer keeps (default 4).
+    #[arg(long)]
+    pub min_channels: Option<usize>,
     /// Clip loss (paper Sec. 3.4). `--clip-loss false` for the ablation.
     #[arg(long, action = clap::ArgAction::Set)]
     pub clip_loss: Option<bool>,
@@ -131,6 +134,7 @@ impl TrainFlags {
         }
         set!(self.seed, c.seed);
         set!(self.channel_divisor, c.model.channel_divisor);
+        set!(self.min_channels, c.model.min_channels);
         set!(self.pose_output_scale, c.model.pose_output_scale);
         set!(self.clip_loss, c.model.clip_loss);
         set!(self.clip_percentile, c.model.clip_percentile);

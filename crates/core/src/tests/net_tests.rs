@@ -194,3 +194,36 @@ fn narrow_networks_keep_the_topology_and_shapes() {
     assert_eq!(pose.forward(x.clone(), x).dims(), [2, 6]);
     assert!(pose.num_params() * 10 < PoseNetConfig::new().init(&d).num_params());
 }
+
+#[test]
+fn min_channels_floor_widens_only_the_narrowest_layers() {
+    // Divisor 4: SfMLearner's 16-channel icnv1 would get 4; a floor of 16 keeps the paper's
+    // 16, leaves 512 / 4 = 128 alone, and never makes a layer wider than the paper's.
+    assert_eq!(narrowed(16, 4, 4), 4);
+    assert_eq!(narrowed(16, 4, 16), 16);
+    assert_eq!(narrowed(32, 4, 16), 16);
+    assert_eq!(narrowed(512, 4, 16), 128);
+    assert_eq!(narrowed(16, 1, 64), 16);
+    let d = flex();
+    let floor4 = DispNetConfig::new().with_channel_divisor(4).init(&d);
+    let floor16 = DispNetConfig::new()
+        .with_channel_divisor(4)
+        .with_min_channels(16)
+        .init(&d);
+    assert!(floor16.num_params() > floor4.num_params());
+    // At divisor 1 the floor changes nothing.
+    let paper = DispNetConfig::new().init(&d).num_params();
+    let paper16 = DispNetConfig::new()
+        .with_min_channels(16)
+        .init(&d)
+        .num_params();
+    assert_eq!(paper, paper16);
+    let x = Tensor::<4>::ones([1, 3, 32, 64], &d).mul_scalar(0.5);
+    let out = floor16.forward(x.clone());
+    assert_eq!(out.disparities[0].dims(), [1, 1, 64, 128]);
+    let pose = PoseNetConfig::new()
+        .with_channel_divisor(4)
+        .with_min_channels(16)
+        .init(&d);
+    assert_eq!(pose.forward(x.clone(), x).dims(), [1, 6]);
+}
