@@ -78,6 +78,21 @@ pub struct MonobaConfig {
     /// under the depth-consistency term (see `objective_at_truth` in experiments/README.md).
     #[config(default = true)]
     pub normalize_over_snippet: bool,
+    /// Weight of a limit on the raw disparity scale: `w · mean over snippets of
+    /// max(0, ln(m / scale_limit))²`, `m` a snippet's mean raw inverse depth (finest scale,
+    /// before the DDVO normalisation). 0: none (the paper).
+    ///
+    /// Why: the normalisation makes the other terms blind to `m`, so nothing holds it, and on
+    /// the CPU demo it drifts from ~1 at initialisation to 4-6. The heads' sigmoid caps raw
+    /// inverse depth at `DISP_SCALING + MIN_DISP` = 10.01, so no pixel can then be nearer than
+    /// 10.01 / m = 1.7-2.5x the mean inverse depth, while the synthetic world's 99th percentile
+    /// is 3.3x (2.1-5.7x): near things are pushed far and saturated pixels get no gradient
+    /// (experiments/README.md). Below the limit the term is zero and changes nothing.
+    #[config(default = 0.0)]
+    pub scale_limit_weight: f64,
+    /// The `m` above which the scale limit acts: 2 leaves 5x headroom to the sigmoid's cap.
+    #[config(default = 2.0)]
+    pub scale_limit: f64,
     /// Percentile of the clip loss (paper: 95).
     #[config(default = 95.0)]
     pub clip_percentile: f64,
@@ -299,6 +314,8 @@ pub struct LossBreakdown {
     pub depth_consistency_backward: f64,
     /// Σ_s L_ds / 2^(s−1).
     pub smoothness: f64,
+    /// The disparity scale limit's term (0 when `scale_limit_weight` is 0).
+    pub scale_limit: f64,
     /// The objective's value.
     pub total: f64,
 }
@@ -312,6 +329,7 @@ impl std::ops::AddAssign<&LossBreakdown> for LossBreakdown {
         self.depth_consistency_forward += other.depth_consistency_forward;
         self.depth_consistency_backward += other.depth_consistency_backward;
         self.smoothness += other.smoothness;
+        self.scale_limit += other.scale_limit;
         self.total += other.total;
     }
 }
@@ -689,6 +707,19 @@ fn objective_of_share(
         }
         let smooth = smooth.expect("n >= 2").mul_scalar(fraction / n as f64);
         bd.smoothness += add_term(&mut total, smooth, scale_weight, config.smoothness_weight);
+    }
+    if config.scale_limit_weight > 0.0 {
+        // Mean over the share's snippets of max(0, ln(m / limit))², weighted by the share's
+        // fraction as smoothness is.
+        let m = disparities[0]
+            .clone()
+            .reshape([n as i64, b as i64, -1])
+            .mean_dim(2)
+            .mean_dim(0)
+            .reshape([b]);
+        let over = m.div_scalar(config.scale_limit).log().clamp_min(0.0);
+        let term = (over.clone() * over).mean().mul_scalar(fraction);
+        bd.scale_limit += add_term(&mut total, term, 1.0, config.scale_limit_weight);
     }
     let total = total.expect("at least one scale");
     bd.total = to_f64_vec(total.clone().detach())[0];

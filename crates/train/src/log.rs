@@ -25,6 +25,9 @@ pub struct StepRecord {
     pub depth_consistency_forward: f64,
     pub depth_consistency_backward: f64,
     pub smoothness: f64,
+    /// The disparity scale limit's term (0 when off; absent in logs before it existed).
+    #[serde(default)]
+    pub scale_limit: f64,
     /// Seconds the training thread waited for the loader (0 when it kept ahead).
     pub data_wait_s: f64,
     /// Seconds the loader spent building this batch, on its own thread.

@@ -343,6 +343,7 @@ pub fn train(
             depth_consistency_forward: bd.depth_consistency_forward,
             depth_consistency_backward: bd.depth_consistency_backward,
             smoothness: bd.smoothness,
+            scale_limit: bd.scale_limit,
             data_wait_s,
             data_load_s: loaded.load_seconds,
             compute_s,

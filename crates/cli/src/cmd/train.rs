@@ -75,6 +75,12 @@ pub struct TrainFlags {
     /// DDVO normalisation by one mean per snippet (DDVO's code); `false`: per frame.
     #[arg(long, action = clap::ArgAction::Set)]
     pub normalize_over_snippet: Option<bool>,
+    /// Weight of the limit on the raw disparity scale (0: none, the paper).
+    #[arg(long)]
+    pub scale_limit_weight: Option<f64>,
+    /// The mean raw inverse depth above which the scale limit acts.
+    #[arg(long)]
+    pub scale_limit: Option<f64>,
     /// Percentile of the clip loss (paper: 95).
     #[arg(long)]
     pub clip_percentile: Option<f64>,
@@ -138,6 +144,8 @@ impl TrainFlags {
         set!(self.pose_output_scale, c.model.pose_output_scale);
         set!(self.clip_loss, c.model.clip_loss);
         set!(self.clip_percentile, c.model.clip_percentile);
+        set!(self.scale_limit_weight, c.model.scale_limit_weight);
+        set!(self.scale_limit, c.model.scale_limit);
         set!(self.normalize_over_snippet, c.model.normalize_over_snippet);
         set!(self.mean_over_all_pixels, c.model.mean_over_all_pixels);
         set!(self.depth_consistency, c.model.depth_consistency);

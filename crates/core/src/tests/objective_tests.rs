@@ -221,6 +221,83 @@ fn true_depth_is_depth_consistent_only_under_one_normaliser_per_snippet() {
 }
 
 #[test]
+fn scale_limit_acts_only_above_the_limit_and_only_on_the_raw_scale() {
+    let d = super::common::flex();
+    let (b, n, h, w) = (2, 3, 16, 48);
+    let batch = tiny_batch(&d, b, n, h, w);
+    let sizes = [(2 * h, 2 * w), (h, w), (h / 2, w / 2), (h / 4, w / 4)];
+    // Snippet j's maps: a ramp around a level c_j, the same at every scale; frame-major rows.
+    let levels = [0.5f64, 3.0];
+    let maps = |factor: f64| -> Vec<Tensor<4>> {
+        sizes
+            .iter()
+            .map(|&(hs, ws)| {
+                let mut v: Vec<f32> = Vec::new();
+                for _frame in 0..n {
+                    for c in levels {
+                        v.extend(
+                            (0..hs * ws)
+                                .map(|p| (factor * c * (0.5 + (p % ws) as f64 / ws as f64)) as f32),
+                        );
+                    }
+                }
+                Tensor::from_data(TensorData::new(v, [n * b, 1, hs, ws]), &d)
+            })
+            .collect()
+    };
+    let pose = crate::geometry::pose_vector_to_transform(Tensor::from_data(
+        TensorData::new([0.0f32, 0.0, -0.05, 0.0, 0.01, 0.0].repeat(b), [b, 6]),
+        &d,
+    ));
+    let poses = vec![pose; n - 1];
+    let config = tiny_config().with_scale_limit_weight(1.0);
+    assert_eq!(config.scale_limit, 2.0);
+    let (_, one) = objective_of_outputs(&maps(1.0), &poses, &batch, &config);
+    let (_, twice) = objective_of_outputs(&maps(2.0), &poses, &batch, &config);
+    let (_, off) = objective_of_outputs(&maps(1.0), &poses, &batch, &tiny_config());
+    // A ramp's mean is c·(0.5 + (ws−1)/(2 ws)); the term: max(0, ln(m / 2))² over snippets.
+    let ws = sizes[0].1 as f64;
+    let expected = |f: f64| {
+        levels
+            .iter()
+            .map(|&c| {
+                (c * f * (0.5 + (ws - 1.0) / (2.0 * ws)) / 2.0)
+                    .ln()
+                    .max(0.0)
+                    .powi(2)
+            })
+            .sum::<f64>()
+            / b as f64
+    };
+    let close = |a: f64, e: f64| (a - e).abs() <= 1e-4 * e.abs().max(1e-3);
+    // Snippet 0 (m ≈ 0.5, then 1) is under the limit and adds nothing.
+    assert!(expected(1.0) > 0.0 && expected(2.0) > expected(1.0));
+    assert!(close(one.scale_limit, expected(1.0)), "{one:?}");
+    assert!(close(twice.scale_limit, expected(2.0)), "{twice:?}");
+    assert_eq!(off.scale_limit, 0.0);
+    assert!(
+        close(one.total - off.total, one.scale_limit),
+        "{one:?}\n{off:?}"
+    );
+    // Every other term sees only the normalised depth: scaling the raw maps changes nothing.
+    for (a, e) in [
+        (twice.photometric_forward, one.photometric_forward),
+        (twice.photometric_backward, one.photometric_backward),
+        (
+            twice.depth_consistency_forward,
+            one.depth_consistency_forward,
+        ),
+        (
+            twice.depth_consistency_backward,
+            one.depth_consistency_backward,
+        ),
+        (twice.smoothness, one.smoothness),
+    ] {
+        assert!(close(a, e), "{one:?}\n{twice:?}");
+    }
+}
+
+#[test]
 fn split_batch_keeps_whole_snippets_in_order() {
     let d = Device::flex();
     let batch = tiny_batch(&d, 5, 3, 16, 24);
@@ -242,7 +319,10 @@ fn split_batch_keeps_whole_snippets_in_order() {
 fn gradients_on_two_threads_equal_one_thread() {
     use burn::optim::SgdConfig;
     let ad = Device::flex().autodiff();
-    let config = tiny_config();
+    // A scale limit below the initial raw scale, so that its term is in the objective.
+    let config = tiny_config()
+        .with_scale_limit_weight(1.0)
+        .with_scale_limit(0.5);
     assert!(config.clip_loss && !config.mean_over_all_pixels);
     let model = MonobaModel::new(&config, &ad);
     // 3 snippets: shares of 2 and 1, so the weighting matters.
@@ -260,9 +340,14 @@ fn gradients_on_two_threads_equal_one_thread() {
             bd2.depth_consistency_backward,
         ),
         (bd1.smoothness, bd2.smoothness),
+        (bd1.scale_limit, bd2.scale_limit),
     ] {
         assert!(close(a, b), "{bd1:?}\n{bd2:?}");
     }
+    assert!(
+        bd1.scale_limit > 0.0,
+        "the scale limit is not in the objective: {bd1:?}"
+    );
     let step = |grads| {
         let mut sgd = SgdConfig::new().init();
         sgd.step(1.0, model.clone(), grads)
