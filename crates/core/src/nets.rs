@@ -315,6 +315,12 @@ pub struct PoseNetConfig {
     /// The fewest channels a narrowed layer keeps (see [`narrowed`]).
     #[config(default = 4)]
     pub min_channels: usize,
+    /// The initial pose's forward translation per frame (in the output's units): the output
+    /// layer's `tz` bias starts at `−v / pose_output_scale` (forward motion is `tz < 0` in
+    /// `b_from_a`), so the first warps expand the image as a forward-moving camera does.
+    /// 0: burn's initialisation only (SfMLearner).
+    #[config(default = 0.0)]
+    pub initial_forward_translation: f64,
 }
 
 impl PoseNetConfig {
@@ -327,9 +333,20 @@ impl PoseNetConfig {
             convs.push(conv(cin, c, k, 2, device));
             cin = c;
         }
+        let mut pose_pred = conv(cin, 6, 1, 1, device);
+        if self.initial_forward_translation != 0.0 {
+            let tz = -self.initial_forward_translation / self.pose_output_scale;
+            let offset = Tensor::<1>::from_data(
+                burn::tensor::TensorData::new(vec![0.0f32, 0.0, tz as f32, 0.0, 0.0, 0.0], [6]),
+                device,
+            );
+            pose_pred.bias = pose_pred
+                .bias
+                .map(|b| b.map(|v| (v + offset).detach().require_grad()));
+        }
         PoseNet {
             convs,
-            pose_pred: conv(cin, 6, 1, 1, device),
+            pose_pred,
             pose_output_scale: self.pose_output_scale,
         }
     }

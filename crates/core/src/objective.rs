@@ -108,6 +108,10 @@ pub struct MonobaConfig {
     /// SfMLearner's pose output scale (0.01).
     #[config(default = 0.01)]
     pub pose_output_scale: f64,
+    /// The pose network's initial forward translation per frame, in DDVO-normalised depth
+    /// units (`PoseNetConfig::initial_forward_translation`); 0: none (SfMLearner).
+    #[config(default = 0.0)]
+    pub pose_initial_forward: f64,
     /// Adam learning rate (paper: 1e-4, β = (0.9, 0.999), as SfMLearner).
     #[config(default = 1e-4)]
     pub learning_rate: f64,
@@ -145,6 +149,7 @@ impl MonobaConfig {
     pub fn pose_net(&self) -> PoseNetConfig {
         PoseNetConfig::new()
             .with_pose_output_scale(self.pose_output_scale)
+            .with_initial_forward_translation(self.pose_initial_forward)
             .with_channel_divisor(self.channel_divisor)
             .with_min_channels(self.min_channels)
     }

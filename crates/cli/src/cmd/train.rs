@@ -59,6 +59,10 @@ pub struct TrainFlags {
     /// Scale of the pose CNN's output (SfMLearner: 0.01).
     #[arg(long)]
     pub pose_output_scale: Option<f64>,
+    /// The pose network's initial forward translation per frame (normalised depth units; 0:
+    /// none).
+    #[arg(long)]
+    pub pose_initial_forward: Option<f64>,
     /// Network channels divided by this (1: the paper's networks).
     #[arg(long)]
     pub channel_divisor: Option<usize>,
@@ -142,6 +146,7 @@ impl TrainFlags {
         set!(self.channel_divisor, c.model.channel_divisor);
         set!(self.min_channels, c.model.min_channels);
         set!(self.pose_output_scale, c.model.pose_output_scale);
+        set!(self.pose_initial_forward, c.model.pose_initial_forward);
         set!(self.clip_loss, c.model.clip_loss);
         set!(self.clip_percentile, c.model.clip_percentile);
         set!(self.scale_limit_weight, c.model.scale_limit_weight);
