@@ -340,9 +340,18 @@ impl PoseNetConfig {
                 burn::tensor::TensorData::new(vec![0.0f32, 0.0, tz as f32, 0.0, 0.0, 0.0], [6]),
                 device,
             );
-            pose_pred.bias = pose_pred
-                .bias
-                .map(|b| b.map(|v| (v + offset).detach().require_grad()));
+            pose_pred.bias = pose_pred.bias.map(|b| {
+                b.map(|v| {
+                    // A new leaf (the addition must not stay in the autodiff graph); on a
+                    // plain device there is no gradient to ask for.
+                    let v = (v + offset).detach();
+                    if v.is_autodiff() {
+                        v.require_grad()
+                    } else {
+                        v
+                    }
+                })
+            });
         }
         PoseNet {
             convs,
