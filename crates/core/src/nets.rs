@@ -333,30 +333,15 @@ impl PoseNetConfig {
             convs.push(conv(cin, c, k, 2, device));
             cin = c;
         }
-        let mut pose_pred = conv(cin, 6, 1, 1, device);
-        if self.initial_forward_translation != 0.0 {
-            let tz = -self.initial_forward_translation / self.pose_output_scale;
-            let offset = Tensor::<1>::from_data(
-                burn::tensor::TensorData::new(vec![0.0f32, 0.0, tz as f32, 0.0, 0.0, 0.0], [6]),
-                device,
-            );
-            pose_pred.bias = pose_pred.bias.map(|b| {
-                b.map(|v| {
-                    // A new leaf (the addition must not stay in the autodiff graph); on a
-                    // plain device there is no gradient to ask for.
-                    let v = (v + offset).detach();
-                    if v.is_autodiff() {
-                        v.require_grad()
-                    } else {
-                        v
-                    }
-                })
-            });
-        }
-        PoseNet {
+        let net = PoseNet {
             convs,
-            pose_pred,
+            pose_pred: conv(cin, 6, 1, 1, device),
             pose_output_scale: self.pose_output_scale,
+        };
+        if self.initial_forward_translation != 0.0 {
+            net.with_forward_translation_added(self.initial_forward_translation)
+        } else {
+            net
         }
     }
 }
@@ -371,6 +356,30 @@ pub struct PoseNet {
 }
 
 impl PoseNet {
+    /// The same network with `v` more forward translation per frame in every output: the
+    /// output layer's `tz` bias moved by `−v / pose_output_scale` (forward motion of the
+    /// camera is `tz < 0` in `b_from_a`). See `PoseNetConfig::initial_forward_translation`.
+    pub fn with_forward_translation_added(mut self, v: f64) -> Self {
+        let tz = -v / self.pose_output_scale;
+        self.pose_pred.bias = self.pose_pred.bias.map(|b| {
+            b.map(|bias| {
+                let offset = Tensor::<1>::from_data(
+                    burn::tensor::TensorData::new(vec![0.0f32, 0.0, tz as f32, 0.0, 0.0, 0.0], [6]),
+                    &bias.device(),
+                );
+                // A new leaf (the addition must not stay in the autodiff graph); on a plain
+                // device there is no gradient to ask for.
+                let shifted = (bias + offset).detach();
+                if shifted.is_autodiff() {
+                    shifted.require_grad()
+                } else {
+                    shifted
+                }
+            })
+        });
+        self
+    }
+
     /// `frame_a [B,3,H,W]`, `frame_b [B,3,H,W]` → pose vector `[B,6]`
     /// `(tx, ty, tz, rx, ry, rz)` (see `geometry::pose_vector_to_transform`), read as
     /// `b_from_a`: it maps points of camera `a` into camera `b`.

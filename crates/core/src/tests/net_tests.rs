@@ -1,7 +1,7 @@
 //! Networks: output shapes, parameter counts, pose output, DDVO normalisation.
 
 use burn::module::Module;
-use burn::tensor::Tensor;
+use burn::tensor::{Distribution, Tensor};
 
 use super::common::flex;
 use crate::geometry::to_f64_vec;
@@ -230,27 +230,30 @@ fn min_channels_floor_widens_only_the_narrowest_layers() {
 
 #[test]
 fn initial_forward_translation_shifts_only_tz() {
-    let d = flex();
-    let net = |forward: f64| {
-        d.seed(11);
-        PoseNetConfig::new()
+    for device in [flex(), flex().autodiff()] {
+        let plain = PoseNetConfig::new()
             .with_channel_divisor(8)
             .with_pose_output_scale(0.1)
-            .with_initial_forward_translation(forward)
-            .init(&d)
-    };
-    let (plain, forward) = (net(0.0), net(0.05));
-    d.seed(12);
-    let a = Tensor::<4>::random([2, 3, 32, 64], burn::tensor::Distribution::Default, &d);
-    let b = Tensor::<4>::random([2, 3, 32, 64], burn::tensor::Distribution::Default, &d);
-    let p = to_f64_vec(plain.forward(a.clone(), b.clone()));
-    let q = to_f64_vec(forward.forward(a, b));
-    for (i, (x, y)) in p.iter().zip(&q).enumerate() {
-        // Forward motion of the camera brings points nearer: tz < 0 in `b_from_a`.
-        let expected = if i % 6 == 2 { x - 0.05 } else { *x };
-        assert!(
-            (y - expected).abs() < 1e-5,
-            "component {i}: {y} against {expected} ({p:?} / {q:?})"
-        );
+            .init(&device);
+        let forward = plain.clone().with_forward_translation_added(0.05);
+        let a = Tensor::<4>::random([2, 3, 32, 64], Distribution::Default, &device);
+        let b = Tensor::<4>::random([2, 3, 32, 64], Distribution::Default, &device);
+        let p = to_f64_vec(plain.forward(a.clone(), b.clone()));
+        let q = to_f64_vec(forward.forward(a, b));
+        for (i, (x, y)) in p.iter().zip(&q).enumerate() {
+            // Forward motion of the camera brings points nearer: tz < 0 in `b_from_a`.
+            let expected = if i % 6 == 2 { x - 0.05 } else { *x };
+            assert!(
+                (y - expected).abs() < 1e-5,
+                "component {i}: {y} against {expected} ({p:?} / {q:?})"
+            );
+        }
     }
+    // Through the config, on a plain device (inference) too.
+    let net = PoseNetConfig::new()
+        .with_channel_divisor(8)
+        .with_initial_forward_translation(0.05)
+        .init(&flex());
+    let x = Tensor::<4>::ones([1, 3, 32, 64], &flex());
+    assert_eq!(net.forward(x.clone(), x).dims(), [1, 6]);
 }
