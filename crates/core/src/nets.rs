@@ -276,17 +276,27 @@ impl DispNet {
 /// which the cross-sequence depth consistency compares.
 pub fn snippet_inverse_depth_mean(finest: Tensor<4>, frames: usize) -> Tensor<4> {
     let [nb, _, _, _] = finest.dims();
+    let b = nb / frames.max(1);
+    snippet_means(finest, frames)
+        .reshape([1, b])
+        .repeat_dim(0, frames)
+        .reshape([nb, 1, 1, 1])
+}
+
+/// Each snippet's mean inverse depth over all its frames: `finest [N·B,1,H,W]` (frame-major,
+/// as [`snippet_inverse_depth_mean`]) → `[B]`.
+pub fn snippet_means(finest: Tensor<4>, frames: usize) -> Tensor<1> {
+    let [nb, _, _, _] = finest.dims();
     assert!(
         frames > 0 && nb.is_multiple_of(frames),
-        "snippet_inverse_depth_mean: {nb} maps are not snippets of {frames} frames"
+        "snippet_means: {nb} maps are not snippets of {frames} frames"
     );
     let b = nb / frames;
     finest
         .reshape([frames as i64, b as i64, -1])
         .mean_dim(2)
         .mean_dim(0) // [1, B, 1]
-        .repeat_dim(0, frames)
-        .reshape([nb, 1, 1, 1])
+        .reshape([b])
 }
 
 /// DDVO normalisation per image (Wang et al. 2018): each inverse-depth map `[B,1,H,W]`

@@ -38,8 +38,8 @@ use crate::losses::{
     ShareExchange,
 };
 use crate::nets::{
-    downsample2, normalize_inverse_depth, snippet_inverse_depth_mean, DispNet, DispNetConfig,
-    PoseNet, PoseNetConfig,
+    downsample2, normalize_inverse_depth, snippet_inverse_depth_mean, snippet_means, DispNet,
+    DispNetConfig, PoseNet, PoseNetConfig,
 };
 
 /// Every setting of the model and objective; the defaults are the paper's (128x416).
@@ -716,12 +716,7 @@ fn objective_of_share(
     if config.scale_limit_weight > 0.0 {
         // Mean over the share's snippets of max(0, ln(m / limit))², weighted by the share's
         // fraction as smoothness is.
-        let m = disparities[0]
-            .clone()
-            .reshape([n as i64, b as i64, -1])
-            .mean_dim(2)
-            .mean_dim(0)
-            .reshape([b]);
+        let m = snippet_means(disparities[0].clone(), n);
         let over = m.div_scalar(config.scale_limit).log().clamp_min(0.0);
         let term = (over.clone() * over).mean().mul_scalar(fraction);
         bd.scale_limit += add_term(&mut total, term, 1.0, config.scale_limit_weight);

@@ -67,7 +67,9 @@ fn main() -> Result<()> {
     }
     let prepared = PathBuf::from(&args[0]);
     let truth = PathBuf::from(&args[1]);
-    let steps: usize = args[2].parse()?;
+    let steps: usize = args[2]
+        .parse()
+        .with_context(|| format!("STEPS `{}` is not a number of steps", args[2]))?;
     let eval = EvalSet::open(
         &PathBuf::from(&args[3]),
         &PathBuf::from(&args[4]),
@@ -75,12 +77,15 @@ fn main() -> Result<()> {
     )?;
     let mut config = TrainConfig::cpu_demo();
     if let Some(m) = args.get(6) {
-        config.model.min_channels = m.parse()?;
+        config.model.min_channels = m
+            .parse()
+            .with_context(|| format!("MIN_CHANNELS `{m}` is not a number"))?;
+        config.validate()?;
     }
     let device = Device::flex().autodiff();
     device.seed(config.seed);
     let mut model = MonobaModel::new(&config.model, &device);
-    let mut optim: burn::optim::ModuleOptimizer = burn::optim::AdamConfig::new().init();
+    let mut optim = monoba_train::trainer::adam(&config);
 
     let data = SnippetDataset::open(&prepared, "train.txt", 256)?;
     let (w, h) = data.size();

@@ -232,10 +232,25 @@ impl TrainConfig {
         for (name, v) in [
             ("depth consistency weight", m.depth_consistency_weight),
             ("smoothness weight", m.smoothness_weight),
+            ("scale limit weight", m.scale_limit_weight),
         ] {
             if !(v.is_finite() && v >= 0.0) {
                 return bad(name, v.to_string(), "must be a non-negative number");
             }
+        }
+        if !(m.scale_limit.is_finite() && m.scale_limit > 0.0) {
+            return bad(
+                "scale limit",
+                m.scale_limit.to_string(),
+                "must be a positive number",
+            );
+        }
+        if !m.pose_initial_forward.is_finite() {
+            return bad(
+                "pose initial forward",
+                m.pose_initial_forward.to_string(),
+                "must be a finite number",
+            );
         }
         if !(0.0..=1.0).contains(&m.ssim_weight) {
             return bad(
@@ -384,6 +399,22 @@ mod tests {
             (
                 TrainConfig::new(MonobaConfig::new().with_clip_percentile(0.0)),
                 "clip percentile",
+            ),
+            (
+                TrainConfig::new(MonobaConfig::new().with_min_channels(0)),
+                "min channels",
+            ),
+            (
+                TrainConfig::new(MonobaConfig::new().with_scale_limit_weight(-1.0)),
+                "scale limit weight",
+            ),
+            (
+                TrainConfig::new(MonobaConfig::new().with_scale_limit(0.0)),
+                "scale limit",
+            ),
+            (
+                TrainConfig::new(MonobaConfig::new().with_pose_initial_forward(f64::NAN)),
+                "pose initial forward",
             ),
         ];
         for (config, expected) in cases {

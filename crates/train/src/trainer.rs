@@ -76,7 +76,8 @@ pub struct TrainSummary {
     pub mean_data_wait_s: f64,
 }
 
-fn adam(config: &TrainConfig) -> ModuleOptimizer {
+/// Adam with the run's β1, β2 and ε.
+pub fn adam(config: &TrainConfig) -> ModuleOptimizer {
     AdamConfig::new()
         .with_beta_1(config.adam_beta1)
         .with_beta_2(config.adam_beta2)
