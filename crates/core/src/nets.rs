@@ -31,20 +31,96 @@ pub const POSENET_CHANNELS: [usize; 7] = [16, 32, 64, 128, 256, 256, 256];
 /// Pose CNN kernel sizes.
 pub const POSENET_KERNELS: [usize; 7] = [7, 5, 3, 3, 3, 3, 3];
 
+/// How a network's hidden (ReLU) layers are initialised; output layers always use burn's
+/// default.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum HiddenInit {
+    /// burn's default, PyTorch's: weights `U(±1/√fan_in)` (variance `1/(3·fan_in)`), biases
+    /// alike. Through a ReLU each layer keeps 1/6 of its input's mean square, so after the
+    /// DispNet's 14 encoder convs almost nothing of the image is left: the deep features are
+    /// set by the biases.
+    Default,
+    /// He et al. 2015 ("Delving deep into rectifiers", Sec. 2.2): weights `N(0, 2/fan_in)`,
+    /// biases zero, which keeps the mean square through every ReLU layer.
+    He,
+}
+
+impl HiddenInit {
+    fn of(he: bool) -> Self {
+        if he {
+            Self::He
+        } else {
+            Self::Default
+        }
+    }
+}
+
+/// He's initialiser (see [`HiddenInit::He`]).
+const HE_NORMAL: burn::nn::Initializer = burn::nn::Initializer::KaimingNormal {
+    gain: std::f64::consts::SQRT_2,
+    fan_out_only: false,
+};
+
+/// A zero bias in place of `bias` (a new leaf, trainable on an autodiff device).
+fn zeroed(bias: Option<burn::module::Param<Tensor<1>>>) -> Option<burn::module::Param<Tensor<1>>> {
+    bias.map(|b| {
+        b.map(|t| {
+            let z = t.zeros_like().detach();
+            if z.is_autodiff() {
+                z.require_grad()
+            } else {
+                z
+            }
+        })
+    })
+}
+
 fn conv(cin: usize, cout: usize, k: usize, stride: usize, device: &Device) -> Conv2d {
+    conv_init(cin, cout, k, stride, HiddenInit::Default, device)
+}
+
+fn conv_init(
+    cin: usize,
+    cout: usize,
+    k: usize,
+    stride: usize,
+    init: HiddenInit,
+    device: &Device,
+) -> Conv2d {
     let p = k / 2;
-    Conv2dConfig::new([cin, cout], [k, k])
+    let config = Conv2dConfig::new([cin, cout], [k, k])
         .with_stride([stride, stride])
-        .with_padding(PaddingConfig2d::Explicit(p, p, p, p))
-        .init(device)
+        .with_padding(PaddingConfig2d::Explicit(p, p, p, p));
+    match init {
+        HiddenInit::Default => config.init(device),
+        HiddenInit::He => {
+            let mut c = config.with_initializer(HE_NORMAL).init(device);
+            c.bias = zeroed(c.bias);
+            c
+        }
+    }
 }
 
 fn upconv(cin: usize, cout: usize, device: &Device) -> ConvTranspose2d {
-    ConvTranspose2dConfig::new([cin, cout], [3, 3])
+    upconv_init(cin, cout, HiddenInit::Default, device)
+}
+
+/// Convention: burn's transposed convolution takes `fan_in = cout · 3 · 3` for the
+/// initialiser (each output pixel of a stride-2 3x3 transposed conv sums about
+/// `cin · 9 / 4` inputs; the decoder's `cin` is about `2 · cout`, so the two agree within 2x).
+fn upconv_init(cin: usize, cout: usize, init: HiddenInit, device: &Device) -> ConvTranspose2d {
+    let config = ConvTranspose2dConfig::new([cin, cout], [3, 3])
         .with_stride([2, 2])
         .with_padding([1, 1])
-        .with_padding_out([1, 1])
-        .init(device)
+        .with_padding_out([1, 1]);
+    match init {
+        HiddenInit::Default => config.init(device),
+        HiddenInit::He => {
+            let mut c = config.with_initializer(HE_NORMAL).init(device);
+            c.bias = zeroed(c.bias);
+            c
+        }
+    }
 }
 
 /// Crops `x [B,C,H,W]` to `[.., height, width]` (top-left); `x` must be at least that large.
@@ -93,10 +169,10 @@ pub struct EncoderBlock {
 }
 
 impl EncoderBlock {
-    fn new(cin: usize, cout: usize, k: usize, device: &Device) -> Self {
+    fn new(cin: usize, cout: usize, k: usize, init: HiddenInit, device: &Device) -> Self {
         Self {
-            down: conv(cin, cout, k, 2, device),
-            same: conv(cout, cout, k, 1, device),
+            down: conv_init(cin, cout, k, 2, init, device),
+            same: conv_init(cout, cout, k, 1, init, device),
         }
     }
     fn forward(&self, x: Tensor<4>) -> Tensor<4> {
@@ -125,18 +201,22 @@ pub struct DispNetConfig {
     /// The fewest channels a narrowed layer keeps (see [`narrowed`]).
     #[config(default = 4)]
     pub min_channels: usize,
+    /// He initialisation of the hidden layers (see [`HiddenInit`]); off: burn's default.
+    #[config(default = false)]
+    pub he_init: bool,
 }
 
 impl DispNetConfig {
     /// Builds the network.
     pub fn init(&self, device: &Device) -> DispNet {
         let (d, m) = (self.channel_divisor, self.min_channels);
+        let init = HiddenInit::of(self.he_init);
         let enc = DISPNET_ENCODER_CHANNELS.map(|c| narrowed(c, d, m));
         let dec = DISPNET_DECODER_CHANNELS.map(|c| narrowed(c, d, m));
         let mut encoder = Vec::new();
         let mut cin = 3;
         for (c, k) in enc.iter().zip(DISPNET_ENCODER_KERNELS) {
-            encoder.push(EncoderBlock::new(cin, *c, k, device));
+            encoder.push(EncoderBlock::new(cin, *c, k, init, device));
             cin = *c;
         }
         // Decoder level l = 7..1 (index 0..6): upconv from the coarser level, then iconv on
@@ -147,9 +227,9 @@ impl DispNetConfig {
         let mut iconvs = Vec::new();
         let mut prev = enc[6];
         for (i, c) in dec.iter().enumerate() {
-            upconvs.push(upconv(prev, *c, device));
+            upconvs.push(upconv_init(prev, *c, init, device));
             let disp_in = if i >= 4 { 1 } else { 0 }; // levels 3, 2, 1 get the coarser disp
-            iconvs.push(conv(c + skips[i] + disp_in, *c, 3, 1, device));
+            iconvs.push(conv_init(c + skips[i] + disp_in, *c, 3, 1, init, device));
             prev = *c;
         }
         // Heads at levels 4, 3, 2, 1 (icnv4 = 128, icnv3 = 64, icnv2 = 32, icnv1 = 16 channels
@@ -331,6 +411,9 @@ pub struct PoseNetConfig {
     /// 0: burn's initialisation only (SfMLearner).
     #[config(default = 0.0)]
     pub initial_forward_translation: f64,
+    /// He initialisation of the hidden layers (see [`HiddenInit`]); off: burn's default.
+    #[config(default = false)]
+    pub he_init: bool,
 }
 
 impl PoseNetConfig {
@@ -340,7 +423,14 @@ impl PoseNetConfig {
         let mut cin = 6;
         for (c, k) in POSENET_CHANNELS.iter().zip(POSENET_KERNELS) {
             let c = narrowed(*c, self.channel_divisor, self.min_channels);
-            convs.push(conv(cin, c, k, 2, device));
+            convs.push(conv_init(
+                cin,
+                c,
+                k,
+                2,
+                HiddenInit::of(self.he_init),
+                device,
+            ));
             cin = c;
         }
         let net = PoseNet {

@@ -93,6 +93,13 @@ pub struct MonobaConfig {
     /// The `m` above which the scale limit acts: 2 leaves 5x headroom to the sigmoid's cap.
     #[config(default = 2.0)]
     pub scale_limit: f64,
+    /// monodepth2's auto-masking (Godard et al. 2019, Sec. 3.3), not in the paper: a pixel's
+    /// photometric cost is the lower of the warped and the unwarped source's, so a pixel
+    /// learns only where the warp beats no motion at all. It silences what moves with the
+    /// camera and textureless regions, whose cost no depth can lower (the flat black car that
+    /// drifts to "far" in experiments/README.md).
+    #[config(default = false)]
+    pub auto_mask: bool,
     /// Percentile of the clip loss (paper: 95).
     #[config(default = 95.0)]
     pub clip_percentile: f64,
@@ -124,6 +131,12 @@ pub struct MonobaConfig {
     /// the first layers of both networks (see experiments/README.md, mc16*).
     #[config(default = 4)]
     pub min_channels: usize,
+    /// He initialisation (He et al. 2015) of both networks' hidden ReLU layers instead of
+    /// burn's default, which is PyTorch's and leaves almost nothing of the image in the
+    /// DispNet's deep features at the start (`nets::HiddenInit`). SfMLearner's TensorFlow code
+    /// uses Xavier's. Off: burn's default, as every run before this switch.
+    #[config(default = false)]
+    pub he_init: bool,
 }
 
 impl MonobaConfig {
@@ -143,6 +156,7 @@ impl MonobaConfig {
             .with_super_resolution(self.super_resolution)
             .with_channel_divisor(self.channel_divisor)
             .with_min_channels(self.min_channels)
+            .with_he_init(self.he_init)
     }
 
     /// The pose network's configuration.
@@ -152,6 +166,7 @@ impl MonobaConfig {
             .with_initial_forward_translation(self.pose_initial_forward)
             .with_channel_divisor(self.channel_divisor)
             .with_min_channels(self.min_channels)
+            .with_he_init(self.he_init)
     }
 }
 
@@ -372,6 +387,13 @@ fn resize_image(image: Tensor<4>, height: usize, width: usize) -> Tensor<4> {
     )
 }
 
+/// How [`pair_costs`] scores the photometric term: its SSIM weight and whether it auto-masks.
+#[derive(Clone, Copy)]
+struct PhotometricOptions {
+    ssim_weight: f64,
+    auto_mask: bool,
+}
+
 /// Costs of one warp of `source` into `target`, each `(cost [B,1,h,w], valid [B,1,h,w])`.
 struct PairCosts {
     photometric: Option<(Tensor<4>, Tensor<4>)>,
@@ -388,8 +410,8 @@ fn pair_costs(
     source: usize,
     source_from_target: Tensor<3>,
     grid: &Tensor<3>,
-    ssim_weight: f64,
-    (photometric, depth_consistency): (bool, bool),
+    photometric: Option<PhotometricOptions>,
+    depth_consistency: bool,
 ) -> PairCosts {
     let [b, _, h, w] = data.depths[target].dims();
     let points = backproject(
@@ -404,13 +426,29 @@ fn pair_costs(
     // The image and the depth map are sampled separately on the shared grid: the image is a
     // constant, so its sampling needs no scatter in the backward pass (cheaper on Flex than
     // one sampling of the concatenated, tracked channels).
-    let photo = photometric.then(|| {
-        let warped = sample_bilinear(data.images[source].clone(), sgrid.clone());
-        (
-            photometric_cost(warped, data.images[target].clone(), ssim_weight),
-            valid.clone(),
-        )
-    });
+    let photo = photometric.map(
+        |PhotometricOptions {
+             ssim_weight,
+             auto_mask,
+         }| {
+            let warped = sample_bilinear(data.images[source].clone(), sgrid.clone());
+            let cost = photometric_cost(warped, data.images[target].clone(), ssim_weight);
+            let cost = if auto_mask {
+                // monodepth2's form: the per-pixel minimum with the unwarped source's cost. Both
+                // images are constants, so a pixel where no warp is better gives no gradient, yet
+                // still counts in the mean: masking cannot lower the term.
+                let identity = photometric_cost(
+                    data.images[source].clone(),
+                    data.images[target].clone(),
+                    ssim_weight,
+                );
+                cost.min_pair(identity)
+            } else {
+                cost
+            };
+            (cost, valid.clone())
+        },
+    );
     let depth = depth_consistency.then(|| {
         let sampled_depth = sample_bilinear(data.depths[source].clone(), sgrid.clone());
         let z = z.reshape([b, 1, h, w]).clamp_min(1e-3);
@@ -618,6 +656,10 @@ fn objective_of_share(
         // Consecutive pairs: photometric (and depth consistency, from the same warp),
         // forward (target i, source i+1) and backward (target i+1, source i).
         let dc = config.depth_consistency;
+        let photo_options = PhotometricOptions {
+            ssim_weight: config.ssim_weight,
+            auto_mask: config.auto_mask,
+        };
         let (mut photo_f, mut photo_b, mut dc_f, mut dc_b) = (vec![], vec![], vec![], vec![]);
         let push = |costs: PairCosts, photo: &mut Vec<_>, depth: &mut Vec<_>| {
             photo.extend(costs.photometric);
@@ -630,8 +672,8 @@ fn objective_of_share(
                 i + 1,
                 next_from_i.clone(),
                 &grid,
-                config.ssim_weight,
-                (true, dc),
+                Some(photo_options),
+                dc,
             );
             push(forward, &mut photo_f, &mut dc_f);
             if config.backward_sequence {
@@ -641,8 +683,8 @@ fn objective_of_share(
                     i,
                     invert_rigid(next_from_i.clone()),
                     &grid,
-                    config.ssim_weight,
-                    (true, dc),
+                    Some(photo_options),
+                    dc,
                 );
                 push(backward, &mut photo_b, &mut dc_b);
             }
@@ -659,12 +701,12 @@ fn objective_of_share(
                             t,
                             invert_rigid(t2_from_t.clone()),
                             &grid,
-                            0.0,
-                            (false, true),
+                            None,
+                            true,
                         );
                         push(backward, &mut vec![], &mut dc_b);
                     }
-                    let forward = pair_costs(&data, t, t2, t2_from_t, &grid, 0.0, (false, true));
+                    let forward = pair_costs(&data, t, t2, t2_from_t, &grid, None, true);
                     push(forward, &mut vec![], &mut dc_f);
                 }
             }

@@ -31,6 +31,12 @@ pub struct TrainConfig {
     /// schedule decays after 15 of 20 epochs: 0.75 of the run.
     #[config(default = "None")]
     pub decay_at_fraction: Option<f64>,
+    /// The learning rate rises linearly over the first this many steps, from
+    /// `1 / warmup_steps` of its value (Goyal et al. 2017, "Accurate, large minibatch SGD",
+    /// Sec. 2.2): Adam's first updates move every weight by about the full learning rate
+    /// whatever its gradient's size. 0: none (the paper).
+    #[config(default = 0)]
+    pub warmup_steps: usize,
     /// Adam β1, β2 and ε (paper: 0.9, 0.999; ε is PyTorch's and TensorFlow-SfMLearner's 1e-8).
     #[config(default = 0.9)]
     pub adam_beta1: f32,
@@ -143,17 +149,22 @@ impl TrainConfig {
     }
 
     /// The learning rate at `epoch`, after `step` steps and `elapsed_s` seconds of training:
-    /// decayed from `decay_epoch` on, or once `decay_at_fraction` of the budget is spent.
+    /// decayed from `decay_epoch` on, or once `decay_at_fraction` of the budget is spent, and
+    /// scaled down over the first `warmup_steps`.
     pub fn learning_rate_at(&self, epoch: usize, step: usize, elapsed_s: f64) -> f64 {
         let budget_spent = self.decay_at_fraction.is_some_and(|f| {
             let by_steps = self.max_steps.map_or(0.0, |m| step as f64 / m as f64);
             let by_time = self.max_minutes.map_or(0.0, |m| elapsed_s / (m * 60.0));
             by_steps.max(by_time) >= f
         });
-        if epoch < self.decay_epoch && !budget_spent {
+        let lr = if epoch < self.decay_epoch && !budget_spent {
             self.model.learning_rate
         } else {
             self.decayed_learning_rate
+        };
+        match self.warmup_steps {
+            0 => lr,
+            n => lr * ((step + 1) as f64 / n as f64).min(1.0),
         }
     }
 
@@ -451,6 +462,11 @@ mod tests {
         // No fraction: the epoch rule alone.
         let plain = c.clone().with_decay_at_fraction(None);
         assert_eq!(plain.learning_rate_at(0, 999, 599.0), 1e-4);
+        let warm = c.clone().with_warmup_steps(100);
+        assert_eq!(warm.learning_rate_at(0, 0, 0.0), 1e-6);
+        assert!((warm.learning_rate_at(0, 49, 0.0) - 0.5e-4).abs() < 1e-12);
+        assert_eq!(warm.learning_rate_at(0, 99, 0.0), 1e-4);
+        assert_eq!(warm.learning_rate_at(0, 500, 0.0), 1e-4);
         let no_budget = c
             .clone()
             .with_max_steps(None)

@@ -48,6 +48,9 @@ pub struct TrainFlags {
     /// --max-minutes) is spent (paper: 15 of 20 epochs, 0.75).
     #[arg(long)]
     pub decay_at_fraction: Option<f64>,
+    /// Raise the learning rate linearly over the first N steps (default 0: none).
+    #[arg(long)]
+    pub warmup_steps: Option<usize>,
     /// Stop after this many steps in all.
     #[arg(long)]
     pub max_steps: Option<usize>,
@@ -69,9 +72,16 @@ pub struct TrainFlags {
     /// The fewest channels a narrowed layer keeps (default 4).
     #[arg(long)]
     pub min_channels: Option<usize>,
+    /// He initialisation of both networks' hidden layers (default: burn's, PyTorch's).
+    #[arg(long, action = clap::ArgAction::Set)]
+    pub he_init: Option<bool>,
     /// Clip loss (paper Sec. 3.4). `--clip-loss false` for the ablation.
     #[arg(long, action = clap::ArgAction::Set)]
     pub clip_loss: Option<bool>,
+    /// monodepth2's auto-masking: a pixel counts in a photometric term only where warping
+    /// lowers its cost below the unwarped source's (not in the paper; default off).
+    #[arg(long, action = clap::ArgAction::Set)]
+    pub auto_mask: Option<bool>,
     /// The masked means of the photometric and depth-consistency terms divide by all pixels
     /// (invalid ones count as zero), not by the valid ones only.
     #[arg(long, action = clap::ArgAction::Set)]
@@ -143,12 +153,15 @@ impl TrainFlags {
             c.decay_at_fraction = self.decay_at_fraction;
         }
         set!(self.seed, c.seed);
+        set!(self.warmup_steps, c.warmup_steps);
         set!(self.channel_divisor, c.model.channel_divisor);
         set!(self.min_channels, c.model.min_channels);
         set!(self.pose_output_scale, c.model.pose_output_scale);
         set!(self.pose_initial_forward, c.model.pose_initial_forward);
         set!(self.clip_loss, c.model.clip_loss);
         set!(self.clip_percentile, c.model.clip_percentile);
+        set!(self.auto_mask, c.model.auto_mask);
+        set!(self.he_init, c.model.he_init);
         set!(self.scale_limit_weight, c.model.scale_limit_weight);
         set!(self.scale_limit, c.model.scale_limit);
         set!(self.normalize_over_snippet, c.model.normalize_over_snippet);

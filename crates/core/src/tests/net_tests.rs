@@ -257,3 +257,79 @@ fn initial_forward_translation_shifts_only_tz() {
     let x = Tensor::<4>::ones([1, 3, 32, 64], &flex());
     assert_eq!(net.forward(x.clone(), x).dims(), [1, 6]);
 }
+
+/// Every rank-1 (bias) and rank-4 (kernel) parameter of a module: `(is_zero, mean square
+/// times fan-in)` of each bias and `mean square · fan_in` of each kernel.
+#[derive(Default)]
+struct InitStats {
+    biases: Vec<bool>,
+    kernels: Vec<f64>,
+}
+
+impl burn::module::ModuleVisitor for InitStats {
+    fn visit_float<const D: usize>(&mut self, param: &burn::module::Param<Tensor<D>>) {
+        let t = param.val();
+        let dims = t.dims();
+        let v = to_f64_vec(t.reshape([-1]));
+        match D {
+            1 => self.biases.push(v.iter().all(|x| *x == 0.0)),
+            4 => {
+                // Conv2d [out, in, k, k]: fan-in in·k·k; burn's transposed conv [in, out, k, k]
+                // takes out·k·k.
+                let fan_in = dims[1] * dims[2] * dims[3];
+                let ms = v.iter().map(|x| x * x).sum::<f64>() / v.len() as f64;
+                self.kernels.push(ms * fan_in as f64);
+            }
+            _ => {}
+        }
+    }
+}
+
+#[test]
+fn he_init_zeroes_the_hidden_biases_and_keeps_the_mean_square_through_relus() {
+    let d = flex();
+    let stats = |he: bool| {
+        let mut s = InitStats::default();
+        let depth = DispNetConfig::new()
+            .with_channel_divisor(4)
+            .with_he_init(he)
+            .init(&d);
+        depth.visit(&mut s);
+        let mut p = InitStats::default();
+        PoseNetConfig::new()
+            .with_channel_divisor(4)
+            .with_he_init(he)
+            .init(&d)
+            .visit(&mut p);
+        (s, p)
+    };
+    let (depth, pose) = stats(true);
+    // DispNet with super-resolution: 14 encoder, 7 upconv and 7 iconv layers are hidden; the 3
+    // heads and the SR layer are outputs. The pose net: 7 hidden convs and its output conv.
+    assert_eq!(depth.biases.len(), 32);
+    assert_eq!(depth.biases.iter().filter(|z| **z).count(), 28);
+    assert_eq!(pose.biases.iter().filter(|z| **z).count(), 7);
+    assert!(!pose.biases[7], "the pose output keeps burn's bias");
+    // He: weight mean square 2 / fan_in (a sampling tolerance: the smallest layer has 4·9·9).
+    let hidden = |k: &[f64], n: usize| {
+        k.iter()
+            .take(n)
+            .filter(|m| (**m - 2.0).abs() < 0.35)
+            .count()
+    };
+    assert_eq!(hidden(&pose.kernels, 7), 7, "{:?}", pose.kernels);
+    let he_like = depth
+        .kernels
+        .iter()
+        .filter(|m| (**m - 2.0).abs() < 0.35)
+        .count();
+    assert!(he_like >= 28, "{:?}", depth.kernels);
+    // burn's default: U(±1/√fan_in), mean square 1/3, biases drawn too.
+    let (depth, pose) = stats(false);
+    assert!(depth.biases.iter().chain(&pose.biases).all(|z| !z));
+    assert!(
+        depth.kernels.iter().all(|m| (*m - 1.0 / 3.0).abs() < 0.15),
+        "{:?}",
+        depth.kernels
+    );
+}

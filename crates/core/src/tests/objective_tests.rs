@@ -221,6 +221,66 @@ fn true_depth_is_depth_consistent_only_under_one_normaliser_per_snippet() {
 }
 
 #[test]
+fn auto_mask_drops_what_moves_with_the_camera_and_only_from_the_photometric_terms() {
+    let d = super::common::flex();
+    let (b, n, h, w) = (1, 3, 16, 48);
+    let sizes = [(2 * h, 2 * w), (h, w), (h / 2, w / 2), (h / 4, w / 4)];
+    let disparities: Vec<Tensor<4>> = sizes
+        .iter()
+        .map(|&(hs, ws)| {
+            let v: Vec<f32> = (0..n * b * hs * ws)
+                .map(|p| 0.5 + (p % ws) as f32 / ws as f32)
+                .collect();
+            Tensor::from_data(TensorData::new(v, [n * b, 1, hs, ws]), &d)
+        })
+        .collect();
+    let pose = crate::geometry::pose_vector_to_transform(Tensor::from_data(
+        TensorData::new(vec![0.02f32, 0.0, -0.1, 0.0, 0.01, 0.0], [1, 6]),
+        &d,
+    ));
+    let poses = vec![pose; n - 1];
+    let config = tiny_config().with_clip_loss(false);
+    let masked = config.clone().with_auto_mask(true);
+    // Every frame the same image: a scene that moves with the camera. No warp beats the
+    // unwarped source (cost 0), so auto-masking silences every pixel.
+    let still = tiny_batch(&d, b, 1, h, w);
+    let still = Batch::new(
+        Tensor::cat(vec![still.frames; n], 1),
+        still.intrinsics.clone(),
+    );
+    let (_, plain) = objective_of_outputs(&disparities, &poses, &still, &config);
+    let (_, dropped) = objective_of_outputs(&disparities, &poses, &still, &masked);
+    assert!(plain.photometric_forward > 0.01, "{plain:?}");
+    assert!(plain.photometric_backward > 0.01, "{plain:?}");
+    assert!(dropped.photometric_forward < 1e-6, "{dropped:?}");
+    assert!(dropped.photometric_backward < 1e-6, "{dropped:?}");
+    // Independent frames: the warp beats the unwarped source on part of the pixels, which keep
+    // their cost; depth consistency is never masked.
+    let moving = tiny_batch(&d, b, n, h, w);
+    let (_, plain) = objective_of_outputs(&disparities, &poses, &moving, &config);
+    let (_, kept) = objective_of_outputs(&disparities, &poses, &moving, &masked);
+    assert!(kept.photometric_forward > 0.0 && kept.photometric_backward > 0.0);
+    assert!(
+        kept.photometric_forward < plain.photometric_forward,
+        "{kept:?} {plain:?}"
+    );
+    assert!(
+        kept.photometric_backward < plain.photometric_backward,
+        "{kept:?} {plain:?}"
+    );
+    assert_eq!(
+        (
+            kept.depth_consistency_forward,
+            kept.depth_consistency_backward
+        ),
+        (
+            plain.depth_consistency_forward,
+            plain.depth_consistency_backward
+        )
+    );
+}
+
+#[test]
 fn scale_limit_acts_only_above_the_limit_and_only_on_the_raw_scale() {
     let d = super::common::flex();
     let (b, n, h, w) = (2, 3, 16, 48);
