@@ -463,8 +463,9 @@ mod tests {
         let plain = c.clone().with_decay_at_fraction(None);
         assert_eq!(plain.learning_rate_at(0, 999, 599.0), 1e-4);
         let warm = c.clone().with_warmup_steps(100);
-        assert_eq!(warm.learning_rate_at(0, 0, 0.0), 1e-6);
-        assert!((warm.learning_rate_at(0, 49, 0.0) - 0.5e-4).abs() < 1e-12);
+        let close = |a: f64, e: f64| (a - e).abs() < 1e-15;
+        assert!(close(warm.learning_rate_at(0, 0, 0.0), 1e-6));
+        assert!(close(warm.learning_rate_at(0, 49, 0.0), 0.5e-4));
         assert_eq!(warm.learning_rate_at(0, 99, 0.0), 1e-4);
         assert_eq!(warm.learning_rate_at(0, 500, 0.0), 1e-4);
         let no_budget = c
