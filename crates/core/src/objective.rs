@@ -387,11 +387,11 @@ fn resize_image(image: Tensor<4>, height: usize, width: usize) -> Tensor<4> {
     )
 }
 
-/// How [`pair_costs`] scores the photometric term: its SSIM weight and whether it auto-masks.
-#[derive(Clone, Copy)]
+/// How [`pair_costs`] scores the photometric term: its SSIM weight and, when it auto-masks,
+/// the unwarped source's cost against the target.
 struct PhotometricOptions {
     ssim_weight: f64,
-    auto_mask: bool,
+    identity: Option<Tensor<4>>,
 }
 
 /// Costs of one warp of `source` into `target`, each `(cost [B,1,h,w], valid [B,1,h,w])`.
@@ -429,22 +429,16 @@ fn pair_costs(
     let photo = photometric.map(
         |PhotometricOptions {
              ssim_weight,
-             auto_mask,
+             identity,
          }| {
             let warped = sample_bilinear(data.images[source].clone(), sgrid.clone());
             let cost = photometric_cost(warped, data.images[target].clone(), ssim_weight);
-            let cost = if auto_mask {
-                // monodepth2's form: the per-pixel minimum with the unwarped source's cost. Both
-                // images are constants, so a pixel where no warp is better gives no gradient, yet
-                // still counts in the mean: masking cannot lower the term.
-                let identity = photometric_cost(
-                    data.images[source].clone(),
-                    data.images[target].clone(),
-                    ssim_weight,
-                );
-                cost.min_pair(identity)
-            } else {
-                cost
+            // Auto-masking, monodepth2's form: the per-pixel minimum with the unwarped source's
+            // cost. That cost is a constant, so a pixel where no warp is better gives no
+            // gradient, yet still counts in the mean: masking cannot lower the term.
+            let cost = match identity {
+                Some(identity) => cost.min_pair(identity),
+                None => cost,
             };
             (cost, valid.clone())
         },
@@ -656,23 +650,32 @@ fn objective_of_share(
         // Consecutive pairs: photometric (and depth consistency, from the same warp),
         // forward (target i, source i+1) and backward (target i+1, source i).
         let dc = config.depth_consistency;
-        let photo_options = PhotometricOptions {
-            ssim_weight: config.ssim_weight,
-            auto_mask: config.auto_mask,
-        };
         let (mut photo_f, mut photo_b, mut dc_f, mut dc_b) = (vec![], vec![], vec![], vec![]);
         let push = |costs: PairCosts, photo: &mut Vec<_>, depth: &mut Vec<_>| {
             photo.extend(costs.photometric);
             depth.extend(costs.depth_consistency);
         };
         for (i, next_from_i) in next_from_current.iter().enumerate() {
+            // The unwarped cost is symmetric in its two images (SSIM and L1 are): one serves
+            // the forward and the backward warp of the pair.
+            let identity = config.auto_mask.then(|| {
+                photometric_cost(
+                    data.images[i + 1].clone(),
+                    data.images[i].clone(),
+                    config.ssim_weight,
+                )
+            });
+            let photo_options = || PhotometricOptions {
+                ssim_weight: config.ssim_weight,
+                identity: identity.clone(),
+            };
             let forward = pair_costs(
                 &data,
                 i,
                 i + 1,
                 next_from_i.clone(),
                 &grid,
-                Some(photo_options),
+                Some(photo_options()),
                 dc,
             );
             push(forward, &mut photo_f, &mut dc_f);
@@ -683,7 +686,7 @@ fn objective_of_share(
                     i,
                     invert_rigid(next_from_i.clone()),
                     &grid,
-                    Some(photo_options),
+                    Some(photo_options()),
                     dc,
                 );
                 push(backward, &mut photo_b, &mut dc_b);

@@ -178,3 +178,16 @@ fn box3_equals_avg_pool2d() {
         .fold(0.0f64, |m, (x, y)| m.max((x - y).abs()));
     assert!(err < 1e-12, "box3 vs avg_pool2d: {err}");
 }
+
+#[test]
+fn photometric_cost_is_exactly_symmetric() {
+    // The auto-mask's unwarped cost of a pair serves its forward and backward warp.
+    let d = flex();
+    let shape = [2, 3, 8, 12];
+    let a = t64(Rng(3).vec(2 * 3 * 8 * 12, 0.0, 1.0), shape, &d);
+    let b = t64(Rng(4).vec(2 * 3 * 8 * 12, 0.0, 1.0), shape, &d);
+    let ab = to_f64_vec(photometric_cost(a.clone(), b.clone(), 0.85));
+    let ba = to_f64_vec(photometric_cost(b, a, 0.85));
+    assert!(ab.iter().any(|v| *v > 0.05));
+    assert_eq!(ab, ba);
+}
