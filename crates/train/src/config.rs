@@ -109,9 +109,10 @@ impl TrainConfig {
         Self::new(MonobaConfig::paper_192x640()).with_batch_size(3)
     }
 
-    /// The CPU demo preset: the paper's objective with every component on, on a network with
-    /// a quarter of the channels at 32x104 input (64x208 depth with super-resolution), with a
-    /// 10x higher learning rate and a 10x larger pose output scale, and a 12-minute budget.
+    /// The CPU demo preset: the paper's objective with every component on (plus the two
+    /// additions below), on a network with a quarter of the channels at 32x104 input (64x208
+    /// depth with super-resolution), with a 10x higher learning rate and a 10x larger pose
+    /// output scale, and a 12-minute budget.
     ///
     /// Why these values (measured on the synthetic world, 2-core CPU, see the README):
     /// - 32x104: the step costs 0.38 s against 1.3 s at 64x208; the loss terms at the
@@ -121,6 +122,14 @@ impl TrainConfig {
     ///   0.01. At 0.01 abs_rel did not move in 1000 steps; at 0.1 it fell from 0.53 to 0.38 by
     ///   step 584.
     /// - lr 1e-3: with it abs_rel was 0.275 after 1500 steps, against 0.32 with 4e-4.
+    /// - Two additions to the paper, which made the run's result independent of the seed
+    ///   (experiments/README.md, runs amf*; without them seeds 0-4 ended between 0.29 and 0.65):
+    ///   monodepth2's auto-masking, which keeps what moves with the camera and textureless
+    ///   regions from pulling the depth to "far", and a pose network that starts at a forward
+    ///   motion of 0.05 normalised units per frame (about half the world's: ~1 m per frame at
+    ///   ~10.5 m mean inverse-depth distance is 0.09). Auto-masking alone stalls the start
+    ///   (with no motion the unwarped source is as good as any warp, so no pixel learns); the
+    ///   forward start alone leaves the raw scale free to saturate.
     pub fn cpu_demo() -> Self {
         Self::new(
             MonobaConfig::paper_128x416()
@@ -128,7 +137,9 @@ impl TrainConfig {
                 .with_width(104)
                 .with_channel_divisor(4)
                 .with_learning_rate(1e-3)
-                .with_pose_output_scale(0.1),
+                .with_pose_output_scale(0.1)
+                .with_auto_mask(true)
+                .with_pose_initial_forward(0.05),
         )
         .with_decay_epoch(1_000_000)
         .with_epochs(1_000_000)
@@ -381,7 +392,16 @@ mod tests {
         let h = TrainConfig::paper_192x640();
         h.validate().unwrap();
         assert_eq!((h.model.height, h.model.width, h.batch_size), (192, 640, 3));
-        TrainConfig::cpu_demo().validate().unwrap();
+        // The additions to the paper stay off in its presets.
+        for c in [&p, &h] {
+            let m = &c.model;
+            assert!(!m.auto_mask && !m.he_init && c.warmup_steps == 0);
+            assert_eq!((m.pose_initial_forward, m.scale_limit_weight), (0.0, 0.0));
+        }
+        let d = TrainConfig::cpu_demo();
+        d.validate().unwrap();
+        assert!(d.model.auto_mask && d.model.clip_loss && d.model.depth_consistency);
+        assert_eq!(d.model.pose_initial_forward, 0.05);
     }
 
     #[test]
