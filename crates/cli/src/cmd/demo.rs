@@ -13,9 +13,9 @@ pub struct Args {
     /// Output folder (world, ground truth, snippets, run, predictions).
     #[arg(long, default_value = "out/demo")]
     out: PathBuf,
-    /// Training steps (batch 4). 2000 steps, where the validation curve of the synthetic
-    /// world's test drive levels off (it wanders upwards after ~2400, `experiments/README.md`),
-    /// take ~8.5 minutes on 2 cores.
+    /// Training steps (batch 4). 2000 steps take ~8.7 minutes on 2 cores; seed 0's validation
+    /// curve on the synthetic world's test drive is flat from ~1600 on (0.297 when resumed to
+    /// the 12-minute budget, `experiments/README.md`).
     #[arg(long, default_value_t = 2000)]
     steps: usize,
     /// Training budget in minutes, whichever of it and --steps comes first (the whole demo
