@@ -258,12 +258,19 @@ fn initial_forward_translation_shifts_only_tz() {
     assert_eq!(net.forward(x.clone(), x).dims(), [1, 6]);
 }
 
-/// Every rank-1 (bias) and rank-4 (kernel) parameter of a module: `(is_zero, mean square
-/// times fan-in)` of each bias and `mean square · fan_in` of each kernel.
+/// Every rank-1 (bias) and rank-4 (kernel) parameter of a module: whether each bias is all
+/// zero, and each kernel's `(mean square · fan_in, element count)`.
 #[derive(Default)]
 struct InitStats {
     biases: Vec<bool>,
-    kernels: Vec<f64>,
+    kernels: Vec<(f64, usize)>,
+}
+
+/// Whether a kernel's `mean square · fan_in` is He's 2 within 5 standard deviations of its
+/// sampling error: for `n` normal draws the mean square's relative std is `√(2/n)` (the
+/// smallest hidden kernels, 8·4·3·3 = 288 values, wander ±0.17 at one std).
+fn he_like(&(m, n): &(f64, usize)) -> bool {
+    (m - 2.0).abs() < 5.0 * 2.0 * (2.0 / n as f64).sqrt()
 }
 
 impl burn::module::ModuleVisitor for InitStats {
@@ -278,7 +285,7 @@ impl burn::module::ModuleVisitor for InitStats {
                 // takes out·k·k.
                 let fan_in = dims[1] * dims[2] * dims[3];
                 let ms = v.iter().map(|x| x * x).sum::<f64>() / v.len() as f64;
-                self.kernels.push(ms * fan_in as f64);
+                self.kernels.push((ms * fan_in as f64, v.len()));
             }
             _ => {}
         }
@@ -310,25 +317,34 @@ fn he_init_zeroes_the_hidden_biases_and_keeps_the_mean_square_through_relus() {
     assert_eq!(depth.biases.iter().filter(|z| **z).count(), 28);
     assert_eq!(pose.biases.iter().filter(|z| **z).count(), 7);
     assert!(!pose.biases[7], "the pose output keeps burn's bias");
-    // He: weight mean square 2 / fan_in (a sampling tolerance: the smallest layer has 4·9·9).
-    let hidden = |k: &[f64], n: usize| {
-        k.iter()
-            .take(n)
-            .filter(|m| (**m - 2.0).abs() < 0.35)
-            .count()
-    };
-    assert_eq!(hidden(&pose.kernels, 7), 7, "{:?}", pose.kernels);
-    let he_like = depth
-        .kernels
-        .iter()
-        .filter(|m| (**m - 2.0).abs() < 0.35)
-        .count();
-    assert!(he_like >= 28, "{:?}", depth.kernels);
+    // He: weight mean square 2 / fan_in for the hidden layers; the outputs keep burn's 1/3.
+    assert!(pose.kernels[..7].iter().all(he_like), "{:?}", pose.kernels);
+    assert!(
+        (pose.kernels[7].0 - 1.0 / 3.0).abs() < 0.15,
+        "{:?}",
+        pose.kernels
+    );
+    // The DispNet's kernels in field order: encoder, upconvs, iconvs (28), then the heads and
+    // the SR layer.
+    let default_like = |&(m, _): &(f64, usize)| (m - 1.0 / 3.0).abs() < 0.15;
+    assert!(
+        depth.kernels[..28].iter().all(he_like),
+        "{:?}",
+        depth.kernels
+    );
+    assert!(
+        depth.kernels[28..].iter().all(default_like),
+        "{:?}",
+        depth.kernels
+    );
     // burn's default: U(±1/√fan_in), mean square 1/3, biases drawn too.
     let (depth, pose) = stats(false);
     assert!(depth.biases.iter().chain(&pose.biases).all(|z| !z));
     assert!(
-        depth.kernels.iter().all(|m| (*m - 1.0 / 3.0).abs() < 0.15),
+        depth
+            .kernels
+            .iter()
+            .all(|(m, _)| (*m - 1.0 / 3.0).abs() < 0.15),
         "{:?}",
         depth.kernels
     );
