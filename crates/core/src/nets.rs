@@ -61,18 +61,21 @@ const HE_NORMAL: burn::nn::Initializer = burn::nn::Initializer::KaimingNormal {
     fan_out_only: false,
 };
 
-/// A zero bias in place of `bias` (a new leaf, trainable on an autodiff device).
+/// `t` as a new trainable leaf: detached from whatever computed it, and asking for its
+/// gradient on an autodiff device (a plain device has no gradient to ask for). For a
+/// parameter whose initial value is set by hand.
+fn new_leaf(t: Tensor<1>) -> Tensor<1> {
+    let t = t.detach();
+    if t.is_autodiff() {
+        t.require_grad()
+    } else {
+        t
+    }
+}
+
+/// A zero bias in place of `bias`.
 fn zeroed(bias: Option<burn::module::Param<Tensor<1>>>) -> Option<burn::module::Param<Tensor<1>>> {
-    bias.map(|b| {
-        b.map(|t| {
-            let z = t.zeros_like().detach();
-            if z.is_autodiff() {
-                z.require_grad()
-            } else {
-                z
-            }
-        })
-    })
+    bias.map(|b| b.map(|t| new_leaf(t.zeros_like())))
 }
 
 fn conv(cin: usize, cout: usize, k: usize, stride: usize, device: &Device) -> Conv2d {
@@ -421,16 +424,10 @@ impl PoseNetConfig {
     pub fn init(&self, device: &Device) -> PoseNet {
         let mut convs = Vec::new();
         let mut cin = 6;
+        let init = HiddenInit::of(self.he_init);
         for (c, k) in POSENET_CHANNELS.iter().zip(POSENET_KERNELS) {
             let c = narrowed(*c, self.channel_divisor, self.min_channels);
-            convs.push(conv_init(
-                cin,
-                c,
-                k,
-                2,
-                HiddenInit::of(self.he_init),
-                device,
-            ));
+            convs.push(conv_init(cin, c, k, 2, init, device));
             cin = c;
         }
         let net = PoseNet {
@@ -467,14 +464,8 @@ impl PoseNet {
                     burn::tensor::TensorData::new(vec![0.0f32, 0.0, tz as f32, 0.0, 0.0, 0.0], [6]),
                     &bias.device(),
                 );
-                // A new leaf (the addition must not stay in the autodiff graph); on a plain
-                // device there is no gradient to ask for.
-                let shifted = (bias + offset).detach();
-                if shifted.is_autodiff() {
-                    shifted.require_grad()
-                } else {
-                    shifted
-                }
+                // The addition must not stay in the autodiff graph.
+                new_leaf(bias + offset)
             })
         });
         self

@@ -122,8 +122,8 @@ impl TrainConfig {
     ///   0.01. At 0.01 abs_rel did not move in 1000 steps; at 0.1 it fell from 0.53 to 0.38 by
     ///   step 584.
     /// - lr 1e-3: with it abs_rel was 0.275 after 1500 steps, against 0.32 with 4e-4.
-    /// - Two additions to the paper, which made the run's result independent of the seed
-    ///   (experiments/README.md, runs amf*; without them seeds 0-4 ended between 0.29 and 0.65):
+    /// - Two additions to the paper, with which every seed tried learns (experiments/README.md,
+    ///   runs amf*: seeds 0-2 end at 0.243-0.301 after 2000 steps, against 0.293-0.650 without):
     ///   monodepth2's auto-masking, which keeps what moves with the camera and textureless
     ///   regions from pulling the depth to "far", and a pose network that starts at a forward
     ///   motion of 0.05 normalised units per frame (about half the world's: ~1 m per frame at

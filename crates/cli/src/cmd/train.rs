@@ -78,8 +78,8 @@ pub struct TrainFlags {
     /// Clip loss (paper Sec. 3.4). `--clip-loss false` for the ablation.
     #[arg(long, action = clap::ArgAction::Set)]
     pub clip_loss: Option<bool>,
-    /// monodepth2's auto-masking: a pixel counts in a photometric term only where warping
-    /// lowers its cost below the unwarped source's (not in the paper; default off).
+    /// monodepth2's auto-masking: each pixel's photometric cost is the lower of the warped and
+    /// the unwarped source's (not in the paper; off in its presets, on in cpu-demo).
     #[arg(long, action = clap::ArgAction::Set)]
     pub auto_mask: Option<bool>,
     /// The masked means of the photometric and depth-consistency terms divide by all pixels
