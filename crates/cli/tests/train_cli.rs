@@ -333,3 +333,29 @@ fn predict_reads_a_video_frame_by_frame_like_its_extracted_frames() {
     assert_eq!(a.dim().0, n);
     assert_eq!(a, b, "video frames decode to the same pixels as the PNGs");
 }
+
+#[test]
+fn objective_weights_are_flags_and_bad_ones_are_named_before_anything_is_read() {
+    let tmp = tempfile::tempdir().unwrap();
+    let run = tmp.path().join("run");
+    let missing = tmp.path().join("no-such-data");
+    for (flag, name) in [
+        ("--depth-consistency-weight=-1", "depth consistency weight"),
+        ("--smoothness-weight=NaN", "smoothness weight"),
+    ] {
+        let out = monoba(&["train", "--data", s(&missing), "--run", s(&run), flag])
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{flag} was accepted");
+        assert!(
+            err.contains(name),
+            "{flag}: the error does not name it:\n{err}"
+        );
+        assert!(
+            !err.contains("no-such-data"),
+            "{flag}: data was read first:\n{err}"
+        );
+        assert!(!run.exists(), "{flag}: the run folder was created");
+    }
+}

@@ -130,6 +130,12 @@ impl TrainConfig {
     ///   ~10.5 m mean inverse-depth distance is 0.09). Auto-masking alone stalls the start
     ///   (with no motion the unwarped source is as good as any warp, so no pixel learns); the
     ///   forward start alone leaves the raw scale free to saturate.
+    /// - Depth-consistency weight α = 0.1 instead of the paper's 1 (runs dcw*). With α = 1
+    ///   the depth maps were a smooth street-canyon layout with no objects in it: the term is
+    ///   lowest for depth with no edges (bilinear sampling across a depth edge and occlusions
+    ///   cost the true depth 0.02 a pixel, a smooth map 0.007), and on textureless car bodies
+    ///   the photometric term cannot pay for an edge. At 0.1 the term still ties the frames'
+    ///   scales and the objects appear: seed 0 reached 0.188 after 1500 steps (0.308 at 1).
     pub fn cpu_demo() -> Self {
         Self::new(
             MonobaConfig::paper_128x416()
@@ -139,7 +145,8 @@ impl TrainConfig {
                 .with_learning_rate(1e-3)
                 .with_pose_output_scale(0.1)
                 .with_auto_mask(true)
-                .with_pose_initial_forward(0.05),
+                .with_pose_initial_forward(0.05)
+                .with_depth_consistency_weight(0.1),
         )
         .with_decay_epoch(1_000_000)
         .with_epochs(1_000_000)
@@ -402,6 +409,11 @@ mod tests {
         d.validate().unwrap();
         assert!(d.model.auto_mask && d.model.clip_loss && d.model.depth_consistency);
         assert_eq!(d.model.pose_initial_forward, 0.05);
+        assert_eq!(d.model.depth_consistency_weight, 0.1);
+        for c in [&p, &h] {
+            assert_eq!(c.model.depth_consistency_weight, 1.0);
+            assert_eq!(c.model.smoothness_weight, 0.01);
+        }
     }
 
     #[test]

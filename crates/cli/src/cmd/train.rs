@@ -98,6 +98,12 @@ pub struct TrainFlags {
     /// Percentile of the clip loss (paper: 95).
     #[arg(long)]
     pub clip_percentile: Option<f64>,
+    /// α of the objective: weight of the depth-consistency terms (paper: 1).
+    #[arg(long)]
+    pub depth_consistency_weight: Option<f64>,
+    /// β of the objective: weight of the edge-aware smoothness (paper: 0.01).
+    #[arg(long)]
+    pub smoothness_weight: Option<f64>,
     /// Cross-sequence depth consistency (paper Sec. 3.2). `false` for the ablation.
     #[arg(long, action = clap::ArgAction::Set)]
     pub depth_consistency: Option<bool>,
@@ -160,6 +166,11 @@ impl TrainFlags {
         set!(self.pose_initial_forward, c.model.pose_initial_forward);
         set!(self.clip_loss, c.model.clip_loss);
         set!(self.clip_percentile, c.model.clip_percentile);
+        set!(
+            self.depth_consistency_weight,
+            c.model.depth_consistency_weight
+        );
+        set!(self.smoothness_weight, c.model.smoothness_weight);
         set!(self.auto_mask, c.model.auto_mask);
         set!(self.he_init, c.model.he_init);
         set!(self.scale_limit_weight, c.model.scale_limit_weight);
@@ -395,4 +406,37 @@ pub fn run(args: Args) -> Result<()> {
     println!("log: {}", args.run.join("log.jsonl").display());
     println!("curves: {}", args.run.join("curves.png").display());
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser;
+
+    #[derive(Parser)]
+    struct Cli {
+        #[command(flatten)]
+        train: TrainFlags,
+    }
+
+    #[test]
+    fn weight_flags_set_the_objective_and_leave_the_preset_otherwise() {
+        let parse = |args: &[&str]| {
+            let mut all = vec!["monoba", "--preset", "cpu-demo"];
+            all.extend_from_slice(args);
+            Cli::try_parse_from(all).unwrap().train.config().unwrap()
+        };
+        let plain = parse(&[]);
+        assert_eq!(plain.model.depth_consistency_weight, 0.1);
+        assert_eq!(plain.model.smoothness_weight, 0.01);
+        let set = parse(&[
+            "--depth-consistency-weight",
+            "0.3",
+            "--smoothness-weight",
+            "0.002",
+        ]);
+        assert_eq!(set.model.depth_consistency_weight, 0.3);
+        assert_eq!(set.model.smoothness_weight, 0.002);
+        assert_eq!(set.model.clip_percentile, plain.model.clip_percentile);
+    }
 }
