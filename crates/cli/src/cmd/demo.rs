@@ -139,7 +139,7 @@ pub fn run(args: Args) -> Result<()> {
     let minutes = args.minutes.to_string();
     let steps = args.steps.to_string();
     step::<super::train::Args>(
-        "4. training (cpu-demo preset: the paper's objective with auto-masking and a forward start, narrow network)",
+        "4. training (cpu-demo preset: the paper's objective with auto-masking, a forward start and α = 0.1, narrow network)",
         "train",
         argv(&[
             "--data",
