@@ -13,10 +13,10 @@ pub struct Args {
     /// Output folder (world, ground truth, snippets, run, predictions).
     #[arg(long, default_value = "out/demo")]
     out: PathBuf,
-    /// Training steps (batch 4). 2000 steps take ~8.7 minutes on 2 cores; seed 0's validation
-    /// curve on the synthetic world's test drive is flat from ~1600 on (0.297 when resumed to
-    /// the 12-minute budget, `experiments/README.md`).
-    #[arg(long, default_value_t = 2000)]
+    /// Training steps (batch 4). 2600 steps take ~11 minutes on 2 cores (0.25 s a step); seed
+    /// 0's validation curve on the synthetic world's test drive is level at 0.175-0.194 from
+    /// step 2200 to 4000 (`experiments/README.md`, demo8).
+    #[arg(long, default_value_t = 2600)]
     steps: usize,
     /// Training budget in minutes, whichever of it and --steps comes first (the whole demo
     /// takes about 1.5 minutes more).
