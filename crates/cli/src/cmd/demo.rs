@@ -13,9 +13,9 @@ pub struct Args {
     /// Output folder (world, ground truth, snippets, run, predictions).
     #[arg(long, default_value = "out/demo")]
     out: PathBuf,
-    /// Training steps (batch 4). 2600 steps take ~11 minutes on 2 cores (0.25 s a step); seed
-    /// 0's validation curve on the synthetic world's test drive is level at 0.175-0.194 from
-    /// step 2200 to 4000 (`experiments/README.md`, demo8).
+    /// Training steps (batch 4). 2600 steps take 8-12 minutes on 2 cores (0.18-0.29 s a
+    /// step); seed 0's validation curve on the synthetic world's test drive is level at
+    /// 0.175-0.194 from step 2200 to 4000 (`experiments/README.md`, demo8, demo10).
     #[arg(long, default_value_t = 2600)]
     steps: usize,
     /// Training budget in minutes, whichever of it and --steps comes first (the whole demo
