@@ -399,21 +399,21 @@ mod tests {
         let h = TrainConfig::paper_192x640();
         h.validate().unwrap();
         assert_eq!((h.model.height, h.model.width, h.batch_size), (192, 640, 3));
-        // The additions to the paper stay off in its presets.
+        // The additions to the paper stay off in its presets, and its weights α 1, β 0.01.
         for c in [&p, &h] {
             let m = &c.model;
             assert!(!m.auto_mask && !m.he_init && c.warmup_steps == 0);
             assert_eq!((m.pose_initial_forward, m.scale_limit_weight), (0.0, 0.0));
+            assert_eq!(
+                (m.depth_consistency_weight, m.smoothness_weight),
+                (1.0, 0.01)
+            );
         }
         let d = TrainConfig::cpu_demo();
         d.validate().unwrap();
         assert!(d.model.auto_mask && d.model.clip_loss && d.model.depth_consistency);
         assert_eq!(d.model.pose_initial_forward, 0.05);
         assert_eq!(d.model.depth_consistency_weight, 0.1);
-        for c in [&p, &h] {
-            assert_eq!(c.model.depth_consistency_weight, 1.0);
-            assert_eq!(c.model.smoothness_weight, 0.01);
-        }
     }
 
     #[test]

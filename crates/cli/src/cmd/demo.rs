@@ -19,7 +19,8 @@ pub struct Args {
     #[arg(long, default_value_t = 2600)]
     steps: usize,
     /// Training budget in minutes, whichever of it and --steps comes first (the whole demo
-    /// takes about 1.5 minutes more).
+    /// takes about 20 seconds more: 8m11s for 7.9 min of training in demo9, 12m21s for 12.0
+    /// in demo10).
     #[arg(long, default_value_t = 12.0)]
     minutes: f64,
     /// Training input width and height (the cpu-demo preset's network at this size).

@@ -273,6 +273,11 @@ fn he_like(&(m, n): &(f64, usize)) -> bool {
     (m - 2.0).abs() < 5.0 * 2.0 * (2.0 / n as f64).sqrt()
 }
 
+/// Whether a kernel's `mean square · fan_in` is burn's default's: U(±1/√fan_in) has 1/3.
+fn default_like(&(m, _): &(f64, usize)) -> bool {
+    (m - 1.0 / 3.0).abs() < 0.15
+}
+
 impl burn::module::ModuleVisitor for InitStats {
     fn visit_float<const D: usize>(&mut self, param: &burn::module::Param<Tensor<D>>) {
         let t = param.val();
@@ -319,14 +324,9 @@ fn he_init_zeroes_the_hidden_biases_and_keeps_the_mean_square_through_relus() {
     assert!(!pose.biases[7], "the pose output keeps burn's bias");
     // He: weight mean square 2 / fan_in for the hidden layers; the outputs keep burn's 1/3.
     assert!(pose.kernels[..7].iter().all(he_like), "{:?}", pose.kernels);
-    assert!(
-        (pose.kernels[7].0 - 1.0 / 3.0).abs() < 0.15,
-        "{:?}",
-        pose.kernels
-    );
+    assert!(default_like(&pose.kernels[7]), "{:?}", pose.kernels);
     // The DispNet's kernels in field order: encoder, upconvs, iconvs (28), then the heads and
     // the SR layer.
-    let default_like = |&(m, _): &(f64, usize)| (m - 1.0 / 3.0).abs() < 0.15;
     assert!(
         depth.kernels[..28].iter().all(he_like),
         "{:?}",
@@ -341,10 +341,7 @@ fn he_init_zeroes_the_hidden_biases_and_keeps_the_mean_square_through_relus() {
     let (depth, pose) = stats(false);
     assert!(depth.biases.iter().chain(&pose.biases).all(|z| !z));
     assert!(
-        depth
-            .kernels
-            .iter()
-            .all(|(m, _)| (*m - 1.0 / 3.0).abs() < 0.15),
+        depth.kernels.iter().all(default_like),
         "{:?}",
         depth.kernels
     );
