@@ -5,6 +5,8 @@
 //! errors exit with 2 (clap).
 
 mod cmd;
+mod device;
+mod progress;
 
 use clap::{Parser, Subcommand};
 
@@ -22,7 +24,7 @@ struct Cli {
 #[derive(Subcommand)]
 enum Command {
     /// The whole job on the built-in synthetic world: synth, ground truth, prepare, train,
-    /// predict, evaluate (about 12 minutes on 2 CPU cores).
+    /// predict, evaluate (the training budget is --minutes).
     Demo(cmd::demo::Args),
     /// Generate the built-in synthetic street world in KITTI raw layout (exact depth and pose truth).
     Synth(cmd::synth::Args),

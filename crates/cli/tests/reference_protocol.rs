@@ -1,4 +1,4 @@
-//! `monoba export-gt` + `monoba eval` against `bench/reference_protocol.py`, a numpy/OpenCV
+//! `monoba export-gt` + `monoba eval` against `reference/reference_protocol.py`, a numpy/OpenCV
 //! implementation of the published protocol (monodepth2's algorithm), on the 20 real KITTI
 //! frames. The ground truth must be bit-identical and the metrics equal to float tolerance.
 //! Skips with a printed reason when ../shared/data, python3, numpy or cv2 is absent.
@@ -6,9 +6,8 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-fn monoba() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_monoba"))
-}
+mod common;
+use common::monoba;
 
 fn python_with_numpy_cv2() -> bool {
     Command::new("python3")
@@ -27,7 +26,7 @@ const METRIC_RELATIVE_TOLERANCE: f64 = 1e-5;
 
 #[test]
 fn ground_truth_and_metrics_match_the_numpy_reference() {
-    let Some(data) = monoba_kitti::shared_data_dir() else {
+    let Some(data) = monoba_testkit::shared_data_dir() else {
         eprintln!("SKIP: ../shared/data not found");
         return;
     };
@@ -56,7 +55,7 @@ fn ground_truth_and_metrics_match_the_numpy_reference() {
         .success());
     let raw = data.join("kitti_raw_sample");
     let gt = dir.path().join("gt.npz");
-    let ours = monoba()
+    let ours = monoba(&[])
         .args(["export-gt", "--kitti-raw"])
         .arg(&raw)
         .arg("--split")
@@ -71,7 +70,7 @@ fn ground_truth_and_metrics_match_the_numpy_reference() {
         String::from_utf8_lossy(&ours.stderr)
     );
     let json_path = dir.path().join("report.json");
-    let eval = monoba()
+    let eval = monoba(&[])
         .arg("eval")
         .arg("--gt")
         .arg(&gt)
@@ -94,7 +93,7 @@ fn ground_truth_and_metrics_match_the_numpy_reference() {
 
     let ref_gt = dir.path().join("ref_gt.npz");
     let reference = Command::new("python3")
-        .arg(repo_root().join("bench/reference_protocol.py"))
+        .arg(repo_root().join("reference/reference_protocol.py"))
         .arg("--kitti-raw")
         .arg(&raw)
         .arg("--split")
@@ -152,7 +151,7 @@ fn bad_inputs_give_clear_errors_and_keep_existing_files() {
     monoba_eval::arrays::write_gt_npz(&gt, &maps).unwrap();
     let pred = dir.path().join("pred.npy");
     monoba_eval::arrays::write_maps_npy(&pred, &maps[..2]).unwrap();
-    let out = monoba()
+    let out = monoba(&[])
         .arg("eval")
         .arg("--gt")
         .arg(&gt)
@@ -168,7 +167,7 @@ fn bad_inputs_give_clear_errors_and_keep_existing_files() {
         "nothing is computed"
     );
 
-    let out = monoba()
+    let out = monoba(&[])
         .args(["eval", "--max-depth=-1", "--gt"])
         .arg(&gt)
         .arg("--pred")
@@ -181,7 +180,7 @@ fn bad_inputs_give_clear_errors_and_keep_existing_files() {
     let split = dir.path().join("split.txt");
     std::fs::write(&split, "2011_09_26/2011_09_26_drive_0002_sync 69 l\n").unwrap();
     let before = std::fs::read(&gt).unwrap();
-    let out = monoba()
+    let out = monoba(&[])
         .arg("export-gt")
         .arg("--kitti-raw")
         .arg(dir.path())
@@ -202,7 +201,7 @@ fn bad_inputs_give_clear_errors_and_keep_existing_files() {
 
 #[test]
 fn eval_pose_runs_both_protocols_on_a_real_trajectory() {
-    let Some(data) = monoba_kitti::shared_data_dir() else {
+    let Some(data) = monoba_testkit::shared_data_dir() else {
         eprintln!("SKIP: ../shared/data not found");
         return;
     };
@@ -221,7 +220,7 @@ fn eval_pose_runs_both_protocols_on_a_real_trajectory() {
         .collect();
     let pred = dir.path().join("pairwise.txt");
     std::fs::write(&pred, monoba_eval::pose::format_kitti_poses(&pairwise)).unwrap();
-    let out = monoba()
+    let out = monoba(&[])
         .args(["eval-pose", "--protocol", "monodepth2", "--gt"])
         .arg(&gt)
         .arg("--pred")
@@ -246,7 +245,7 @@ fn eval_pose_runs_both_protocols_on_a_real_trajectory() {
     assert!(json["ate_mean"].as_f64().unwrap() < 1e-6, "{stdout}");
     // A wrong count is an error.
     std::fs::write(&pred, monoba_eval::pose::format_kitti_poses(&pairwise[..5])).unwrap();
-    let out = monoba()
+    let out = monoba(&[])
         .args(["eval-pose", "--protocol", "monodepth2", "--gt"])
         .arg(&gt)
         .arg("--pred")

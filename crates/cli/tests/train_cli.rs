@@ -8,27 +8,8 @@ use std::time::{Duration, Instant};
 use monoba_train::checkpoint::{list, Checkpoint};
 use monoba_train::log::{read, Record};
 
-fn monoba(args: &[&str]) -> Command {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_monoba"));
-    c.args(args);
-    c
-}
-
-fn ok(mut c: Command) -> String {
-    let out = c.output().expect("monoba runs");
-    assert!(
-        out.status.success(),
-        "{:?} failed:\n{}\n{}",
-        c,
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    );
-    String::from_utf8_lossy(&out.stdout).into_owned()
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
-}
+mod common;
+use common::{monoba, ok, s};
 
 /// World (2 drives x 8 frames, 128x40) and its snippets at 48x16.
 fn world(root: &Path) -> (PathBuf, PathBuf) {
@@ -181,6 +162,14 @@ fn kill_9_during_training_then_resume_loses_nothing_and_corrupts_nothing() {
         .collect();
     assert_eq!(steps, (1..=target).collect::<Vec<_>>());
     assert!(run.join("curves.png").is_file());
+    // A flag that would change the saved run is refused by name, and the run is left as it is.
+    let mut args = train_args(&prepared, &run, &target_s);
+    args.extend(["--resume", "--learning-rate", "0.5"]);
+    let out = monoba(&args).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "accepted: {err}");
+    assert!(err.contains("schedule.learning_rate"), "{err}");
+    assert_eq!(latest_step(&run), target);
 }
 
 #[test]

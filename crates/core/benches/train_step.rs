@@ -1,7 +1,7 @@
 //! One full training step of the paper's objective on Flex, beside PyTorch eager.
 //!
 //! 3-frame snippets, batch 4, 128x416 (the paper's setting), forward + backward + Adam
-//! (β = 0.9, 0.999), lr 1e-4. The PyTorch step is `bench/reference_train_step.py`, run in the
+//! (β = 0.9, 0.999), lr 1e-4. The PyTorch step is `reference/reference_train_step.py`, run in the
 //! same process tree with the interpreter named by `MONOBA_PYTHON` (default `python3`); if it
 //! cannot run (no torch), only burn's time is printed.
 //!
@@ -11,33 +11,7 @@
 //! `MONOBA_BENCH_PROFILE=1` adds a split of the step: networks alone, one warp, SSIM,
 //! `avg_pool2d`, monoba's sampler and burn's `grid_sample_2d`).
 //!
-//! Measured on the 2-core development machine (Xeon with AVX-512, burn 0.22.1 Flex with
-//! `simd` + `rayon`, PyTorch 2.15.0 eager with 2 threads), B = 4, 128x416:
-//! burn 9.9–10.3 s/step (mean), PyTorch 4.7–4.9 s/step, ratio 2.1–2.2x on means, 2.4x on the
-//! fastest steps (goal ≤ 1.5x not reached). The machine is shared: runs while others build
-//! are meaningless, PyTorch being the more sensitive to it. After the host-kernel sampler
-//! (`geometry::sample_bilinear`, 2026-12-14): burn 9.56 s, PyTorch 4.75 s, 2.01x on means.
-//! Profile: the DispNet forward + backward on the 12 frames is 4.7 s on Flex against ~1.6 s
-//! in PyTorch: single conv layers are 3–4x slower than PyTorch's (oneDNN) both forward and
-//! forward + backward (7x7 32→32 at 64x208, B = 12: 0.21 / 0.72 s against 0.06 / 0.18 s).
-//! Flex's conv is im2col + gemm with an NHWC copy per call, and burn-backend computes the
-//! conv weight gradient as a conv with the output gradient as kernel. The loss
-//! terms are ~4.9 s against ~2.5 s, dominated by grid sampling (burn's reference
-//! decomposition, ~0.35 s forward + backward per 4x3x256x832 warp with image gradient) and
-//! SSIM. monoba's own sampler halves the constant-image warps (0.09 s against 0.19 s); the
-//! tracked depth maps still pay a gather (`select`) and its scatter-add. Changes that helped: SSIM's 3x3 pooling as a separable box filter (0.45 → 0.17 s per
-//! call); one warp geometry (points, grid, mask) shared by the photometric and depth-consistency
-//! terms of the consecutive pairs, with the constant image and the tracked depth sampled
-//! separately (0.30 s against 0.41 s for one sampling of the concatenated channels). No effect:
-//! the `x86-v4` feature (AVX-512 gemm), a hand-written gather sampler. burn's `fusion` and
-//! `autotune` features apply to the CubeCL backends only, not to Flex.
-//!
-//! 2026-12-15, the step as `monoba train` runs it (`objective_gradients`, the batch split over
-//! the 2 cores, the whole batch's objective): burn+Flex 6.84 s against PyTorch 2.15.0 3.88 s,
-//! 1.76x on means (2.01x fastest steps); on 1 thread 8.90 s against 4.47 s, 1.99x. With
-//! `--features tch` (LibTorch 2.9.0, monoba's host-kernel sampler now also on LibTorch CPU):
-//! 5.04 s against PyTorch 2.15.0 5.01 s (1.01x), 5.10 s against PyTorch 2.9.0 5.91 s (0.86x).
-//! The depth net's forward + backward is 5.3 s of Flex's 1-thread step.
+//! Results, and where the step's time goes: docs/benchmarks.md.
 
 use std::process::Command;
 use std::time::Instant;
@@ -45,7 +19,8 @@ use std::time::Instant;
 use burn::optim::{AdamConfig, GradientsParams};
 use burn::tensor::{Device, Tensor, TensorData};
 use monoba_core::{
-    automatic_step_threads, objective, objective_gradients, Batch, MonobaConfig, MonobaModel,
+    automatic_step_threads, objective, objective_gradients, Batch, ModelConfig, MonobaModel,
+    ObjectiveConfig,
 };
 
 fn env_usize(name: &str, default: usize) -> usize {
@@ -74,12 +49,13 @@ fn main() {
     let h = env_usize("MONOBA_BENCH_HEIGHT", 128);
     let w = env_usize("MONOBA_BENCH_WIDTH", 416);
     let n = 3;
-    let config = MonobaConfig::paper_128x416()
-        .with_height(h)
-        .with_width(w)
-        .with_channel_divisor(env_usize("MONOBA_BENCH_DIVISOR", 1));
+    let model_config = ModelConfig::paper_128x416()
+        .at_size(h, w)
+        .narrowed(env_usize("MONOBA_BENCH_DIVISOR", 1), 4);
+    let config = ObjectiveConfig::new();
+    let learning_rate = 1e-4; // the paper's
     let device = bench_device().autodiff();
-    let mut model = MonobaModel::new(&config, &device);
+    let mut model = MonobaModel::new(&model_config, &device);
     let mut optim = AdamConfig::new()
         .with_beta_1(0.9)
         .with_beta_2(0.999)
@@ -129,12 +105,12 @@ fn main() {
             let (grads, bd) = objective_gradients(&model, &batch, threads, &config);
             (grads, bd, t0)
         } else {
-            let (loss, bd) = objective(&model.depth, &model.pose, &batch, &config);
+            let (loss, bd) = objective(&model, &batch, &config);
             let t1 = Instant::now();
             (GradientsParams::from_grads(loss.backward(), &model), bd, t1)
         };
         let t2 = Instant::now();
-        let model = optim.step(config.learning_rate, model, grads);
+        let model = optim.step(learning_rate, model, grads);
         let t3 = Instant::now();
         (
             model,
@@ -181,7 +157,7 @@ fn main() {
     let python = std::env::var("MONOBA_PYTHON").unwrap_or_else(|_| "python3".into());
     let script = concat!(
         env!("CARGO_MANIFEST_DIR"),
-        "/../../bench/reference_train_step.py"
+        "/../../reference/reference_train_step.py"
     );
     let out = Command::new(&python)
         .args([

@@ -7,7 +7,11 @@
 //! - [`nets`]: SfMLearner's DispNet with the super-resolution layer, the pose CNN, DDVO
 //!   normalisation.
 //! - [`losses`]: photometric (SSIM + L1), depth consistency, edge-aware smoothness, clip loss.
-//! - [`objective`]: the paper's configuration presets and the full training objective.
+//! - [`config`]: the model's and the objective's settings ([`ModelConfig`],
+//!   [`ObjectiveConfig`] with its [`Extensions`] beyond the paper), each validating itself.
+//! - [`model`], [`batch`]: the two networks together, and a snippet batch.
+//! - [`objective`]: the paper's objective over a batch (per scale, per pair, ρ).
+//! - [`step`]: its gradients on one or more threads (the batch split into shares).
 //!
 //! Backend: the run-time [`burn::tensor::Device`] picks it; CPU code and tests use
 //! `Device::flex()` (pure Rust). Features `cuda` and `tch` forward to burn's.
@@ -32,15 +36,22 @@
 //! - burn-autodiff's `div_scalar` backward uses `1.0 / rhs.elem::<f32>()`, losing f64
 //!   precision: this crate multiplies by reciprocals instead.
 
+pub mod batch;
+pub mod config;
+pub mod error;
 pub mod geometry;
 pub mod losses;
+pub mod model;
 pub mod nets;
 pub mod objective;
+pub mod step;
 
-pub use objective::{
-    automatic_step_threads, objective, objective_gradients, Batch, LossBreakdown, MonobaConfig,
-    MonobaModel,
-};
+pub use batch::Batch;
+pub use config::{Extensions, InputConfig, ModelConfig, ObjectiveConfig, ScaleLimitConfig};
+pub use error::ConfigError;
+pub use model::MonobaModel;
+pub use objective::{objective, LossBreakdown};
+pub use step::{automatic_step_threads, objective_gradients};
 
 #[cfg(test)]
 mod tests;

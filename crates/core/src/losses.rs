@@ -35,8 +35,8 @@ pub fn reflection_pad1(x: Tensor<4>) -> Tensor<4> {
 /// 3x3 average pooling, stride 1, no padding: `[B,C,H,W]` → `[B,C,H−2,W−2]`.
 ///
 /// Computed as a separable box filter (3 shifted row sums, then 3 shifted column sums, / 9),
-/// equal to `avg_pool2d(3, 1)` up to rounding: on Flex (burn 0.22.1) it is ~5x faster than
-/// `avg_pool2d` forward + backward at 256x832 (see `benches/train_step.rs`).
+/// equal to `avg_pool2d(3, 1)` up to rounding and cheaper on Flex forward and backward
+/// (docs/benchmarks.md).
 pub fn box3(x: Tensor<4>) -> Tensor<4> {
     let [_, _, h, w] = x.dims();
     let rows =
@@ -143,127 +143,63 @@ pub fn percentile(values: &mut [f64], q: f64) -> f64 {
     lo_v + frac * (hi_v - lo_v)
 }
 
-/// ρ of the paper: the clip loss then the masked mean, over one cost set.
+/// The valid costs of a cost set, on the host: `cost [B,1,H,W]` where `valid` (0/1) is set,
+/// in memory order (detached values; what the clip percentile is taken over).
+pub fn valid_values(cost: Tensor<4>, valid: Tensor<4>) -> Vec<f64> {
+    let c = to_f64_vec(cost.detach());
+    let v = to_f64_vec(valid.detach());
+    c.iter()
+        .zip(&v)
+        .filter(|(_, m)| **m > 0.5)
+        .map(|(c, _)| *c)
+        .collect()
+}
+
+/// The clip loss (paper Sec. 3.4) at threshold `tau`: the cost becomes `m·c + (1 − m)·τ` with
+/// the detached mask `m = [c ≤ τ]`, so clipped costs are set to `τ` and get exactly zero
+/// gradient.
+pub fn clip_above(cost: Tensor<4>, tau: f64) -> Tensor<4> {
+    let keep = cost
+        .clone()
+        .detach()
+        .lower_equal_elem(tau)
+        .float()
+        .cast(cost.dtype())
+        .detach();
+    let clipped = keep.clone().neg().add_scalar(1.0).mul_scalar(tau);
+    cost * keep + clipped
+}
+
+/// `Σ valid · cost` (shape `[1]`).
+pub fn masked_sum(cost: Tensor<4>, valid: Tensor<4>) -> Tensor<1> {
+    (cost * valid).sum()
+}
+
+/// ρ of the paper over one whole cost set: the clip loss then the masked mean.
 ///
 /// `cost [B,1,H,W]` and `valid [B,1,H,W]` (0/1). With `clip_percentile = Some(q)`, the `q`-th
-/// percentile `τ` of the valid costs is computed on the host from detached values, and the
-/// cost becomes `m·c + (1 − m)·τ` with the detached mask `m = [c ≤ τ]`: clipped costs are set
-/// to `τ` and get exactly zero gradient. Returns `Σ valid · cost' / max(n, 1)` (shape `[1]`)
-/// and `τ` (if clipped), where `n` is the number of valid pixels, or with `over_all_pixels`
-/// the number of all pixels of the set (see `MonobaConfig::mean_over_all_pixels`).
+/// percentile `τ` of the valid costs (host, detached values) clips the cost ([`clip_above`]).
+/// Returns `Σ valid · cost' / max(n, 1)` (shape `[1]`), `n` the number of valid pixels, and
+/// `τ` (if clipped). The objective computes the same over a batch split into shares.
 pub fn clipped_masked_mean(
     cost: Tensor<4>,
     valid: Tensor<4>,
     clip_percentile: Option<f64>,
-    over_all_pixels: bool,
-) -> (Tensor<1>, Option<f64>) {
-    clipped_masked_mean_of_share(cost, valid, clip_percentile, over_all_pixels, None)
-}
-
-/// [`clipped_masked_mean`] of one share of a cost set split over threads: the pixel counts
-/// and the percentile are those of the whole set (gathered from every share through
-/// `share`), so the shares' results sum to the whole set's. `None`: the set is whole.
-pub fn clipped_masked_mean_of_share(
-    cost: Tensor<4>,
-    valid: Tensor<4>,
-    clip_percentile: Option<f64>,
-    over_all_pixels: bool,
-    share: Option<&ShareExchange>,
 ) -> (Tensor<1>, Option<f64>) {
     let valid = valid.detach();
-    let local = [
-        to_f64_vec(valid.clone().sum())[0],
-        valid.shape().num_elements() as f64,
-    ];
-    let [count, all] = match share {
-        Some(x) => x
-            .gather(local.to_vec())
-            .chunks_exact(2)
-            .fold([0.0, 0.0], |acc, c| [acc[0] + c[0], acc[1] + c[1]]),
-        None => local,
-    };
-    let denominator = if over_all_pixels { all } else { count };
+    let count = to_f64_vec(valid.clone().sum())[0];
     let mut threshold = None;
     let cost = match clip_percentile {
-        // `count` is the whole set's, so every share takes this branch or none does.
         Some(q) if count > 0.0 => {
-            let c = to_f64_vec(cost.clone().detach());
-            let v = to_f64_vec(valid.clone());
-            let kept: Vec<f64> = c
-                .iter()
-                .zip(&v)
-                .filter(|(_, m)| **m > 0.5)
-                .map(|(c, _)| *c)
-                .collect();
-            let mut kept = match share {
-                Some(x) => x.gather(kept),
-                None => kept,
-            };
-            let tau = percentile(&mut kept, q);
+            let tau = percentile(&mut valid_values(cost.clone(), valid.clone()), q);
             threshold = Some(tau);
-            let keep = cost
-                .clone()
-                .detach()
-                .lower_equal_elem(tau)
-                .float()
-                .cast(cost.dtype())
-                .detach();
-            let clipped = keep.clone().neg().add_scalar(1.0).mul_scalar(tau);
-            cost * keep + clipped
+            clip_above(cost, tau)
         }
         _ => cost,
     };
-    // `mul_scalar` by the reciprocal, not `div_scalar`: burn-autodiff 0.22.1 computes the
-    // `div_scalar` backward as `1.0 / rhs.elem::<f32>()`, losing f64 precision.
+    // `mul_scalar` by the reciprocal: burn-autodiff 0.22.1's `div_scalar` backward is f32.
     (
-        (cost * valid).sum().mul_scalar(1.0 / denominator.max(1.0)),
+        masked_sum(cost, valid).mul_scalar(1.0 / count.max(1.0)),
         threshold,
     )
-}
-
-/// What the shares of one batch, split over threads, exchange so that batch-wide statistics
-/// (a cost set's pixel count and clip percentile) are those of the whole batch: each share's
-/// thread calls [`ShareExchange::gather`] at the same points in the same order (the shares
-/// run the same objective on the same shapes).
-#[derive(Clone)]
-pub struct ShareExchange {
-    shared: std::sync::Arc<ExchangeState>,
-    index: usize,
-}
-
-struct ExchangeState {
-    barrier: std::sync::Barrier,
-    slots: std::sync::Mutex<Vec<Vec<f64>>>,
-}
-
-impl ShareExchange {
-    /// One exchange per share of a batch split into `parts`, in share order.
-    pub fn for_parts(parts: usize) -> Vec<ShareExchange> {
-        let shared = std::sync::Arc::new(ExchangeState {
-            barrier: std::sync::Barrier::new(parts),
-            slots: std::sync::Mutex::new(vec![Vec::new(); parts]),
-        });
-        (0..parts)
-            .map(|index| ShareExchange {
-                shared: shared.clone(),
-                index,
-            })
-            .collect()
-    }
-
-    /// Every share's `values`, concatenated in share order; blocks until all shares called.
-    pub fn gather(&self, values: Vec<f64>) -> Vec<f64> {
-        let lock = || {
-            self.shared
-                .slots
-                .lock()
-                .unwrap_or_else(std::sync::PoisonError::into_inner)
-        };
-        lock()[self.index] = values;
-        self.shared.barrier.wait();
-        let all = lock().concat();
-        // No share may overwrite its slot before every share has read them all.
-        self.shared.barrier.wait();
-        all
-    }
 }

@@ -15,6 +15,8 @@ use burn::tensor::module::{avg_pool2d, interpolate};
 use burn::tensor::ops::{AvgPoolOptions, InterpolateMode, InterpolateOptions};
 use burn::tensor::{Device, Tensor};
 
+use crate::error::ConfigError;
+
 /// SfMLearner's `DISP_SCALING`: inverse depth = `DISP_SCALING * sigmoid(x) + MIN_DISP`.
 pub const DISP_SCALING: f64 = 10.0;
 /// SfMLearner's `MIN_DISP`.
@@ -31,36 +33,6 @@ pub const POSENET_CHANNELS: [usize; 7] = [16, 32, 64, 128, 256, 256, 256];
 /// Pose CNN kernel sizes.
 pub const POSENET_KERNELS: [usize; 7] = [7, 5, 3, 3, 3, 3, 3];
 
-/// How a network's hidden (ReLU) layers are initialised; output layers always use burn's
-/// default.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum HiddenInit {
-    /// burn's default, PyTorch's: weights `U(±1/√fan_in)` (variance `1/(3·fan_in)`), biases
-    /// alike. Through a ReLU each layer keeps 1/6 of its input's mean square, so after the
-    /// DispNet's 14 encoder convs almost nothing of the image is left: the deep features are
-    /// set by the biases.
-    Default,
-    /// He et al. 2015 ("Delving deep into rectifiers", Sec. 2.2): weights `N(0, 2/fan_in)`,
-    /// biases zero, which keeps the mean square through every ReLU layer.
-    He,
-}
-
-impl HiddenInit {
-    fn of(he: bool) -> Self {
-        if he {
-            Self::He
-        } else {
-            Self::Default
-        }
-    }
-}
-
-/// He's initialiser (see [`HiddenInit::He`]).
-const HE_NORMAL: burn::nn::Initializer = burn::nn::Initializer::KaimingNormal {
-    gain: std::f64::consts::SQRT_2,
-    fan_out_only: false,
-};
-
 /// `t` as a new trainable leaf: detached from whatever computed it, and asking for its
 /// gradient on an autodiff device (a plain device has no gradient to ask for). For a
 /// parameter whose initial value is set by hand.
@@ -73,57 +45,23 @@ fn new_leaf(t: Tensor<1>) -> Tensor<1> {
     }
 }
 
-/// A zero bias in place of `bias`.
-fn zeroed(bias: Option<burn::module::Param<Tensor<1>>>) -> Option<burn::module::Param<Tensor<1>>> {
-    bias.map(|b| b.map(|t| new_leaf(t.zeros_like())))
-}
-
 fn conv(cin: usize, cout: usize, k: usize, stride: usize, device: &Device) -> Conv2d {
-    conv_init(cin, cout, k, stride, HiddenInit::Default, device)
-}
-
-fn conv_init(
-    cin: usize,
-    cout: usize,
-    k: usize,
-    stride: usize,
-    init: HiddenInit,
-    device: &Device,
-) -> Conv2d {
     let p = k / 2;
-    let config = Conv2dConfig::new([cin, cout], [k, k])
+    Conv2dConfig::new([cin, cout], [k, k])
         .with_stride([stride, stride])
-        .with_padding(PaddingConfig2d::Explicit(p, p, p, p));
-    match init {
-        HiddenInit::Default => config.init(device),
-        HiddenInit::He => {
-            let mut c = config.with_initializer(HE_NORMAL).init(device);
-            c.bias = zeroed(c.bias);
-            c
-        }
-    }
-}
-
-fn upconv(cin: usize, cout: usize, device: &Device) -> ConvTranspose2d {
-    upconv_init(cin, cout, HiddenInit::Default, device)
+        .with_padding(PaddingConfig2d::Explicit(p, p, p, p))
+        .init(device)
 }
 
 /// Convention: burn's transposed convolution takes `fan_in = cout · 3 · 3` for the
 /// initialiser (each output pixel of a stride-2 3x3 transposed conv sums about
 /// `cin · 9 / 4` inputs; the decoder's `cin` is about `2 · cout`, so the two agree within 2x).
-fn upconv_init(cin: usize, cout: usize, init: HiddenInit, device: &Device) -> ConvTranspose2d {
-    let config = ConvTranspose2dConfig::new([cin, cout], [3, 3])
+fn upconv(cin: usize, cout: usize, device: &Device) -> ConvTranspose2d {
+    ConvTranspose2dConfig::new([cin, cout], [3, 3])
         .with_stride([2, 2])
         .with_padding([1, 1])
-        .with_padding_out([1, 1]);
-    match init {
-        HiddenInit::Default => config.init(device),
-        HiddenInit::He => {
-            let mut c = config.with_initializer(HE_NORMAL).init(device);
-            c.bias = zeroed(c.bias);
-            c
-        }
-    }
+        .with_padding_out([1, 1])
+        .init(device)
 }
 
 /// Crops `x [B,C,H,W]` to `[.., height, width]` (top-left); `x` must be at least that large.
@@ -172,10 +110,10 @@ pub struct EncoderBlock {
 }
 
 impl EncoderBlock {
-    fn new(cin: usize, cout: usize, k: usize, init: HiddenInit, device: &Device) -> Self {
+    fn new(cin: usize, cout: usize, k: usize, device: &Device) -> Self {
         Self {
-            down: conv_init(cin, cout, k, 2, init, device),
-            same: conv_init(cout, cout, k, 1, init, device),
+            down: conv(cin, cout, k, 2, device),
+            same: conv(cout, cout, k, 1, device),
         }
     }
     fn forward(&self, x: Tensor<4>) -> Tensor<4> {
@@ -204,22 +142,34 @@ pub struct DispNetConfig {
     /// The fewest channels a narrowed layer keeps (see [`narrowed`]).
     #[config(default = 4)]
     pub min_channels: usize,
-    /// He initialisation of the hidden layers (see [`HiddenInit`]); off: burn's default.
-    #[config(default = false)]
-    pub he_init: bool,
+}
+
+/// Rejects a narrowing no network can use, naming the field.
+fn validate_narrowing(channel_divisor: usize, min_channels: usize) -> Result<(), ConfigError> {
+    if !(1..=32).contains(&channel_divisor) {
+        return ConfigError::bad("channel divisor", channel_divisor, "must be in 1..=32");
+    }
+    if !(1..=512).contains(&min_channels) {
+        return ConfigError::bad("min channels", min_channels, "must be in 1..=512");
+    }
+    Ok(())
 }
 
 impl DispNetConfig {
+    /// Rejects values no network can use, naming the field.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        validate_narrowing(self.channel_divisor, self.min_channels)
+    }
+
     /// Builds the network.
     pub fn init(&self, device: &Device) -> DispNet {
         let (d, m) = (self.channel_divisor, self.min_channels);
-        let init = HiddenInit::of(self.he_init);
         let enc = DISPNET_ENCODER_CHANNELS.map(|c| narrowed(c, d, m));
         let dec = DISPNET_DECODER_CHANNELS.map(|c| narrowed(c, d, m));
         let mut encoder = Vec::new();
         let mut cin = 3;
         for (c, k) in enc.iter().zip(DISPNET_ENCODER_KERNELS) {
-            encoder.push(EncoderBlock::new(cin, *c, k, init, device));
+            encoder.push(EncoderBlock::new(cin, *c, k, device));
             cin = *c;
         }
         // Decoder level l = 7..1 (index 0..6): upconv from the coarser level, then iconv on
@@ -230,9 +180,9 @@ impl DispNetConfig {
         let mut iconvs = Vec::new();
         let mut prev = enc[6];
         for (i, c) in dec.iter().enumerate() {
-            upconvs.push(upconv_init(prev, *c, init, device));
+            upconvs.push(upconv(prev, *c, device));
             let disp_in = if i >= 4 { 1 } else { 0 }; // levels 3, 2, 1 get the coarser disp
-            iconvs.push(conv_init(c + skips[i] + disp_in, *c, 3, 1, init, device));
+            iconvs.push(conv(c + skips[i] + disp_in, *c, 3, 1, device));
             prev = *c;
         }
         // Heads at levels 4, 3, 2, 1 (icnv4 = 128, icnv3 = 64, icnv2 = 32, icnv1 = 16 channels
@@ -400,7 +350,7 @@ pub fn normalize_inverse_depth(disp: Tensor<4>) -> Tensor<4> {
 pub struct PoseNetConfig {
     /// SfMLearner's output scale: the 1x1 conv's global average is multiplied by this.
     #[config(default = 0.01)]
-    pub pose_output_scale: f64,
+    pub output_scale: f64,
     /// Every layer's channels divided by this (at least `min_channels` kept), as
     /// [`DispNetConfig`]'s.
     #[config(default = 1)]
@@ -409,31 +359,48 @@ pub struct PoseNetConfig {
     #[config(default = 4)]
     pub min_channels: usize,
     /// The initial pose's forward translation per frame (in the output's units): the output
-    /// layer's `tz` bias starts at `−v / pose_output_scale` (forward motion is `tz < 0` in
+    /// layer's `tz` bias starts at `−v / output_scale` (forward motion is `tz < 0` in
     /// `b_from_a`), so the first warps expand the image as a forward-moving camera does.
-    /// 0: burn's initialisation only (SfMLearner).
+    /// 0: burn's initialisation only (SfMLearner). Beyond the paper: with auto-masking it
+    /// gives the first warps a motion to beat (experiments/2026-12-15-auto-mask-forward-start.md).
     #[config(default = 0.0)]
     pub initial_forward_translation: f64,
-    /// He initialisation of the hidden layers (see [`HiddenInit`]); off: burn's default.
-    #[config(default = false)]
-    pub he_init: bool,
 }
 
 impl PoseNetConfig {
+    /// Rejects values no network can use, naming the field.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        validate_narrowing(self.channel_divisor, self.min_channels)?;
+        if !(self.output_scale.is_finite() && self.output_scale > 0.0) {
+            return ConfigError::bad(
+                "pose output scale",
+                self.output_scale,
+                "must be a positive number",
+            );
+        }
+        if !self.initial_forward_translation.is_finite() {
+            return ConfigError::bad(
+                "pose initial forward",
+                self.initial_forward_translation,
+                "must be a finite number",
+            );
+        }
+        Ok(())
+    }
+
     /// Builds the network.
     pub fn init(&self, device: &Device) -> PoseNet {
         let mut convs = Vec::new();
         let mut cin = 6;
-        let init = HiddenInit::of(self.he_init);
         for (c, k) in POSENET_CHANNELS.iter().zip(POSENET_KERNELS) {
             let c = narrowed(*c, self.channel_divisor, self.min_channels);
-            convs.push(conv_init(cin, c, k, 2, init, device));
+            convs.push(conv(cin, c, k, 2, device));
             cin = c;
         }
         let net = PoseNet {
             convs,
             pose_pred: conv(cin, 6, 1, 1, device),
-            pose_output_scale: self.pose_output_scale,
+            pose_output_scale: self.output_scale,
         };
         if self.initial_forward_translation != 0.0 {
             net.with_forward_translation_added(self.initial_forward_translation)

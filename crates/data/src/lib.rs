@@ -6,11 +6,13 @@
 //!   scaled to match, snippets and train/val lists written. Dataset items stay plain data
 //!   ([`prepare::Snippet`]); only a batcher (in the training crate) makes tensors.
 //! - [`check`]: every missing frame, calibration file or scan of a tree, before long work.
+//! - [`video`]: the frames of a video file, decoded by the `ffmpeg` program.
 
 pub mod check;
 pub mod error;
 pub mod prepare;
 pub mod sources;
+pub mod video;
 
 pub use error::DataError;
 

@@ -8,17 +8,7 @@ use monoba_data::prepare::{prepare, read_snippets, scale_intrinsics, PrepareConf
 use monoba_data::sources::{folder_sequence, kitti_sequences, read_intrinsics};
 use monoba_kitti::splits::SplitList;
 
-fn tiny_world(dir: &Path) {
-    let cfg = monoba_synth::SynthConfig {
-        drives: 2,
-        frames_per_drive: 8,
-        width: 128,
-        height: 40,
-        lidar_azimuth_step_deg: 2.0,
-        ..Default::default()
-    };
-    monoba_synth::generate(&cfg, dir).unwrap();
-}
+use monoba_testkit::{shared_data_dir, tiny_world};
 
 #[test]
 fn synthetic_world_becomes_snippets_without_its_test_drive() {
@@ -212,7 +202,7 @@ fn bad_inputs_are_named() {
 
 #[test]
 fn real_kitti_sample_is_prepared() {
-    let Some(data) = monoba_kitti::shared_data_dir() else {
+    let Some(data) = shared_data_dir() else {
         eprintln!("SKIP: ../shared/data not found");
         return;
     };

@@ -1,5 +1,5 @@
 //! Benchmark: ground-truth export + Eigen evaluation per frame on the 20 real KITTI scans,
-//! side by side with `bench/reference_protocol.py` (numpy + OpenCV, the same protocol) in the
+//! side by side with `reference/reference_protocol.py` (numpy + OpenCV, the same protocol) in the
 //! same run. Run with `cargo bench -p monoba-eval --bench gt_eval` (needs python3 with numpy
 //! and opencv-python-headless, and ../shared/data).
 //!
@@ -35,7 +35,7 @@ fn prediction(frame: usize) -> DepthMap {
 }
 
 fn main() {
-    let Some(data) = monoba_kitti::shared_data_dir() else {
+    let Some(data) = monoba_testkit::shared_data_dir() else {
         eprintln!("SKIP: ../shared/data not found");
         return;
     };
@@ -96,7 +96,8 @@ fn main() {
     }
     let par_s = t2.elapsed().as_secs_f64() / (REPEATS * 20) as f64;
 
-    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../bench/reference_protocol.py");
+    let script =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../reference/reference_protocol.py");
     let out = Command::new("python3")
         .arg(&script)
         .arg("--kitti-raw")

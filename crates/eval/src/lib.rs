@@ -6,11 +6,13 @@
 //! - [`pose`]: SfMLearner's 5-frame snippet ATE and monodepth2's chained-track variant.
 //! - [`arrays`]: `.npy` / `.npz` predictions and ground truth, as numpy writes and reads them.
 //! - [`resize`]: OpenCV-compatible bilinear and nearest resizing.
+//! - [`map`]: a map whose type says whether it holds depth or inverse depth.
 
 pub mod arrays;
 pub mod depth;
 pub mod error;
 pub mod make3d;
+pub mod map;
 pub mod pose;
 pub mod resize;
 

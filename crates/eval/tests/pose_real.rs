@@ -7,7 +7,7 @@ use monoba_eval::pose::{
 use nalgebra::{Matrix4, Vector3};
 
 fn trajectory(seq: &str) -> Option<Vec<Matrix4<f64>>> {
-    let Some(dir) = monoba_kitti::shared_data_dir() else {
+    let Some(dir) = monoba_testkit::shared_data_dir() else {
         eprintln!("SKIP: ../shared/data not found (set MONOBA_SHARED_DATA)");
         return None;
     };

@@ -167,6 +167,17 @@ impl CameraCalib {
         (self.rect_size[1] as usize, self.rect_size[0] as usize)
     }
 
+    /// `P_rect_xx` as one line of 12 numbers, row-major: the KITTI-style projection that
+    /// `monoba predict --intrinsics` (and `data::sources::read_intrinsics`) reads.
+    pub fn rect_projection_line(&self) -> String {
+        let p = &self.rect_projection;
+        let numbers: Vec<String> = (0..3)
+            .flat_map(|r| (0..4).map(move |c| (r, c)))
+            .map(|(r, c)| format!("{:.9e}", p[(r, c)]))
+            .collect();
+        numbers.join(" ") + "\n"
+    }
+
     /// Translation of this camera from the rectified camera-0 frame, along x: the devkit's
     /// `T[0, 3] = P_rect[0, 3] / P_rect[0, 0]` (pykitti `_load_calib_cam_to_cam`).
     pub fn rect_from_rect0(&self) -> Matrix4<f64> {

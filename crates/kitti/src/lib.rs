@@ -23,13 +23,3 @@ pub use error::KittiError;
 
 /// Result type of this crate.
 pub type Result<T, E = KittiError> = std::result::Result<T, E>;
-
-/// The project's shared test data (`../shared/data` beside the repository, or
-/// `$MONOBA_SHARED_DATA`), if present. Tests that need it skip with a printed reason otherwise.
-pub fn shared_data_dir() -> Option<std::path::PathBuf> {
-    let dir = match std::env::var_os("MONOBA_SHARED_DATA") {
-        Some(d) => std::path::PathBuf::from(d),
-        None => std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data"),
-    };
-    dir.is_dir().then_some(dir)
-}

@@ -236,7 +236,7 @@ fn split_line_with_missing_file_names_line_and_file() {
 
 #[test]
 fn static_frames_and_test_scenes_of_the_shared_lists() {
-    let Some(data) = monoba_kitti::shared_data_dir() else {
+    let Some(data) = monoba_testkit::shared_data_dir() else {
         eprintln!("SKIP: ../shared/data not found");
         return;
     };

@@ -8,7 +8,7 @@ use monoba_kitti::layout::Drive;
 use monoba_kitti::velodyne::read_scan;
 
 fn sample() -> Option<PathBuf> {
-    let Some(dir) = monoba_kitti::shared_data_dir() else {
+    let Some(dir) = monoba_testkit::shared_data_dir() else {
         eprintln!("SKIP: ../shared/data not found (set MONOBA_SHARED_DATA)");
         return None;
     };

@@ -137,18 +137,6 @@ pub fn loss_resolution_factor(data: (usize, usize), input: (usize, usize)) -> Op
     }
 }
 
-/// One RGB8 image (HWC) as a `[1, 3, H, W]` tensor in `[0, 1]`.
-pub fn image_tensor(rgb: &[u8], width: usize, height: usize, device: &Device) -> Tensor<4> {
-    let plane = width * height;
-    let mut data = vec![0f32; 3 * plane];
-    for (p, px) in rgb.chunks_exact(3).enumerate() {
-        for c in 0..3 {
-            data[c * plane + p] = px[c] as f32 / 255.0;
-        }
-    }
-    Tensor::from_data(TensorData::new(data, [1, 3, height, width]), device)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -128,7 +128,7 @@ pub fn plot(records: &[Record], path: &Path) -> Result<bool> {
     let mut rmse_log = Vec::new();
     for r in records {
         match r {
-            Record::Step(s) => loss.push((s.step as f64, s.loss)),
+            Record::Step(s) => loss.push((s.step as f64, s.terms.total)),
             Record::Validation(v) => {
                 if let Some(l) = v.val_loss {
                     val_loss.push((v.step as f64, l));

@@ -7,27 +7,26 @@
 //! supplied (median scaling against ground truth in evaluation, `--scale` in `predict`).
 
 use burn::module::Module;
-use burn::tensor::{Device, Tensor};
+use burn::tensor::{Device, Tensor, TensorData};
 use image::imageops::FilterType;
 use image::RgbImage;
 use monoba_core::nets::{normalize_inverse_depth, DispNet};
-use monoba_core::MonobaConfig;
-use monoba_eval::DepthMap;
+use monoba_core::ModelConfig;
+use monoba_eval::map::{Depth, InverseDepth, Map};
 
-use crate::batcher::image_tensor;
 use crate::checkpoint::Checkpoint;
 use crate::Result;
 
 /// A depth network ready for inference.
 pub struct DepthPredictor {
     net: DispNet,
-    config: MonobaConfig,
+    config: ModelConfig,
     device: Device,
 }
 
 impl DepthPredictor {
     /// From a network (any device, autodiff or not: it is switched to inference).
-    pub fn new(net: &DispNet, config: MonobaConfig) -> Self {
+    pub fn new(net: &DispNet, config: ModelConfig) -> Self {
         let net = net.valid();
         let device = net
             .devices()
@@ -49,12 +48,15 @@ impl DepthPredictor {
 
     /// `(width, height)` the network sees.
     pub fn input_size(&self) -> (u32, u32) {
-        (self.config.width as u32, self.config.height as u32)
+        (
+            self.config.input.width as u32,
+            self.config.input.height as u32,
+        )
     }
 
     /// Normalised inverse depth (mean 1) of each image at the network's finest output size
     /// (2x the input with super-resolution), `batch` images per forward pass.
-    pub fn inverse_depth(&self, images: &[RgbImage], batch: usize) -> Vec<DepthMap> {
+    pub fn inverse_depth(&self, images: &[RgbImage], batch: usize) -> Vec<Map<InverseDepth>> {
         let (w, h) = self.input_size();
         let mut out = Vec::with_capacity(images.len());
         for chunk in images.chunks(batch.max(1)) {
@@ -80,24 +82,36 @@ impl DepthPredictor {
                 .try_to_vec::<f32>()
                 .expect("f32 data");
             for i in 0..b {
-                out.push(DepthMap {
-                    height: dh,
-                    width: dw,
-                    data: values[i * dh * dw..(i + 1) * dh * dw].to_vec(),
-                });
+                out.push(Map::new(
+                    dh,
+                    dw,
+                    values[i * dh * dw..(i + 1) * dh * dw].to_vec(),
+                ));
             }
         }
         out
     }
 }
 
-/// Depth (`1 / inverse depth`) times `scale`, resized (OpenCV bilinear, as evaluation) to
-/// `height x width`.
-pub fn depth_at(inverse_depth: &DepthMap, height: usize, width: usize, scale: f32) -> DepthMap {
-    let disp = monoba_eval::resize::bilinear(inverse_depth, height, width);
-    DepthMap {
-        height,
-        width,
-        data: disp.data.iter().map(|d| scale / d).collect(),
+/// Depth (`1 / inverse depth`) times `scale`, the inverse depth resized (OpenCV bilinear, as
+/// evaluation) to `height x width` first.
+pub fn depth_at(
+    inverse_depth: &Map<InverseDepth>,
+    height: usize,
+    width: usize,
+    scale: f32,
+) -> Map<Depth> {
+    inverse_depth.to_depth(height, width, scale)
+}
+
+/// One RGB8 image (HWC) as a `[1, 3, H, W]` tensor in `[0, 1]`.
+pub fn image_tensor(rgb: &[u8], width: usize, height: usize, device: &Device) -> Tensor<4> {
+    let plane = width * height;
+    let mut data = vec![0f32; 3 * plane];
+    for (p, px) in rgb.chunks_exact(3).enumerate() {
+        for c in 0..3 {
+            data[c * plane + p] = px[c] as f32 / 255.0;
+        }
     }
+    Tensor::from_data(TensorData::new(data, [1, 3, height, width]), device)
 }

@@ -1,12 +1,14 @@
 //! monoba-train: everything between prepared snippets and a trained model.
 //!
-//! - [`config`]: [`TrainConfig`], the paper's presets and the CPU demo preset.
+//! - [`config`]: [`TrainConfig`] (nested parts, each validating itself), the paper's presets
+//!   and the CPU demo preset; [`legacy_config`] reads the flat files of earlier versions.
 //! - [`dataset`]: snippets of a `monoba prepare` folder as plain data (decoded RGB8 frames).
 //! - [`batcher`]: augmentation (contrast, brightness) and the only place that makes tensors.
 //! - [`loader`]: a background thread that decodes and augments the next batches.
 //! - [`checkpoint`]: crash-safe checkpoints (temp folder + rename), config beside the weights.
 //! - [`validation`]: Eigen-protocol metrics of the depth network on a split with ground truth.
-//! - [`trainer`]: the loop (Adam, step schedule, NaN stop, periodic validation and checkpoints).
+//! - [`trainer`]: a [`trainer::Run`]: new or resumed, its step, validation, checkpoint, and the
+//!   loop (Adam, step schedule, NaN stop, periodic validation and checkpoints).
 //! - [`log`], [`curves`]: the JSONL log and its PNG curves.
 //! - [`infer`], [`visual`]: depth for images, magma PNGs, `.npy` and PLY point clouds.
 //!
@@ -20,6 +22,7 @@ pub mod curves;
 pub mod dataset;
 pub mod error;
 pub mod infer;
+pub mod legacy_config;
 pub mod loader;
 pub mod log;
 pub mod rng;

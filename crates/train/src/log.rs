@@ -19,15 +19,9 @@ pub struct StepRecord {
     pub step: usize,
     pub epoch: usize,
     pub learning_rate: f64,
-    pub loss: f64,
-    pub photometric_forward: f64,
-    pub photometric_backward: f64,
-    pub depth_consistency_forward: f64,
-    pub depth_consistency_backward: f64,
-    pub smoothness: f64,
-    /// The disparity scale limit's term (0 when off; absent in logs before it existed).
-    #[serde(default)]
-    pub scale_limit: f64,
+    /// The objective and its terms (the objective is the log's `loss`).
+    #[serde(flatten)]
+    pub terms: monoba_core::LossBreakdown,
     /// Seconds the training thread waited for the loader (0 when it kept ahead).
     pub data_wait_s: f64,
     /// Seconds the loader spent building this batch, on its own thread.

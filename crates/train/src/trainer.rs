@@ -1,6 +1,8 @@
-//! The training loop: Adam on the paper's objective, with the step schedule, budgets,
-//! periodic validation and crash-safe checkpoints. Progress is reported to an [`Observer`]
-//! (the CLI draws its progress bar from it); everything else goes to the run folder:
+//! The training loop as a [`Run`]: Adam on the paper's objective, with the step schedule,
+//! budgets, periodic validation and crash-safe checkpoints. [`Run::new`] starts a run and
+//! [`Run::resume`] continues one from its own saved config; [`Run::step`], [`Run::validate`]
+//! and [`Run::checkpoint`] are the loop's parts, [`Run::train`] the loop. Progress goes to an
+//! [`Observer`] (the CLI draws its progress bar from it); everything else to the run folder:
 //!
 //! ```text
 //! RUN/config.json   RUN/log.jsonl   RUN/curves.png   RUN/samples/step-*.png
@@ -12,9 +14,9 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use burn::module::Module;
-use burn::optim::{AdamConfig, ModuleOptimizer};
+use burn::optim::ModuleOptimizer;
 use burn::tensor::Device;
-use monoba_core::{objective_gradients, LossBreakdown, MonobaModel};
+use monoba_core::{objective_gradients, MonobaModel};
 
 use crate::batcher::{loss_resolution_factor, to_batch};
 use crate::checkpoint::{self, write_atomic, Checkpoint, TrainState};
@@ -22,21 +24,8 @@ use crate::dataset::SnippetDataset;
 use crate::infer::DepthPredictor;
 use crate::loader::{steps_per_epoch, Loader, LoaderOptions};
 use crate::log::{Record, RunLog, StepRecord, ValidationRecord};
-use crate::validation::{validation_loss, EvalSet};
-use crate::visual::colorize_inverse_depth;
+use crate::validation::{validation_loss, write_sample, EvalSet};
 use crate::{curves, Result, TrainConfig, TrainError};
-
-/// Where a run reads and writes.
-pub struct RunPaths {
-    /// A `monoba prepare` output (train.txt, val.txt).
-    pub data: PathBuf,
-    /// The run folder (created; must hold no checkpoints unless resuming).
-    pub run: PathBuf,
-    /// Fault injection for tests of the NaN stop: the loss of this step is replaced by NaN
-    /// (a genuinely diverging run takes far longer than a test). `None` in normal use; the
-    /// CLI reads it from `MONOBA_INJECT_NAN_AT_STEP`.
-    pub inject_nan_at_step: Option<usize>,
-}
 
 /// What the run tells its caller as it goes.
 pub trait Observer {
@@ -76,319 +65,494 @@ pub struct TrainSummary {
     pub mean_data_wait_s: f64,
 }
 
+/// A longer budget for a resumed run: each given limit replaces the saved one.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct BudgetExtension {
+    pub max_steps: Option<usize>,
+    pub max_minutes: Option<f64>,
+}
+
+/// Faults a test can inject (a genuinely diverging run takes far longer than a test).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Faults {
+    /// The loss of this step is replaced by NaN.
+    pub nan_at_step: Option<usize>,
+}
+
 /// Adam with the run's β1, β2 and ε.
 pub fn adam(config: &TrainConfig) -> ModuleOptimizer {
-    AdamConfig::new()
-        .with_beta_1(config.adam_beta1)
-        .with_beta_2(config.adam_beta2)
-        .with_epsilon(config.adam_epsilon)
-        .init()
+    config.optimizer.init()
 }
 
-/// Logs a validation and tells the observer.
-fn report(log: &mut RunLog, observer: &mut dyn Observer, v: &ValidationRecord) -> Result<()> {
-    log.write(&Record::Validation(v.clone()))?;
-    observer.on_validation(v);
-    Ok(())
+/// A training run in a run folder, between steps.
+pub struct Run<'a> {
+    config: TrainConfig,
+    run: PathBuf,
+    data: PathBuf,
+    device: Device,
+    eval: Option<&'a EvalSet>,
+    /// Always `Some` between calls (taken for the optimiser's step only).
+    model: Option<MonobaModel>,
+    optim: ModuleOptimizer,
+    state: TrainState,
+    train_set: Arc<SnippetDataset>,
+    val_set: Option<SnippetDataset>,
+    loader: Option<Loader>,
+    log: RunLog,
+    per_epoch: usize,
+    total_steps: usize,
+    step_threads: usize,
+    resumed_from: Option<PathBuf>,
+    last_checkpoint: Option<PathBuf>,
+    session_start: Instant,
+    elapsed_before: f64,
+    faults: Faults,
+    notes: Vec<String>,
 }
 
-fn terms(bd: &LossBreakdown) -> String {
-    format!(
-        "photometric {:.4e} / {:.4e}, depth consistency {:.4e} / {:.4e}, smoothness {:.4e}",
-        bd.photometric_forward,
-        bd.photometric_backward,
-        bd.depth_consistency_forward,
-        bd.depth_consistency_backward,
-        bd.smoothness
-    )
-}
-
-/// Trains `config` on `paths.data`, or continues the run in `paths.run` when `resume` (then
-/// the run's saved config is used, with `budget` overriding its `max_steps`/`max_minutes`).
-/// `eval` adds Eigen metrics to every validation.
-pub fn train(
-    config: &TrainConfig,
-    paths: &RunPaths,
-    eval: Option<&EvalSet>,
-    resume: bool,
-    device: &Device,
-    observer: &mut dyn Observer,
-) -> Result<TrainSummary> {
-    let run = &paths.run;
-    std::fs::create_dir_all(run).map_err(|e| TrainError::io("create", run, e))?;
-    let existing = Checkpoint::latest(run, resume)?;
-    let (config, mut model, mut optim, mut state, resumed_from) = match (resume, existing) {
-        (false, Some(c)) => {
+impl<'a> Run<'a> {
+    /// Starts a new run of `config` on the prepared snippets in `data`, in the folder `run`
+    /// (created; it must hold no checkpoint). `eval` adds Eigen metrics to every validation.
+    pub fn new(
+        config: &TrainConfig,
+        data: &Path,
+        run: &Path,
+        eval: Option<&'a EvalSet>,
+        device: &Device,
+    ) -> Result<Self> {
+        std::fs::create_dir_all(run).map_err(|e| TrainError::io("create", run, e))?;
+        if let Some(c) = Checkpoint::latest(run, false)? {
             return Err(TrainError::checkpoint(
                 &c.dir,
                 "the run folder already holds checkpoints: pass --resume to continue it, or \
                  choose another folder (nothing was changed)",
-            ))
+            ));
         }
-        (true, None) => {
-            return Err(TrainError::checkpoint(
-                run,
-                "--resume: the run folder holds no checkpoint",
-            ))
-        }
-        (true, Some(c)) => {
-            let mut saved = c.config.clone();
-            saved.max_steps = config.max_steps.or(saved.max_steps);
-            saved.max_minutes = config.max_minutes.or(saved.max_minutes);
-            saved.validate()?;
-            let model = c.model(device)?;
-            let optim = c.optimizer(adam(&saved))?;
-            (saved, model, optim, c.state.clone(), Some(c.dir.clone()))
-        }
-        (false, None) => {
-            config.validate()?;
-            device.seed(config.seed);
-            let model = MonobaModel::new(&config.model, device);
-            let state = TrainState {
-                step: 0,
-                epoch: 0,
-                step_in_epoch: 0,
-                seed: config.seed,
-                elapsed_seconds: 0.0,
-                last_loss: None,
-            };
-            (config.clone(), model, adam(config), state, None)
-        }
-    };
-    write_atomic(
-        &run.join(checkpoint::CONFIG_FILE),
-        config.to_json().as_bytes(),
-    )?;
-
-    let train_set = Arc::new(SnippetDataset::open(
-        &paths.data,
-        "train.txt",
-        config.cache_mib,
-    )?);
-    let (w, h) = train_set.size();
-    let m = &config.model;
-    let factor = loss_resolution_factor((w as usize, h as usize), (m.width, m.height));
-    if factor.is_none() || train_set.snippet_frames() != m.snippet_frames {
-        return Err(TrainError::bad_input(
-            &paths.data,
-            format!(
-                "prepared at {w}x{h} with {}-frame snippets, the config trains at {}x{} with {} \
-                 frames: run `monoba prepare --width {} --height {}` (or twice that size, for \
-                 loss images at the super-resolved size) or change the config",
-                train_set.snippet_frames(),
-                m.width,
-                m.height,
-                m.snippet_frames,
-                m.width,
-                m.height
-            ),
-        ));
-    }
-    if factor == Some(2) {
-        observer.on_message(&format!(
-            "frames prepared at {w}x{h}: the network sees their 2x2 means at {}x{}, the loss \
-             compares the {w}x{h} frames",
-            m.width, m.height
-        ));
-    }
-    let val_set = if config.val_snippets == 0 {
-        None
-    } else {
-        match SnippetDataset::open(&paths.data, "val.txt", config.cache_mib) {
-            Ok(v) => Some(v),
-            Err(e) => {
-                observer.on_message(&format!("no validation loss: {e}"));
-                None
-            }
-        }
-    };
-    let per_epoch = steps_per_epoch(train_set.len(), config.batch_size);
-    if per_epoch == 0 {
-        return Err(TrainError::bad_input(
-            &paths.data.join("train.txt"),
-            format!(
-                "{} snippets, fewer than one batch of {}",
-                train_set.len(),
-                config.batch_size
-            ),
-        ));
-    }
-    let total_steps = (config.epochs * per_epoch).min(config.max_steps.unwrap_or(usize::MAX));
-    let mut log = RunLog::open(run, resumed_from.as_ref().map(|_| state.step))?;
-    observer.on_start(&StartInfo {
-        first_step: state.step,
-        total_steps,
-        steps_per_epoch: per_epoch,
-        train_snippets: train_set.len(),
-        resumed_from: resumed_from.clone(),
-        parameters: model.num_params(),
-        max_minutes: config.max_minutes,
-    });
-
-    let validate = |model: &MonobaModel, step: usize, elapsed: f64| -> Result<ValidationRecord> {
-        let t0 = Instant::now();
-        let predictor = DepthPredictor::new(&model.depth, config.model.clone());
-        let report = eval.map(|e| e.evaluate(&predictor)).transpose()?;
-        if let Some(e) = eval {
-            let sample_dir = run.join("samples");
-            std::fs::create_dir_all(&sample_dir)
-                .map_err(|err| TrainError::io("create", &sample_dir, err))?;
-            let disp = predictor.inverse_depth(&e.images[..1], 1);
-            let png = sample_dir.join(format!("step-{step:08}.png"));
-            colorize_inverse_depth(&disp[0])
-                .save(&png)
-                .map_err(|err| TrainError::bad_input(&png, err.to_string()))?;
-        }
-        let val_loss = match &val_set {
-            Some(v) => validation_loss(
-                model,
-                &config.model,
-                v,
-                config.val_snippets,
-                config.batch_size,
-            )?,
-            None => None,
+        config.validate()?;
+        device.seed(config.seed);
+        let model = MonobaModel::new(&config.model, device);
+        let state = TrainState {
+            step: 0,
+            epoch: 0,
+            step_in_epoch: 0,
+            seed: config.seed,
+            elapsed_seconds: 0.0,
+            last_loss: None,
         };
-        Ok(ValidationRecord {
-            step,
-            elapsed_s: elapsed,
-            images: report.as_ref().map_or(0, |r| r.images),
-            metrics: report.map(|r| r.mean),
-            val_loss,
-            seconds: t0.elapsed().as_secs_f64(),
-        })
-    };
-
-    let save = |model: &MonobaModel, optim: &ModuleOptimizer, state: &TrainState| {
-        checkpoint::save(run, model, optim, state, &config, config.keep_checkpoints)
-    };
-    let mut first_validation = None;
-    if resumed_from.is_none() {
-        let v = validate(&model, 0, 0.0)?;
-        report(&mut log, observer, &v)?;
-        first_validation = Some(v);
+        let optim = adam(config);
+        Self::open(
+            config.clone(),
+            data,
+            run,
+            eval,
+            device,
+            model,
+            optim,
+            state,
+            None,
+        )
     }
-    let mut last_checkpoint = match &resumed_from {
-        Some(d) => d.clone(),
-        None => save(&model, &optim, &state)?,
-    };
 
-    let options = LoaderOptions {
-        batch_size: config.batch_size,
-        seed: config.seed,
-        augmentation: config.augment.then_some((
-            (config.contrast_min, config.contrast_max),
-            config.brightness,
-        )),
-        prefetch: config.prefetch_batches,
-    };
-    let step_threads = config.resolved_step_threads(device);
-    let mut loader = Loader::start(train_set.clone(), options, state.epoch, state.step_in_epoch);
-    let session_start = Instant::now();
-    let elapsed_before = state.elapsed_seconds;
-    let elapsed = || elapsed_before + session_start.elapsed().as_secs_f64();
-    let mut last_ckpt_time = Instant::now();
-    let (mut compute_sum, mut wait_sum, mut steps_here) = (0.0, 0.0, 0usize);
-    let out_of_time = |e: f64| config.max_minutes.is_some_and(|m| e >= m * 60.0);
+    /// Continues the run in `run` from its latest checkpoint, with the config saved there
+    /// (only the budget may be extended: a run's model and objective are its own).
+    pub fn resume(
+        data: &Path,
+        run: &Path,
+        budget: BudgetExtension,
+        eval: Option<&'a EvalSet>,
+        device: &Device,
+    ) -> Result<Self> {
+        let c = Checkpoint::latest(run, true)?.ok_or_else(|| {
+            TrainError::checkpoint(run, "--resume: the run folder holds no checkpoint")
+        })?;
+        let mut config = c.config.clone();
+        config.budget.max_steps = budget.max_steps.or(config.budget.max_steps);
+        config.budget.max_minutes = budget.max_minutes.or(config.budget.max_minutes);
+        config.validate()?;
+        let model = c.model(device)?;
+        let optim = c.optimizer(adam(&config))?;
+        let state = c.state.clone();
+        Self::open(
+            config,
+            data,
+            run,
+            eval,
+            device,
+            model,
+            optim,
+            state,
+            Some(c.dir),
+        )
+    }
 
-    while state.step < total_steps && !out_of_time(elapsed()) {
+    /// Injects `faults` (tests only).
+    #[doc(hidden)]
+    pub fn with_faults(mut self, faults: Faults) -> Self {
+        self.faults = faults;
+        self
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn open(
+        config: TrainConfig,
+        data: &Path,
+        run: &Path,
+        eval: Option<&'a EvalSet>,
+        device: &Device,
+        model: MonobaModel,
+        optim: ModuleOptimizer,
+        state: TrainState,
+        resumed_from: Option<PathBuf>,
+    ) -> Result<Self> {
+        write_atomic(
+            &run.join(checkpoint::CONFIG_FILE),
+            config.to_json().as_bytes(),
+        )?;
+        let cache = config.system.cache_mib;
+        let train_set = Arc::new(SnippetDataset::open(data, "train.txt", cache)?);
+        let mut notes = Vec::new();
+        let (w, h) = train_set.size();
+        let input = &config.model.input;
+        let factor = loss_resolution_factor((w as usize, h as usize), (input.width, input.height));
+        if factor.is_none() || train_set.snippet_frames() != input.snippet_frames {
+            return Err(TrainError::bad_input(
+                data,
+                format!(
+                    "prepared at {w}x{h} with {}-frame snippets, the config trains at {}x{} with \
+                     {} frames: run `monoba prepare --width {} --height {}` (or twice that size, \
+                     for loss images at the super-resolved size) or change the config",
+                    train_set.snippet_frames(),
+                    input.width,
+                    input.height,
+                    input.snippet_frames,
+                    input.width,
+                    input.height
+                ),
+            ));
+        }
+        if factor == Some(2) {
+            notes.push(format!(
+                "frames prepared at {w}x{h}: the network sees their 2x2 means at {}x{}, the \
+                 loss compares the {w}x{h} frames",
+                input.width, input.height
+            ));
+        }
+        let val_set = if config.validation.snippets == 0 {
+            None
+        } else {
+            match SnippetDataset::open(data, "val.txt", cache) {
+                Ok(v) => Some(v),
+                Err(e) => {
+                    notes.push(format!("no validation loss: {e}"));
+                    None
+                }
+            }
+        };
+        let per_epoch = steps_per_epoch(train_set.len(), config.batch_size);
+        if per_epoch == 0 {
+            return Err(TrainError::bad_input(
+                &data.join("train.txt"),
+                format!(
+                    "{} snippets, fewer than one batch of {}",
+                    train_set.len(),
+                    config.batch_size
+                ),
+            ));
+        }
+        let budget = &config.budget;
+        let total_steps = (budget.epochs * per_epoch).min(budget.max_steps.unwrap_or(usize::MAX));
+        let log = RunLog::open(run, resumed_from.as_ref().map(|_| state.step))?;
+        let step_threads = config.resolved_step_threads(device);
+        let elapsed_before = state.elapsed_seconds;
+        Ok(Self {
+            config,
+            run: run.to_path_buf(),
+            data: data.to_path_buf(),
+            device: device.clone(),
+            eval,
+            model: Some(model),
+            optim,
+            state,
+            train_set,
+            val_set,
+            loader: None,
+            log,
+            per_epoch,
+            total_steps,
+            step_threads,
+            last_checkpoint: resumed_from.clone(),
+            resumed_from,
+            session_start: Instant::now(),
+            elapsed_before,
+            faults: Faults::default(),
+            notes,
+        })
+    }
+
+    /// The run's config (for a resumed run, the saved one with the budget extended).
+    pub fn config(&self) -> &TrainConfig {
+        &self.config
+    }
+
+    /// The model as trained so far.
+    pub fn model(&self) -> &MonobaModel {
+        self.model
+            .as_ref()
+            .expect("a run holds its model between steps")
+    }
+
+    /// Steps taken so far, over resumes.
+    pub fn steps(&self) -> usize {
+        self.state.step
+    }
+
+    /// Training seconds so far, over resumes.
+    pub fn elapsed(&self) -> f64 {
+        self.elapsed_before + self.session_start.elapsed().as_secs_f64()
+    }
+
+    /// Whether the budget (epochs, steps or minutes) is spent.
+    pub fn finished(&self) -> bool {
+        let out_of_time = self
+            .config
+            .budget
+            .max_minutes
+            .is_some_and(|m| self.elapsed() >= m * 60.0);
+        self.state.step >= self.total_steps || out_of_time
+    }
+
+    /// What the run starts from.
+    pub fn start_info(&self) -> StartInfo {
+        StartInfo {
+            first_step: self.state.step,
+            total_steps: self.total_steps,
+            steps_per_epoch: self.per_epoch,
+            train_snippets: self.train_set.len(),
+            resumed_from: self.resumed_from.clone(),
+            parameters: self.model().num_params(),
+            max_minutes: self.config.budget.max_minutes,
+        }
+    }
+
+    /// One optimiser step on the next batch, logged. A non-finite objective stops the run
+    /// with an error naming the last checkpoint (the model is not updated).
+    pub fn step(&mut self) -> Result<StepRecord> {
+        let loader = match &mut self.loader {
+            Some(l) => l,
+            None => {
+                let c = &self.config;
+                let options = LoaderOptions {
+                    batch_size: c.batch_size,
+                    seed: c.seed,
+                    augmentation: c.augment.ranges(),
+                    prefetch: c.system.prefetch_batches,
+                };
+                let (epoch, at) = (self.state.epoch, self.state.step_in_epoch);
+                self.loader
+                    .insert(Loader::start(self.train_set.clone(), options, epoch, at))
+            }
+        };
         let t_wait = Instant::now();
         let loaded = loader.next_batch()?;
         let data_wait_s = t_wait.elapsed().as_secs_f64();
         debug_assert_eq!(
             (loaded.epoch, loaded.step_in_epoch),
-            (state.epoch, state.step_in_epoch)
+            (self.state.epoch, self.state.step_in_epoch)
         );
         let t0 = Instant::now();
-        let lr = config.learning_rate_at(loaded.epoch, state.step, elapsed());
-        let batch = to_batch(
-            &loaded.host,
-            config.model.width,
-            config.model.height,
-            device,
+        let lr = self
+            .config
+            .learning_rate_at(loaded.epoch, self.state.step, self.elapsed());
+        let input = &self.config.model.input;
+        let batch = to_batch(&loaded.host, input.width, input.height, &self.device);
+        let (grads, mut terms) = objective_gradients(
+            self.model(),
+            &batch,
+            self.step_threads,
+            &self.config.objective,
         );
-        let (grads, mut bd) = objective_gradients(&model, &batch, step_threads, &config.model);
-        if paths.inject_nan_at_step == Some(state.step + 1) {
-            bd.total = f64::NAN;
+        if self.faults.nan_at_step == Some(self.state.step + 1) {
+            terms.total = f64::NAN;
         }
-        if !bd.total.is_finite() {
+        if !terms.total.is_finite() {
+            let last = self
+                .last_checkpoint
+                .as_ref()
+                .map_or(String::new(), |c| format!(": {}", c.display()));
             return Err(TrainError::NonFinite {
-                step: state.step + 1,
+                step: self.state.step + 1,
                 epoch: loaded.epoch,
-                value: bd.total,
-                terms: terms(&bd),
-                last: format!(": {}", last_checkpoint.display()),
+                value: terms.total,
+                terms: format!(
+                    "photometric {:.4e} / {:.4e}, depth consistency {:.4e} / {:.4e}, \
+                     smoothness {:.4e}",
+                    terms.photometric_forward,
+                    terms.photometric_backward,
+                    terms.depth_consistency_forward,
+                    terms.depth_consistency_backward,
+                    terms.smoothness
+                ),
+                last,
             });
         }
-        model = optim.step(lr, model, grads);
+        let model = self
+            .model
+            .take()
+            .expect("a run holds its model between steps");
+        self.model = Some(self.optim.step(lr, model, grads));
         let compute_s = t0.elapsed().as_secs_f64();
+        let state = &mut self.state;
         state.step += 1;
         state.step_in_epoch = loaded.step_in_epoch + 1;
         state.epoch = loaded.epoch;
-        if state.step_in_epoch == per_epoch {
+        if state.step_in_epoch == self.per_epoch {
             state.epoch += 1;
             state.step_in_epoch = 0;
         }
-        state.last_loss = Some(bd.total);
-        state.elapsed_seconds = elapsed();
-        compute_sum += compute_s;
-        wait_sum += data_wait_s;
-        steps_here += 1;
+        state.last_loss = Some(terms.total);
+        state.elapsed_seconds = self.elapsed_before + self.session_start.elapsed().as_secs_f64();
         let record = StepRecord {
             step: state.step,
             epoch: loaded.epoch,
             learning_rate: lr,
-            loss: bd.total,
-            photometric_forward: bd.photometric_forward,
-            photometric_backward: bd.photometric_backward,
-            depth_consistency_forward: bd.depth_consistency_forward,
-            depth_consistency_backward: bd.depth_consistency_backward,
-            smoothness: bd.smoothness,
-            scale_limit: bd.scale_limit,
+            terms,
             data_wait_s,
             data_load_s: loaded.load_seconds,
             compute_s,
             elapsed_s: state.elapsed_seconds,
         };
-        log.write(&Record::Step(record.clone()))?;
-        observer.on_step(&record);
+        self.log.write(&Record::Step(record.clone()))?;
+        Ok(record)
+    }
 
-        let finishing = state.step >= total_steps || out_of_time(elapsed());
-        if state.step % config.validate_every_steps == 0 && !finishing {
-            let v = validate(&model, state.step, elapsed())?;
-            report(&mut log, observer, &v)?;
-            let _ = curves::plot(&crate::log::read(log.path())?, &run.join("curves.png"));
+    /// Validates the model as it is: Eigen metrics on the evaluation split (if any), a sample
+    /// depth image, and the objective on the validation snippets; logged.
+    pub fn validate(&mut self) -> Result<ValidationRecord> {
+        let t0 = Instant::now();
+        let elapsed = if self.state.step == 0 {
+            0.0
+        } else {
+            self.elapsed()
+        };
+        let predictor = DepthPredictor::new(&self.model().depth, self.config.model.clone());
+        let report = self.eval.map(|e| e.evaluate(&predictor)).transpose()?;
+        if let Some(e) = self.eval {
+            write_sample(&predictor, e, &self.run.join("samples"), self.state.step)?;
         }
-        let ckpt_due = state.step % config.checkpoint_every_steps == 0
-            || last_ckpt_time.elapsed().as_secs_f64() >= config.checkpoint_every_minutes * 60.0;
-        if ckpt_due && !finishing {
-            state.elapsed_seconds = elapsed();
-            last_checkpoint = save(&model, &optim, &state)?;
-            last_ckpt_time = Instant::now();
-            observer.on_checkpoint(&last_checkpoint);
+        let val_loss = match &self.val_set {
+            Some(v) => validation_loss(
+                self.model(),
+                &self.config,
+                v,
+                self.config.validation.snippets,
+            )?,
+            None => None,
+        };
+        let record = ValidationRecord {
+            step: self.state.step,
+            elapsed_s: elapsed,
+            images: report.as_ref().map_or(0, |r| r.images),
+            metrics: report.map(|r| r.mean),
+            val_loss,
+            seconds: t0.elapsed().as_secs_f64(),
+        };
+        self.log.write(&Record::Validation(record.clone()))?;
+        Ok(record)
+    }
+
+    /// Writes a checkpoint of the model, optimiser and state (crash-safe) and returns its folder.
+    pub fn checkpoint(&mut self) -> Result<PathBuf> {
+        if self.state.step > 0 || self.resumed_from.is_some() {
+            self.state.elapsed_seconds = self.elapsed();
         }
+        let dir = checkpoint::save(
+            &self.run,
+            self.model(),
+            &self.optim,
+            &self.state,
+            &self.config,
+            self.config.checkpoints.keep,
+        )?;
+        self.last_checkpoint = Some(dir.clone());
+        Ok(dir)
     }
-    drop(loader);
-    state.elapsed_seconds = elapsed();
-    last_checkpoint = save(&model, &optim, &state)?;
-    observer.on_checkpoint(&last_checkpoint);
-    let v = validate(&model, state.step, state.elapsed_seconds)?;
-    report(&mut log, observer, &v)?;
-    let last_validation = Some(v);
-    let with_text = curves::plot(&crate::log::read(log.path())?, &run.join("curves.png"))?;
-    if !with_text {
-        observer
-            .on_message("curves.png drawn without text: no TrueType font found (set MONOBA_FONT)");
+
+    /// Redraws `RUN/curves.png` from the log; `false` if drawn without text (no font found).
+    pub fn plot(&self) -> Result<bool> {
+        curves::plot(
+            &crate::log::read(self.log.path())?,
+            &self.run.join("curves.png"),
+        )
     }
-    let n = steps_here.max(1) as f64;
-    Ok(TrainSummary {
-        steps: state.step,
-        epochs_completed: state.step as f64 / per_epoch as f64,
-        elapsed_seconds: state.elapsed_seconds,
-        first_validation,
-        last_validation,
-        last_checkpoint,
-        mean_compute_s: compute_sum / n,
-        mean_data_wait_s: wait_sum / n,
-    })
+
+    /// The prepared data folder this run trains on.
+    pub fn data(&self) -> &Path {
+        &self.data
+    }
+
+    /// Trains until the budget is spent: a validation and a checkpoint at the start of a new
+    /// run, validations and checkpoints at their intervals, and both at the end.
+    pub fn train(mut self, observer: &mut dyn Observer) -> Result<TrainSummary> {
+        for note in std::mem::take(&mut self.notes) {
+            observer.on_message(&note);
+        }
+        observer.on_start(&self.start_info());
+        let mut first_validation = None;
+        if self.resumed_from.is_none() {
+            let v = self.validate()?;
+            observer.on_validation(&v);
+            first_validation = Some(v);
+            self.checkpoint()?;
+        }
+        // Training time excludes the first validation and checkpoint.
+        self.session_start = Instant::now();
+        let mut last_ckpt_time = Instant::now();
+        let (mut compute_sum, mut wait_sum, mut steps_here) = (0.0, 0.0, 0usize);
+        let (validate_every, checkpoints) = (
+            self.config.validation.every_steps,
+            self.config.checkpoints.clone(),
+        );
+        while !self.finished() {
+            let record = self.step()?;
+            compute_sum += record.compute_s;
+            wait_sum += record.data_wait_s;
+            steps_here += 1;
+            observer.on_step(&record);
+            let step = record.step;
+            let finishing = self.finished();
+            if step % validate_every == 0 && !finishing {
+                let v = self.validate()?;
+                observer.on_validation(&v);
+                let _ = self.plot();
+            }
+            let due = step % checkpoints.every_steps == 0
+                || last_ckpt_time.elapsed().as_secs_f64() >= checkpoints.every_minutes * 60.0;
+            if due && !finishing {
+                let dir = self.checkpoint()?;
+                last_ckpt_time = Instant::now();
+                observer.on_checkpoint(&dir);
+            }
+        }
+        self.loader = None;
+        let last_checkpoint = self.checkpoint()?;
+        observer.on_checkpoint(&last_checkpoint);
+        let v = self.validate()?;
+        observer.on_validation(&v);
+        if !self.plot()? {
+            observer.on_message(
+                "curves.png drawn without text: no TrueType font found (set MONOBA_FONT)",
+            );
+        }
+        let n = steps_here.max(1) as f64;
+        Ok(TrainSummary {
+            steps: self.state.step,
+            epochs_completed: self.state.step as f64 / self.per_epoch as f64,
+            elapsed_seconds: self.state.elapsed_seconds,
+            first_validation,
+            last_validation: Some(v),
+            last_checkpoint,
+            mean_compute_s: compute_sum / n,
+            mean_data_wait_s: wait_sum / n,
+        })
+    }
 }

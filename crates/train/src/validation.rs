@@ -7,11 +7,10 @@
 //! checkpoint.
 
 use std::path::{Path, PathBuf};
-use std::time::Instant;
 
 use burn::module::Module;
 use image::RgbImage;
-use monoba_core::{objective, MonobaConfig, MonobaModel};
+use monoba_core::{objective, MonobaModel};
 use monoba_eval::arrays::read_maps;
 use monoba_eval::depth::{evaluate, DepthEvalOptions, DepthReport};
 use monoba_eval::DepthMap;
@@ -20,7 +19,8 @@ use monoba_kitti::splits::SplitList;
 use crate::batcher::{pack, to_batch, Augmentation};
 use crate::dataset::SnippetDataset;
 use crate::infer::DepthPredictor;
-use crate::{Result, TrainError};
+use crate::visual::colorize_inverse_depth;
+use crate::{Result, TrainConfig, TrainError};
 
 /// Frames of a split with their ground truth, decoded once.
 pub struct EvalSet {
@@ -79,20 +79,42 @@ impl EvalSet {
 
     /// The Eigen-protocol report of `predictor` on this set.
     pub fn evaluate(&self, predictor: &DepthPredictor) -> Result<DepthReport> {
-        let pred = predictor.inverse_depth(&self.images, 8);
+        let pred: Vec<DepthMap> = predictor
+            .inverse_depth(&self.images, 8)
+            .iter()
+            .map(|m| m.grid())
+            .collect();
+        // The default options read the predictions as inverse depth (`PredKind::Disparity`).
         Ok(evaluate(&self.gt, &pred, &DepthEvalOptions::default())?)
     }
 }
 
-/// Mean objective over the first `count` snippets of `dataset` (no augmentation, no
-/// gradient), `batch` at a time.
+/// Writes the inverse depth of the set's first image as `DIR/step-NNNNNNNN.png` (magma).
+pub fn write_sample(
+    predictor: &DepthPredictor,
+    set: &EvalSet,
+    dir: &Path,
+    step: usize,
+) -> Result<PathBuf> {
+    std::fs::create_dir_all(dir).map_err(|err| TrainError::io("create", dir, err))?;
+    let disp = predictor.inverse_depth(&set.images[..1], 1);
+    let png = dir.join(format!("step-{step:08}.png"));
+    colorize_inverse_depth(&disp[0])
+        .save(&png)
+        .map_err(|err| TrainError::bad_input(&png, err.to_string()))?;
+    Ok(png)
+}
+
+/// Mean objective of `config` over the first `count` snippets of `dataset` (no augmentation,
+/// no gradient), a training batch at a time.
 pub fn validation_loss(
     model: &MonobaModel,
-    config: &MonobaConfig,
+    config: &TrainConfig,
     dataset: &SnippetDataset,
     count: usize,
-    batch: usize,
 ) -> Result<Option<f64>> {
+    let batch = config.batch_size;
+    let input = &config.model.input;
     let count = count.min(dataset.len());
     if count == 0 {
         return Ok(None);
@@ -112,17 +134,10 @@ pub fn validation_loss(
             .map(|j| Ok((dataset.get(j)?, Augmentation::NONE)))
             .collect::<Result<Vec<_>>>()?;
         let host = pack(&items, w as usize, h as usize);
-        let b = to_batch(&host, config.width, config.height, &device);
-        let (_, bd) = objective(&model.depth, &model.pose, &b, config);
+        let b = to_batch(&host, input.width, input.height, &device);
+        let (_, bd) = objective(&model, &b, &config.objective);
         sum += bd.total * (end - i) as f64;
         i = end;
     }
     Ok(Some(sum / count as f64))
-}
-
-/// Timing wrapper used by the trainer.
-pub fn timed<T>(f: impl FnOnce() -> Result<T>) -> Result<(T, f64)> {
-    let t0 = Instant::now();
-    let v = f()?;
-    Ok((v, t0.elapsed().as_secs_f64()))
 }

@@ -4,13 +4,13 @@ use std::io::Write;
 use std::path::Path;
 
 use image::RgbImage;
-use monoba_eval::DepthMap;
+use monoba_eval::map::{Depth, InverseDepth, Map};
 
 use crate::{Result, TrainError};
 
 /// Colour-maps an inverse-depth map as monodepth2's `test_simple.py` does: magma, from the
 /// map's minimum to its 95th percentile (`vmax = np.percentile(disp, 95)`), clipped above.
-pub fn colorize_inverse_depth(inverse_depth: &DepthMap) -> RgbImage {
+pub fn colorize_inverse_depth(inverse_depth: &Map<InverseDepth>) -> RgbImage {
     let mut sorted: Vec<f32> = inverse_depth
         .data
         .iter()
@@ -47,7 +47,7 @@ fn percentile_sorted(sorted: &[f32], q: f64) -> f32 {
 /// size). Points are in the camera frame (x right, y down, z forward), in the depth's unit.
 pub fn write_ply(
     path: &Path,
-    depth: &DepthMap,
+    depth: &Map<Depth>,
     image: &RgbImage,
     intrinsics: &[f64; 9],
 ) -> Result<usize> {
@@ -101,11 +101,7 @@ mod tests {
     #[test]
     fn colour_map_spans_magma_from_min_to_the_95th_percentile() {
         // 0..=99: vmin 0, vmax = 94.05; values above it saturate.
-        let map = DepthMap {
-            height: 1,
-            width: 100,
-            data: (0..100).map(|v| v as f32).collect(),
-        };
+        let map = Map::<InverseDepth>::new(1, 100, (0..100).map(|v| v as f32).collect());
         let img = colorize_inverse_depth(&map);
         let first = colorous::MAGMA.eval_continuous(0.0);
         let last = colorous::MAGMA.eval_continuous(1.0);
@@ -120,11 +116,7 @@ mod tests {
     fn point_cloud_back_projects_through_the_intrinsics() {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("c.ply");
-        let depth = DepthMap {
-            height: 2,
-            width: 3,
-            data: vec![2.0, 0.0, 2.0, 4.0, f32::NAN, 4.0],
-        };
+        let depth = Map::<Depth>::new(2, 3, vec![2.0, 0.0, 2.0, 4.0, f32::NAN, 4.0]);
         let image = RgbImage::from_pixel(3, 2, image::Rgb([9, 8, 7]));
         let k = [2.0, 0.0, 1.0, 0.0, 2.0, 0.5, 0.0, 0.0, 1.0];
         let n = write_ply(&path, &depth, &image, &k).unwrap();

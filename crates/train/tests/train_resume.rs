@@ -4,14 +4,14 @@
 use std::path::{Path, PathBuf};
 
 use burn::tensor::Device;
-use monoba_core::MonobaConfig;
+use monoba_core::ModelConfig;
 use monoba_data::prepare::{prepare, PrepareConfig};
 use monoba_data::sources::kitti_sequences;
 use monoba_kitti::splits::SplitList;
 use monoba_train::checkpoint::{Checkpoint, MODEL_FILE};
 use monoba_train::infer::DepthPredictor;
 use monoba_train::log::{read, Record};
-use monoba_train::trainer::{train, RunPaths, Silent};
+use monoba_train::trainer::{BudgetExtension, Faults, Run, Silent};
 use monoba_train::validation::EvalSet;
 use monoba_train::{TrainConfig, TrainError};
 
@@ -28,15 +28,7 @@ fn fixture() -> Fixture {
     let tmp = tempfile::tempdir().unwrap();
     let root = tmp.path().to_path_buf();
     let world = root.join("world");
-    let cfg = monoba_synth::SynthConfig {
-        drives: 2,
-        frames_per_drive: 8,
-        width: 128,
-        height: 40,
-        lidar_azimuth_step_deg: 2.0,
-        ..Default::default()
-    };
-    monoba_synth::generate(&cfg, &world).unwrap();
+    monoba_testkit::tiny_world(&world);
     let split = SplitList::read(&world.join("splits/test_files.txt")).unwrap();
     let maps = monoba_kitti::gt_depth::export_split(
         &world,
@@ -73,18 +65,22 @@ fn prepare_at(world: &Path, out: &Path, width: u32, height: u32) {
 }
 
 fn tiny_config() -> TrainConfig {
-    TrainConfig::new(
-        MonobaConfig::new()
-            .with_height(16)
-            .with_width(48)
-            .with_channel_divisor(8),
-    )
-    .with_batch_size(2)
-    .with_max_steps(Some(6))
-    .with_checkpoint_every_steps(2)
-    .with_validate_every_steps(3)
-    .with_val_snippets(2)
-    .with_keep_checkpoints(10)
+    let mut c = TrainConfig::new()
+        .with_model(ModelConfig::new().at_size(16, 48).narrowed(8, 4))
+        .with_batch_size(2);
+    c.budget.max_steps = Some(6);
+    c.checkpoints.every_steps = 2;
+    c.checkpoints.keep = 10;
+    c.validation.every_steps = 3;
+    c.validation.snippets = 2;
+    c
+}
+
+/// `tiny_config` with a budget of `steps`.
+fn for_steps(steps: usize) -> TrainConfig {
+    let mut c = tiny_config();
+    c.budget.max_steps = Some(steps);
+    c
 }
 
 fn device() -> Device {
@@ -104,18 +100,19 @@ fn run_with_nan(
 ) -> Result<PathBuf, TrainError> {
     let run = f.root.join(name);
     let eval = EvalSet::open(&f.world, &f.world.join("splits/test_files.txt"), &f.gt).unwrap();
-    train(
-        config,
-        &RunPaths {
-            data: f.prepared.clone(),
-            run: run.clone(),
-            inject_nan_at_step,
-        },
-        Some(&eval),
-        resume,
-        &device(),
-        &mut Silent,
-    )?;
+    let started = if resume {
+        let budget = BudgetExtension {
+            max_steps: config.budget.max_steps,
+            max_minutes: config.budget.max_minutes,
+        };
+        Run::resume(&f.prepared, &run, budget, Some(&eval), &device())?
+    } else {
+        Run::new(config, &f.prepared, &run, Some(&eval), &device())?
+    };
+    let faults = Faults {
+        nan_at_step: inject_nan_at_step,
+    };
+    started.with_faults(faults).train(&mut Silent)?;
     Ok(run)
 }
 
@@ -124,7 +121,7 @@ fn step_losses(run: &Path) -> Vec<(usize, f64)> {
         .unwrap()
         .into_iter()
         .filter_map(|r| match r {
-            Record::Step(s) => Some((s.step, s.loss)),
+            Record::Step(s) => Some((s.step, s.terms.total)),
             _ => None,
         })
         .collect()
@@ -149,7 +146,7 @@ fn copy_first_checkpoint(from: &Path, to: &Path) {
 fn a_resumed_run_continues_exactly_where_it_stopped() {
     let f = fixture();
     // A run stopped after 3 steps (between its checkpoints 2 and 4)...
-    let stopped = run(&f, "stopped", &tiny_config().with_max_steps(Some(3)), false).unwrap();
+    let stopped = run(&f, "stopped", &for_steps(3), false).unwrap();
     // ...and the same run from the same initial weights, done in one go.
     let straight = f.root.join("straight");
     copy_first_checkpoint(&stopped, &straight);
@@ -204,7 +201,7 @@ fn a_resumed_run_continues_exactly_where_it_stopped() {
 #[test]
 fn validation_reports_eigen_metrics_against_the_ground_truth() {
     let f = fixture();
-    let r = run(&f, "val", &tiny_config().with_max_steps(Some(1)), false).unwrap();
+    let r = run(&f, "val", &for_steps(1), false).unwrap();
     let vals: Vec<_> = read(&r.join("log.jsonl"))
         .unwrap()
         .into_iter()
@@ -226,7 +223,8 @@ fn a_non_finite_loss_stops_the_run_and_keeps_the_last_checkpoint() {
     let f = fixture();
     // The loss of step 2 is made NaN by the trainer's fault-injection hook (a genuinely
     // diverging run takes far longer than a test).
-    let config = tiny_config().with_checkpoint_every_steps(1);
+    let mut config = tiny_config();
+    config.checkpoints.every_steps = 1;
     let err = run_with_nan(&f, "nan", &config, false, Some(2)).unwrap_err();
     let text = err.to_string();
     assert!(
@@ -265,13 +263,13 @@ fn a_run_folder_is_never_overwritten_and_resume_needs_a_checkpoint() {
         .unwrap_err()
         .to_string();
     assert!(none.contains("holds no checkpoint"), "{none}");
-    run(&f, "once", &tiny_config().with_max_steps(Some(1)), false).unwrap();
-    let again = run(&f, "once", &tiny_config().with_max_steps(Some(1)), false)
+    run(&f, "once", &for_steps(1), false).unwrap();
+    let again = run(&f, "once", &for_steps(1), false)
         .unwrap_err()
         .to_string();
     assert!(again.contains("--resume"), "{again}");
     // A wrong training size is named with both sizes.
-    let wrong = TrainConfig::new(MonobaConfig::new().with_height(32).with_width(96));
+    let wrong = TrainConfig::new().with_model(ModelConfig::new().at_size(32, 96));
     let e = run(&f, "wrong", &wrong, false).unwrap_err().to_string();
     assert!(e.contains("48x16") && e.contains("96x32"), "{e}");
 }
@@ -279,7 +277,7 @@ fn a_run_folder_is_never_overwritten_and_resume_needs_a_checkpoint() {
 #[test]
 fn a_damaged_checkpoint_is_reported_not_loaded() {
     let f = fixture();
-    let r = run(&f, "damage", &tiny_config().with_max_steps(Some(2)), false).unwrap();
+    let r = run(&f, "damage", &for_steps(2), false).unwrap();
     let ckpt = Checkpoint::latest(&r, true).unwrap().unwrap();
     let model = ckpt.dir.join(MODEL_FILE);
     let mut bytes = std::fs::read(&model).unwrap();
@@ -344,23 +342,14 @@ fn data_at_twice_the_network_size_becomes_the_loss_images_and_other_sizes_are_re
     let prepared = f.root.join("prepared96");
     prepare_at(&f.world, &prepared, 96, 32);
     let at = |width: usize, height: usize| {
-        let mut c = tiny_config().with_max_steps(Some(2)).with_val_snippets(0);
-        c.model = c.model.with_width(width).with_height(height);
+        let mut c = for_steps(2);
+        c.validation.snippets = 0;
+        c.model = c.model.at_size(height, width);
         c
     };
     let train_at = |name: &str, config: &TrainConfig, messages: &mut Messages| {
-        train(
-            config,
-            &RunPaths {
-                data: prepared.clone(),
-                run: f.root.join(name),
-                inject_nan_at_step: None,
-            },
-            None,
-            false,
-            &device(),
-            messages,
-        )
+        Run::new(config, &prepared, &f.root.join(name), None, &device())
+            .and_then(|run| run.train(messages))
     };
     let mut messages = Messages(vec![]);
     train_at("half", &at(48, 16), &mut messages).unwrap();

@@ -13,14 +13,12 @@ pub struct Args {
     /// Output folder (world, ground truth, snippets, run, predictions).
     #[arg(long, default_value = "out/demo")]
     out: PathBuf,
-    /// Training steps (batch 4). 2600 steps take 8-12 minutes on 2 cores (0.18-0.29 s a
-    /// step); seed 0's validation curve on the synthetic world's test drive is level at
-    /// 0.175-0.194 from step 2200 to 4000 (`experiments/README.md`, demo8, demo10).
+    /// Training steps (batch 4): where the validation curve on the synthetic world's test drive
+    /// levels off (experiments/, the demo's learning curve).
     #[arg(long, default_value_t = 2600)]
     steps: usize,
-    /// Training budget in minutes, whichever of it and --steps comes first (the whole demo
-    /// takes about 20 seconds more: 8m11s for 7.9 min of training in demo9, 12m21s for 12.0
-    /// in demo10).
+    /// Training budget in minutes, whichever of it and --steps comes first (the other steps
+    /// of the demo take well under a minute more).
     #[arg(long, default_value_t = 12.0)]
     minutes: f64,
     /// Training input width and height (the cpu-demo preset's network at this size).
@@ -203,13 +201,8 @@ pub fn run(args: Args) -> Result<()> {
     let drive = entry.drive_in(&world);
     let cam =
         monoba_kitti::calib::CamToCam::from_file(&drive.date_dir().join("calib_cam_to_cam.txt"))?;
-    let p = cam.camera(2).rect_projection;
     let k_path = out.join("cam02_projection.txt");
-    let k_text: Vec<String> = (0..3)
-        .flat_map(|r| (0..4).map(move |c| (r, c)))
-        .map(|(r, c)| format!("{:.9e}", p[(r, c)]))
-        .collect();
-    std::fs::write(&k_path, k_text.join(" ") + "\n")?;
+    std::fs::write(&k_path, cam.camera(2).rect_projection_line())?;
     let image = drive.image(2, entry.frame)?;
     step::<super::predict::Args>(
         "7. one frame as colour-mapped depth, .npy and a PLY point cloud",

@@ -72,7 +72,7 @@ pub fn run(args: Args) -> Result<()> {
         Source::Benchmark => GtSource::Benchmark,
     };
     let start = Instant::now();
-    let bar = super::progress(split.entries.len() as u64, "ground truth");
+    let bar = crate::progress::progress(split.entries.len() as u64, "ground truth");
     let maps = export_split(&args.kitti_raw, &split, source, &options, &|| bar.inc(1))?;
     bar.finish_and_clear();
     monoba_eval::arrays::write_gt_npz(&args.out, &maps)

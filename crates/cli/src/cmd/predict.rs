@@ -10,8 +10,8 @@ use monoba_train::infer::{depth_at, DepthPredictor};
 use monoba_train::visual::{colorize_inverse_depth, write_ply};
 use ndarray::Array3;
 
-use super::device::{device, DeviceArg};
-use super::video;
+use crate::device::{device, DeviceArg};
+use monoba_data::video;
 
 /// One input frame: its output name, where it came from (for messages) and its pixels.
 struct Frame {
@@ -199,10 +199,10 @@ pub fn run(args: Args) -> Result<()> {
         .with_context(|| format!("creating {}", args.out.display()))?;
     let start = Instant::now();
     let bar = match &frames {
-        Frames::Files { files, .. } => super::progress(files.len() as u64, "predict"),
+        Frames::Files { files, .. } => crate::progress::progress(files.len() as u64, "predict"),
         Frames::Video { .. } => indicatif::ProgressBar::new_spinner().with_message("predict"),
     };
-    let mut stack: Vec<monoba_eval::DepthMap> = Vec::new();
+    let mut stack: Vec<monoba_eval::map::Map<monoba_eval::map::InverseDepth>> = Vec::new();
     let mut points = 0usize;
     let mut count = 0usize;
     loop {
@@ -218,7 +218,7 @@ pub fn run(args: Args) -> Result<()> {
         for (((name, source), img), disp) in labels.iter().zip(&images).zip(disps) {
             let (w, h) = (img.width() as usize, img.height() as usize);
             if args.png {
-                let up = monoba_eval::resize::bilinear(&disp, h, w);
+                let up = disp.resized(h, w);
                 let p = args.out.join(format!("{name}_disp.png"));
                 colorize_inverse_depth(&up)
                     .save(&p)

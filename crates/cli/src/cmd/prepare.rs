@@ -114,7 +114,7 @@ pub fn run(args: Args) -> Result<()> {
         "no sequences found (no image_02/image_03 folders)"
     );
     let total: usize = sequences.iter().map(|s| s.frames.len()).sum();
-    let bar = super::progress(total as u64, "prepare");
+    let bar = crate::progress::progress(total as u64, "prepare");
     let summary = prepare(&sequences, &config, &args.out, &|| bar.inc(1))?;
     bar.finish_and_clear();
     println!(

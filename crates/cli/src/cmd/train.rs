@@ -3,11 +3,11 @@ use std::time::Instant;
 
 use anyhow::{Context, Result};
 use monoba_train::log::{StepRecord, ValidationRecord};
-use monoba_train::trainer::{train, Observer, RunPaths, StartInfo};
+use monoba_train::trainer::{BudgetExtension, Observer, Run, StartInfo};
 use monoba_train::validation::EvalSet;
 use monoba_train::TrainConfig;
 
-use super::device::{device, DeviceArg};
+use crate::device::{device, DeviceArg};
 
 #[derive(Clone, Copy, clap::ValueEnum, Debug)]
 pub enum Preset {
@@ -19,129 +19,132 @@ pub enum Preset {
     CpuDemo,
 }
 
-/// Options of training, shared by `train` and `demo`.
+/// Options of training, shared by `train` and `demo`. The flags people use are here; every
+/// other setting of the config tree is reached with `--set path=value`.
 #[derive(clap::Args, Debug, Clone)]
 pub struct TrainFlags {
-    /// The starting configuration (flags below override it).
-    #[arg(long, value_enum, default_value = "paper")]
-    pub preset: Preset,
+    /// The starting configuration (the flags below override it) [default: paper].
+    #[arg(long, value_enum, help_heading = "Configuration")]
+    pub preset: Option<Preset>,
     /// A JSON config (as saved in a run's config.json) instead of a preset.
-    #[arg(long, conflicts_with = "preset")]
+    #[arg(long, conflicts_with = "preset", help_heading = "Configuration")]
     pub config: Option<PathBuf>,
+    /// Any setting by its path in the config tree, with a JSON value, e.g.
+    /// `--set objective.extensions.auto_mask=true` (docs/training.md lists the tree);
+    /// repeatable, applied before the flags below.
+    #[arg(
+        long = "set",
+        value_name = "PATH=VALUE",
+        help_heading = "Configuration"
+    )]
+    pub set: Vec<String>,
+
     /// Input width of the networks (the prepared frames' width).
-    #[arg(long)]
+    #[arg(long, help_heading = "Input")]
     pub width: Option<usize>,
     /// Input height of the networks.
-    #[arg(long)]
+    #[arg(long, help_heading = "Input")]
     pub height: Option<usize>,
-    #[arg(long)]
-    pub epochs: Option<usize>,
-    #[arg(long)]
-    pub batch_size: Option<usize>,
+
+    /// Network channels divided by this (1: the paper's networks).
+    #[arg(long, help_heading = "Model")]
+    pub channel_divisor: Option<usize>,
+    /// The fewest channels a narrowed layer keeps.
+    #[arg(long, help_heading = "Model")]
+    pub min_channels: Option<usize>,
+    /// Super-resolution depth (paper Sec. 3.3). `false` for the ablation.
+    #[arg(long, action = clap::ArgAction::Set, help_heading = "Model")]
+    pub super_resolution: Option<bool>,
+    /// Scale of the pose CNN's output (SfMLearner: 0.01).
+    #[arg(long, help_heading = "Model")]
+    pub pose_output_scale: Option<f64>,
+    /// The pose network's initial forward translation per frame, in normalised depth units
+    /// (beyond the paper; 0: none).
+    #[arg(long, help_heading = "Model")]
+    pub pose_initial_forward: Option<f64>,
+
+    /// Clip loss (paper Sec. 3.4). `false` for the ablation.
+    #[arg(long, action = clap::ArgAction::Set, help_heading = "Objective")]
+    pub clip_loss: Option<bool>,
+    /// Percentile of the clip loss (paper: 95).
+    #[arg(long, help_heading = "Objective")]
+    pub clip_percentile: Option<f64>,
+    /// Cross-sequence depth consistency (paper Sec. 3.2). `false` for the ablation.
+    #[arg(long, action = clap::ArgAction::Set, help_heading = "Objective")]
+    pub depth_consistency: Option<bool>,
+    /// α of the objective: weight of the depth-consistency terms (paper: 1).
+    #[arg(long, help_heading = "Objective")]
+    pub depth_consistency_weight: Option<f64>,
+    /// β of the objective: weight of the edge-aware smoothness (paper: 0.01).
+    #[arg(long, help_heading = "Objective")]
+    pub smoothness_weight: Option<f64>,
+    /// Backward (reversed) sequence terms (paper Sec. 3.1).
+    #[arg(long, action = clap::ArgAction::Set, help_heading = "Objective")]
+    pub backward_sequence: Option<bool>,
+    /// monodepth2's auto-masking: each pixel's photometric cost is the lower of the warped and
+    /// the unwarped source's (beyond the paper; off in its presets, on in cpu-demo).
+    #[arg(long, action = clap::ArgAction::Set, help_heading = "Objective")]
+    pub auto_mask: Option<bool>,
+
     /// Initial learning rate.
-    #[arg(long)]
+    #[arg(long, help_heading = "Schedule and budget")]
     pub learning_rate: Option<f64>,
     /// Learning rate after the decay (paper: 1e-5).
-    #[arg(long)]
+    #[arg(long, help_heading = "Schedule and budget")]
     pub decayed_learning_rate: Option<f64>,
     /// Decay the learning rate once this fraction of the budget (--max-steps or
     /// --max-minutes) is spent (paper: 15 of 20 epochs, 0.75).
-    #[arg(long)]
+    #[arg(long, help_heading = "Schedule and budget")]
     pub decay_at_fraction: Option<f64>,
-    /// Raise the learning rate linearly over the first N steps (default 0: none).
-    #[arg(long)]
-    pub warmup_steps: Option<usize>,
+    #[arg(long, help_heading = "Schedule and budget")]
+    pub epochs: Option<usize>,
+    #[arg(long, help_heading = "Schedule and budget")]
+    pub batch_size: Option<usize>,
     /// Stop after this many steps in all.
-    #[arg(long)]
+    #[arg(long, help_heading = "Schedule and budget")]
     pub max_steps: Option<usize>,
     /// Stop after this many minutes of training in all.
-    #[arg(long)]
+    #[arg(long, help_heading = "Schedule and budget")]
     pub max_minutes: Option<f64>,
-    #[arg(long)]
+
+    #[arg(long, help_heading = "Run")]
     pub seed: Option<u64>,
-    /// Scale of the pose CNN's output (SfMLearner: 0.01).
-    #[arg(long)]
-    pub pose_output_scale: Option<f64>,
-    /// The pose network's initial forward translation per frame (normalised depth units; 0:
-    /// none).
-    #[arg(long)]
-    pub pose_initial_forward: Option<f64>,
-    /// Network channels divided by this (1: the paper's networks).
-    #[arg(long)]
-    pub channel_divisor: Option<usize>,
-    /// The fewest channels a narrowed layer keeps (default 4).
-    #[arg(long)]
-    pub min_channels: Option<usize>,
-    /// He initialisation of both networks' hidden layers (default: burn's, PyTorch's).
-    #[arg(long, action = clap::ArgAction::Set)]
-    pub he_init: Option<bool>,
-    /// Clip loss (paper Sec. 3.4). `--clip-loss false` for the ablation.
-    #[arg(long, action = clap::ArgAction::Set)]
-    pub clip_loss: Option<bool>,
-    /// monodepth2's auto-masking: each pixel's photometric cost is the lower of the warped and
-    /// the unwarped source's (not in the paper; off in its presets, on in cpu-demo).
-    #[arg(long, action = clap::ArgAction::Set)]
-    pub auto_mask: Option<bool>,
-    /// The masked means of the photometric and depth-consistency terms divide by all pixels
-    /// (invalid ones count as zero), not by the valid ones only.
-    #[arg(long, action = clap::ArgAction::Set)]
-    pub mean_over_all_pixels: Option<bool>,
-    /// DDVO normalisation by one mean per snippet (DDVO's code); `false`: per frame.
-    #[arg(long, action = clap::ArgAction::Set)]
-    pub normalize_over_snippet: Option<bool>,
-    /// Weight of the limit on the raw disparity scale (0: none, the paper).
-    #[arg(long)]
-    pub scale_limit_weight: Option<f64>,
-    /// The mean raw inverse depth above which the scale limit acts.
-    #[arg(long)]
-    pub scale_limit: Option<f64>,
-    /// Percentile of the clip loss (paper: 95).
-    #[arg(long)]
-    pub clip_percentile: Option<f64>,
-    /// α of the objective: weight of the depth-consistency terms (paper: 1).
-    #[arg(long)]
-    pub depth_consistency_weight: Option<f64>,
-    /// β of the objective: weight of the edge-aware smoothness (paper: 0.01).
-    #[arg(long)]
-    pub smoothness_weight: Option<f64>,
-    /// Cross-sequence depth consistency (paper Sec. 3.2). `false` for the ablation.
-    #[arg(long, action = clap::ArgAction::Set)]
-    pub depth_consistency: Option<bool>,
-    /// Super-resolution depth (paper Sec. 3.3). `false` for the ablation.
-    #[arg(long, action = clap::ArgAction::Set)]
-    pub super_resolution: Option<bool>,
-    /// Backward (reversed) sequence terms (paper Sec. 3.1).
-    #[arg(long, action = clap::ArgAction::Set)]
-    pub backward_sequence: Option<bool>,
     /// Contrast and brightness augmentation (paper Sec. 4.1).
-    #[arg(long, action = clap::ArgAction::Set)]
+    #[arg(long, action = clap::ArgAction::Set, help_heading = "Run")]
     pub augment: Option<bool>,
     /// Steps between validations.
-    #[arg(long)]
+    #[arg(long, help_heading = "Run")]
     pub validate_every: Option<usize>,
     /// Steps between checkpoints (also every --checkpoint-minutes).
-    #[arg(long)]
+    #[arg(long, help_heading = "Run")]
     pub checkpoint_every: Option<usize>,
-    #[arg(long)]
+    #[arg(long, help_heading = "Run")]
     pub checkpoint_minutes: Option<f64>,
     /// Threads that compute a step, each on its share of the batch (0: the CPU's cores on
     /// the CPU backend, 1 on the others).
-    #[arg(long)]
+    #[arg(long, help_heading = "Run")]
     pub step_threads: Option<usize>,
-    #[arg(long, value_enum, default_value = "cpu")]
+    #[arg(long, value_enum, default_value = "cpu", help_heading = "Run")]
     pub device: DeviceArg,
 }
 
 impl TrainFlags {
+    /// The config: the preset or file, then `--set`, then the flags; validated.
     pub fn config(&self) -> Result<TrainConfig> {
         let mut c = match &self.config {
             Some(p) => TrainConfig::read(p)?,
-            None => match self.preset {
+            None => match self.preset.unwrap_or(Preset::Paper) {
                 Preset::Paper => TrainConfig::paper_128x416(),
                 Preset::Paper192x640 => TrainConfig::paper_192x640(),
                 Preset::CpuDemo => TrainConfig::cpu_demo(),
             },
         };
+        for item in &self.set {
+            let (path, value) = item.split_once('=').with_context(|| {
+                format!("--set {item}: expected PATH=VALUE, e.g. objective.clip_loss=false")
+            })?;
+            c.set(path.trim(), value.trim())?;
+        }
         macro_rules! set {
             ($flag:expr, $field:expr) => {
                 if let Some(v) = $flag {
@@ -149,50 +152,100 @@ impl TrainFlags {
                 }
             };
         }
-        set!(self.width, c.model.width);
-        set!(self.height, c.model.height);
-        set!(self.epochs, c.epochs);
-        set!(self.batch_size, c.batch_size);
-        set!(self.learning_rate, c.model.learning_rate);
-        set!(self.decayed_learning_rate, c.decayed_learning_rate);
-        if self.decay_at_fraction.is_some() {
-            c.decay_at_fraction = self.decay_at_fraction;
+        set!(self.width, c.model.input.width);
+        set!(self.height, c.model.input.height);
+        if let Some(d) = self.channel_divisor {
+            c.model.depth_net.channel_divisor = d;
+            c.model.pose_net.channel_divisor = d;
         }
-        set!(self.seed, c.seed);
-        set!(self.warmup_steps, c.warmup_steps);
-        set!(self.channel_divisor, c.model.channel_divisor);
-        set!(self.min_channels, c.model.min_channels);
-        set!(self.pose_output_scale, c.model.pose_output_scale);
-        set!(self.pose_initial_forward, c.model.pose_initial_forward);
-        set!(self.clip_loss, c.model.clip_loss);
-        set!(self.clip_percentile, c.model.clip_percentile);
+        if let Some(m) = self.min_channels {
+            c.model.depth_net.min_channels = m;
+            c.model.pose_net.min_channels = m;
+        }
+        set!(self.super_resolution, c.model.depth_net.super_resolution);
+        set!(self.pose_output_scale, c.model.pose_net.output_scale);
         set!(
-            self.depth_consistency_weight,
-            c.model.depth_consistency_weight
+            self.pose_initial_forward,
+            c.model.pose_net.initial_forward_translation
         );
-        set!(self.smoothness_weight, c.model.smoothness_weight);
-        set!(self.auto_mask, c.model.auto_mask);
-        set!(self.he_init, c.model.he_init);
-        set!(self.scale_limit_weight, c.model.scale_limit_weight);
-        set!(self.scale_limit, c.model.scale_limit);
-        set!(self.normalize_over_snippet, c.model.normalize_over_snippet);
-        set!(self.mean_over_all_pixels, c.model.mean_over_all_pixels);
-        set!(self.depth_consistency, c.model.depth_consistency);
-        set!(self.super_resolution, c.model.super_resolution);
-        set!(self.backward_sequence, c.model.backward_sequence);
-        set!(self.augment, c.augment);
-        set!(self.validate_every, c.validate_every_steps);
-        set!(self.checkpoint_every, c.checkpoint_every_steps);
-        set!(self.step_threads, c.step_threads);
-        set!(self.checkpoint_minutes, c.checkpoint_every_minutes);
+        let o = &mut c.objective;
+        set!(self.clip_loss, o.clip_loss);
+        set!(self.clip_percentile, o.clip_percentile);
+        set!(self.depth_consistency, o.depth_consistency);
+        set!(self.depth_consistency_weight, o.depth_consistency_weight);
+        set!(self.smoothness_weight, o.smoothness_weight);
+        set!(self.backward_sequence, o.backward_sequence);
+        set!(self.auto_mask, o.extensions.auto_mask);
+        set!(self.learning_rate, c.schedule.learning_rate);
+        set!(self.decayed_learning_rate, c.schedule.decayed_learning_rate);
+        if self.decay_at_fraction.is_some() {
+            c.schedule.decay_at_fraction = self.decay_at_fraction;
+        }
+        set!(self.epochs, c.budget.epochs);
+        set!(self.batch_size, c.batch_size);
         if self.max_steps.is_some() {
-            c.max_steps = self.max_steps;
+            c.budget.max_steps = self.max_steps;
         }
         if self.max_minutes.is_some() {
-            c.max_minutes = self.max_minutes;
+            c.budget.max_minutes = self.max_minutes;
         }
+        set!(self.seed, c.seed);
+        set!(self.augment, c.augment.enabled);
+        set!(self.validate_every, c.validation.every_steps);
+        set!(self.checkpoint_every, c.checkpoints.every_steps);
+        set!(self.checkpoint_minutes, c.checkpoints.every_minutes);
+        set!(self.step_threads, c.system.step_threads);
         c.validate()?;
         Ok(c)
+    }
+
+    /// The flags given that set something other than the budget (a resumed run keeps its
+    /// saved config).
+    pub fn model_flags_given(&self) -> Vec<&'static str> {
+        let mut given = Vec::new();
+        let mut note = |name: &'static str, set: bool| {
+            if set {
+                given.push(name);
+            }
+        };
+        note("--preset", self.preset.is_some());
+        note("--config", self.config.is_some());
+        note("--set", !self.set.is_empty());
+        note("--width", self.width.is_some());
+        note("--height", self.height.is_some());
+        note("--channel-divisor", self.channel_divisor.is_some());
+        note("--min-channels", self.min_channels.is_some());
+        note("--super-resolution", self.super_resolution.is_some());
+        note("--pose-output-scale", self.pose_output_scale.is_some());
+        note(
+            "--pose-initial-forward",
+            self.pose_initial_forward.is_some(),
+        );
+        note("--clip-loss", self.clip_loss.is_some());
+        note("--clip-percentile", self.clip_percentile.is_some());
+        note("--depth-consistency", self.depth_consistency.is_some());
+        note(
+            "--depth-consistency-weight",
+            self.depth_consistency_weight.is_some(),
+        );
+        note("--smoothness-weight", self.smoothness_weight.is_some());
+        note("--backward-sequence", self.backward_sequence.is_some());
+        note("--auto-mask", self.auto_mask.is_some());
+        note("--learning-rate", self.learning_rate.is_some());
+        note(
+            "--decayed-learning-rate",
+            self.decayed_learning_rate.is_some(),
+        );
+        note("--decay-at-fraction", self.decay_at_fraction.is_some());
+        note("--epochs", self.epochs.is_some());
+        note("--batch-size", self.batch_size.is_some());
+        note("--seed", self.seed.is_some());
+        note("--augment", self.augment.is_some());
+        note("--validate-every", self.validate_every.is_some());
+        note("--checkpoint-every", self.checkpoint_every.is_some());
+        note("--checkpoint-minutes", self.checkpoint_minutes.is_some());
+        note("--step-threads", self.step_threads.is_some());
+        given
     }
 }
 
@@ -286,7 +339,7 @@ pub fn print_validation(v: &ValidationRecord) -> String {
 
 impl Observer for Progress {
     fn on_start(&mut self, info: &StartInfo) {
-        self.bar = super::progress(info.total_steps as u64, "train");
+        self.bar = crate::progress::progress(info.total_steps as u64, "train");
         self.bar.set_style(
             indicatif::ProgressStyle::with_template(
                 "{prefix} [{bar:30}] {pos}/{len} {msg} eta {eta}",
@@ -316,7 +369,7 @@ impl Observer for Progress {
         let done = (r.step - self.first_step).max(1) as f64;
         self.bar.set_message(format!(
             "loss {:.4} | {:.2} s/step (data wait {:.0} ms) | epoch {}",
-            r.loss,
+            r.terms.total,
             self.started.elapsed().as_secs_f64() / done,
             r.data_wait_s * 1e3,
             r.epoch
@@ -368,30 +421,39 @@ fn eval_flags(args: &Args) -> Result<EvalFlags> {
 }
 
 pub fn run(args: Args) -> Result<()> {
-    let config = args.train.config()?;
-    if args.resume {
-        println!(
-            "--resume: the run's saved config applies; of the training flags only --max-steps \
-             and --max-minutes change it"
-        );
-    }
     let eval = eval_flags(&args)?.open()?;
     let device = device(args.train.device)?.autodiff();
+    let run = if args.resume {
+        if !args.train.model_flags_given().is_empty() {
+            // The same command again with --resume is fine; a flag that would change the run
+            // is refused, not ignored.
+            let saved = TrainConfig::read(&args.run.join("config.json"))?;
+            let asked = args.train.config()?;
+            let changed: Vec<String> = saved
+                .differences(&asked)
+                .into_iter()
+                .filter(|path| !path.starts_with("budget."))
+                .collect();
+            if !changed.is_empty() {
+                anyhow::bail!(
+                    "--resume continues the run with its saved config ({}); only --max-steps and \
+                     --max-minutes may change it, and these flags would change {}",
+                    args.run.join("config.json").display(),
+                    changed.join(", ")
+                );
+            }
+        }
+        let budget = BudgetExtension {
+            max_steps: args.train.max_steps,
+            max_minutes: args.train.max_minutes,
+        };
+        Run::resume(&args.data, &args.run, budget, eval.as_ref(), &device)?
+    } else {
+        let config = args.train.config()?;
+        Run::new(&config, &args.data, &args.run, eval.as_ref(), &device)?
+    };
     let mut progress = Progress::new();
-    let summary = train(
-        &config,
-        &RunPaths {
-            data: args.data.clone(),
-            run: args.run.clone(),
-            inject_nan_at_step: std::env::var("MONOBA_INJECT_NAN_AT_STEP")
-                .ok()
-                .and_then(|v| v.parse().ok()),
-        },
-        eval.as_ref(),
-        args.resume,
-        &device,
-        &mut progress,
-    )?;
+    let summary = run.train(&mut progress)?;
     progress.bar.finish_and_clear();
     println!(
         "trained {} steps ({:.2} epochs) in {:.1} min: {:.3} s compute + {:.3} s data wait per step; \
@@ -427,16 +489,19 @@ mod tests {
             Cli::try_parse_from(all).unwrap().train.config().unwrap()
         };
         let plain = parse(&[]);
-        assert_eq!(plain.model.depth_consistency_weight, 0.1);
-        assert_eq!(plain.model.smoothness_weight, 0.01);
+        assert_eq!(plain.objective.depth_consistency_weight, 0.1);
+        assert_eq!(plain.objective.smoothness_weight, 0.01);
         let set = parse(&[
             "--depth-consistency-weight",
             "0.3",
             "--smoothness-weight",
             "0.002",
         ]);
-        assert_eq!(set.model.depth_consistency_weight, 0.3);
-        assert_eq!(set.model.smoothness_weight, 0.002);
-        assert_eq!(set.model.clip_percentile, plain.model.clip_percentile);
+        assert_eq!(set.objective.depth_consistency_weight, 0.3);
+        assert_eq!(set.objective.smoothness_weight, 0.002);
+        assert_eq!(
+            set.objective.clip_percentile,
+            plain.objective.clip_percentile
+        );
     }
 }

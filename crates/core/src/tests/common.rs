@@ -12,25 +12,8 @@ pub fn t64<const D: usize>(v: Vec<f64>, shape: [usize; D], device: &Device) -> T
     Tensor::from_data(TensorData::new(v, shape), (device, DType::F64))
 }
 
-/// A small deterministic generator (SplitMix64) for test data.
-pub struct Rng(pub u64);
-
-impl Rng {
-    pub fn next_f64(&mut self) -> f64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^= z >> 31;
-        (z >> 11) as f64 / (1u64 << 53) as f64
-    }
-    pub fn uniform(&mut self, lo: f64, hi: f64) -> f64 {
-        lo + (hi - lo) * self.next_f64()
-    }
-    pub fn vec(&mut self, n: usize, lo: f64, hi: f64) -> Vec<f64> {
-        (0..n).map(|_| self.uniform(lo, hi)).collect()
-    }
-}
+/// The tests' deterministic generator.
+pub use monoba_testkit::SplitMix64 as Rng;
 
 /// Intrinsics `[b,3,3]` (host values) for a `w x h` image: fx = fy = w/2, centre at the middle.
 pub fn intrinsics_host(h: usize, w: usize) -> [f64; 9] {

@@ -114,7 +114,7 @@ fn depth_consistency_gradient_matches_finite_differences() {
         let sampled = sample_bilinear(t64(other.clone(), [B, 1, HH, WW], d), grid);
         let valid = valid_mask(px, z.clone(), HH, WW, HH, WW);
         let cost = depth_consistency_cost(z.reshape([B, 1, HH, WW]), sampled);
-        clipped_masked_mean(cost, valid, None, false).0
+        clipped_masked_mean(cost, valid, None).0
     });
     println!("depth consistency: {r:?}");
     assert!(r.scale > 1e-4 && r.max_rel_err < TOL, "{r:?}");
@@ -150,7 +150,7 @@ fn clip_loss_gradient_matches_finite_differences_with_the_threshold_held() {
     let idx: Vec<usize> = (0..n).filter(|i| !defining.contains(i)).collect();
     let r = grad_check(&x0, [1, 1, 4, 10], H, Some(&idx), |d, c| {
         let valid = t64(vec![1.0; n], [1, 1, 4, 10], d);
-        clipped_masked_mean(c.square(), valid, Some(95.0), false).0
+        clipped_masked_mean(c.square(), valid, Some(95.0)).0
     });
     println!("clip loss: {r:?}");
     assert!(r.scale > 1e-3 && r.max_rel_err < TOL, "{r:?}");

@@ -24,7 +24,7 @@ fn clip_loss_gives_exactly_zero_gradient_to_the_clipped_costs() {
     let mut m = vec![1.0; 20];
     m[2] = 0.0;
     let valid = t64(m, [1, 1, 4, 5], &ad);
-    let (loss, tau) = clipped_masked_mean(cost.clone(), valid, Some(95.0), false);
+    let (loss, tau) = clipped_masked_mean(cost.clone(), valid, Some(95.0));
     let tau = tau.expect("clipped");
     assert!((tau - 19.1).abs() < 1e-12, "tau {tau}");
     let value = to_f64_vec(loss.clone())[0];
@@ -115,11 +115,11 @@ fn pair_losses(d: &Device, pair: &Pair, depth_t: f64, depth_s: f64, pose: [f64; 
     let source_from_target = pose_vector_to_transform(t64(pose.to_vec(), [1, 6], d));
     let warp = inverse_warp(source, dt, source_from_target, k, inv_k, None);
     let photo = photometric_cost(warp.warped, target, 0.85);
-    let (photometric, _) = clipped_masked_mean(photo, warp.valid.clone(), None, false);
+    let (photometric, _) = clipped_masked_mean(photo, warp.valid.clone(), None);
     let sampled = sample_bilinear(ds, warp.grid);
     let z: Tensor<4> = warp.source_z.reshape([1, 1, h, w]);
     let dc = depth_consistency_cost(z, sampled);
-    let (depth_consistency, _) = clipped_masked_mean(dc, warp.valid, None, false);
+    let (depth_consistency, _) = clipped_masked_mean(dc, warp.valid, None);
     PairLosses {
         photometric: to_f64_vec(photometric)[0],
         depth_consistency: to_f64_vec(depth_consistency)[0],

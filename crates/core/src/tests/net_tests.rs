@@ -233,7 +233,7 @@ fn initial_forward_translation_shifts_only_tz() {
     for device in [flex(), flex().autodiff()] {
         let plain = PoseNetConfig::new()
             .with_channel_divisor(8)
-            .with_pose_output_scale(0.1)
+            .with_output_scale(0.1)
             .init(&device);
         let forward = plain.clone().with_forward_translation_added(0.05);
         let a = Tensor::<4>::random([2, 3, 32, 64], Distribution::Default, &device);
@@ -266,13 +266,6 @@ struct InitStats {
     kernels: Vec<(f64, usize)>,
 }
 
-/// Whether a kernel's `mean square · fan_in` is He's 2 within 5 standard deviations of its
-/// sampling error: for `n` normal draws the mean square's relative std is `√(2/n)` (the
-/// smallest hidden kernels, 8·4·3·3 = 288 values, wander ±0.17 at one std).
-fn he_like(&(m, n): &(f64, usize)) -> bool {
-    (m - 2.0).abs() < 5.0 * 2.0 * (2.0 / n as f64).sqrt()
-}
-
 /// Whether a kernel's `mean square · fan_in` is burn's default's: U(±1/√fan_in) has 1/3.
 fn default_like(&(m, _): &(f64, usize)) -> bool {
     (m - 1.0 / 3.0).abs() < 0.15
@@ -298,51 +291,27 @@ impl burn::module::ModuleVisitor for InitStats {
 }
 
 #[test]
-fn he_init_zeroes_the_hidden_biases_and_keeps_the_mean_square_through_relus() {
+fn both_networks_start_from_burns_default_initialisation() {
     let d = flex();
-    let stats = |he: bool| {
-        let mut s = InitStats::default();
-        let depth = DispNetConfig::new()
-            .with_channel_divisor(4)
-            .with_he_init(he)
-            .init(&d);
-        depth.visit(&mut s);
-        let mut p = InitStats::default();
-        PoseNetConfig::new()
-            .with_channel_divisor(4)
-            .with_he_init(he)
-            .init(&d)
-            .visit(&mut p);
-        (s, p)
-    };
-    let (depth, pose) = stats(true);
-    // DispNet with super-resolution: 14 encoder, 7 upconv and 7 iconv layers are hidden; the 3
-    // heads and the SR layer are outputs. The pose net: 7 hidden convs and its output conv.
-    assert_eq!(depth.biases.len(), 32);
-    assert_eq!(depth.biases.iter().filter(|z| **z).count(), 28);
-    assert_eq!(pose.biases.iter().filter(|z| **z).count(), 7);
-    assert!(!pose.biases[7], "the pose output keeps burn's bias");
-    // He: weight mean square 2 / fan_in for the hidden layers; the outputs keep burn's 1/3.
-    assert!(pose.kernels[..7].iter().all(he_like), "{:?}", pose.kernels);
-    assert!(default_like(&pose.kernels[7]), "{:?}", pose.kernels);
-    // The DispNet's kernels in field order: encoder, upconvs, iconvs (28), then the heads and
-    // the SR layer.
+    let mut depth = InitStats::default();
+    DispNetConfig::new()
+        .with_channel_divisor(4)
+        .init(&d)
+        .visit(&mut depth);
+    let mut pose = InitStats::default();
+    PoseNetConfig::new()
+        .with_channel_divisor(4)
+        .init(&d)
+        .visit(&mut pose);
+    // DispNet with super-resolution: 14 encoder, 7 upconv, 7 iconv layers, 3 heads and the SR
+    // layer; the pose net 7 convs and its output. burn's default: U(±1/√fan_in), mean square
+    // 1/3 of 1/fan_in, biases drawn too.
+    assert_eq!((depth.biases.len(), pose.biases.len()), (32, 8));
+    assert!(depth.biases.iter().chain(&pose.biases).all(|zero| !zero));
     assert!(
-        depth.kernels[..28].iter().all(he_like),
-        "{:?}",
-        depth.kernels
-    );
-    assert!(
-        depth.kernels[28..].iter().all(default_like),
-        "{:?}",
-        depth.kernels
-    );
-    // burn's default: U(±1/√fan_in), mean square 1/3, biases drawn too.
-    let (depth, pose) = stats(false);
-    assert!(depth.biases.iter().chain(&pose.biases).all(|z| !z));
-    assert!(
-        depth.kernels.iter().all(default_like),
-        "{:?}",
-        depth.kernels
+        depth.kernels.iter().chain(&pose.kernels).all(default_like),
+        "{:?} {:?}",
+        depth.kernels,
+        pose.kernels
     );
 }

@@ -4,8 +4,10 @@
 use burn::tensor::{Device, Tensor, TensorData};
 
 use super::common::{intrinsics_host, Rng};
+use crate::config::{ModelConfig, ObjectiveConfig, ScaleLimitConfig};
 use crate::geometry::to_f64_vec;
 use crate::objective::*;
+use crate::{objective_gradients, Batch, MonobaModel};
 
 fn tiny_batch(device: &Device, b: usize, n: usize, h: usize, w: usize) -> Batch {
     let frames = Rng(7).vec(b * n * 3 * h * w, 0.0, 1.0);
@@ -21,38 +23,45 @@ fn tiny_batch(device: &Device, b: usize, n: usize, h: usize, w: usize) -> Batch 
     )
 }
 
-fn tiny_config() -> MonobaConfig {
-    MonobaConfig::paper_128x416().with_height(32).with_width(96)
+fn tiny_model() -> ModelConfig {
+    ModelConfig::paper_128x416().at_size(32, 96)
+}
+
+/// The paper's objective.
+fn paper() -> ObjectiveConfig {
+    ObjectiveConfig::new()
 }
 
 #[test]
 fn presets_hold_the_papers_values() {
-    let c = MonobaConfig::paper_128x416();
-    assert_eq!((c.height, c.width, c.snippet_frames), (128, 416, 3));
-    assert!(c.super_resolution && c.backward_sequence && c.depth_consistency && c.clip_loss);
+    let m = ModelConfig::paper_128x416();
+    let i = &m.input;
+    assert_eq!((i.height, i.width, i.snippet_frames), (128, 416, 3));
+    assert!(m.depth_net.super_resolution);
+    assert_eq!(m.pose_net.output_scale, 0.01);
+    let c = paper();
+    assert!(c.backward_sequence && c.depth_consistency && c.clip_loss);
     assert_eq!(
         (
             c.clip_percentile,
             c.depth_consistency_weight,
-            c.smoothness_weight
+            c.smoothness_weight,
+            c.ssim_weight
         ),
-        (95.0, 1.0, 0.01)
+        (95.0, 1.0, 0.01, 0.85)
     );
-    assert_eq!(
-        (c.ssim_weight, c.pose_output_scale, c.learning_rate),
-        (0.85, 0.01, 1e-4)
-    );
-    let c = MonobaConfig::paper_192x640();
-    assert_eq!((c.height, c.width), (192, 640));
+    assert!(!c.extensions.auto_mask && c.extensions.scale_limit.is_none());
+    let m = ModelConfig::paper_192x640();
+    assert_eq!((m.input.height, m.input.width), (192, 640));
 }
 
 #[test]
 fn objective_is_finite_and_reaches_both_networks() {
     let ad = Device::flex().autodiff();
-    let config = tiny_config();
-    let model = MonobaModel::new(&config, &ad);
+    let config = paper();
+    let model = MonobaModel::new(&tiny_model(), &ad);
     let batch = tiny_batch(&ad, 2, 3, 32, 96);
-    let (loss, bd) = objective(&model.depth, &model.pose, &batch, &config);
+    let (loss, bd) = objective(&model, &batch, &config);
     println!("{bd:?}");
     assert!(bd.total.is_finite() && bd.total > 0.0);
     assert!(bd.photometric_forward > 0.0 && bd.photometric_backward > 0.0);
@@ -78,18 +87,17 @@ fn objective_is_finite_and_reaches_both_networks() {
 #[test]
 fn ablation_switches_remove_their_terms() {
     let ad = Device::flex();
-    let config = tiny_config()
+    let config = paper()
         .with_backward_sequence(false)
         .with_depth_consistency(false)
-        .with_super_resolution(false)
-        .with_clip_loss(false)
-        .with_snippet_frames(2)
-        .with_height(40)
-        .with_width(100);
-    let model = MonobaModel::new(&config, &ad);
+        .with_clip_loss(false);
+    let mut model_config = tiny_model().at_size(40, 100);
+    model_config.input.snippet_frames = 2;
+    model_config.depth_net.super_resolution = false;
+    let model = MonobaModel::new(&model_config, &ad);
     // 40x100 is not a multiple of 2^7: decoder crops and odd-sized scales (5x13 at 1/8).
     let batch = tiny_batch(&ad, 1, 2, 40, 100);
-    let (loss, bd) = objective(&model.depth, &model.pose, &batch, &config);
+    let (loss, bd) = objective(&model, &batch, &config);
     assert_eq!(bd.photometric_backward, 0.0);
     assert_eq!(bd.depth_consistency_forward, 0.0);
     assert_eq!(bd.depth_consistency_backward, 0.0);
@@ -100,23 +108,17 @@ fn ablation_switches_remove_their_terms() {
 #[test]
 fn clip_loss_lowers_the_objective_and_empty_masks_are_safe() {
     let d = Device::flex();
-    let config = tiny_config();
-    let model = MonobaModel::new(&config, &d);
+    let config = paper();
+    let model = MonobaModel::new(&tiny_model(), &d);
     let batch = tiny_batch(&d, 1, 3, 32, 96);
-    let (_, clipped) = objective(&model.depth, &model.pose, &batch, &config);
-    let (_, plain) = objective(
-        &model.depth,
-        &model.pose,
-        &batch,
-        &config.clone().with_clip_loss(false),
-    );
+    let (_, clipped) = objective(&model, &batch, &config);
+    let (_, plain) = objective(&model, &batch, &config.clone().with_clip_loss(false));
     println!("clip on {:.6}, off {:.6}", clipped.total, plain.total);
     assert!(clipped.photometric_forward < plain.photometric_forward);
     assert!(clipped.total < plain.total);
     // A cost set with no valid pixel contributes 0 (no percentile, no division by zero).
     let cost = Tensor::<4>::ones([1, 1, 2, 2], &d);
-    let (v, tau) =
-        crate::losses::clipped_masked_mean(cost.clone(), cost.zeros_like(), Some(95.0), false);
+    let (v, tau) = crate::losses::clipped_masked_mean(cost.clone(), cost.zeros_like(), Some(95.0));
     assert_eq!((to_f64_vec(v)[0], tau), (0.0, None));
 }
 
@@ -127,16 +129,16 @@ fn loss_frames_feed_every_scale_and_default_to_the_input_frames() {
     // photometric terms; without super-resolution, whose finest scale is the input's, those
     // 2x2 means are all the objective sees, so it is the plain one again.
     let d = Device::flex();
-    let config = tiny_config();
-    let model = MonobaModel::new(&config, &d);
+    let config = paper();
+    let model = MonobaModel::new(&tiny_model(), &d);
     let (b, n, h, w) = (1, 3, 32, 96);
     let batch = tiny_batch(&d, b, n, h, w);
     let itself = Batch {
         loss_frames: Some(batch.frames.clone()),
         ..batch.clone()
     };
-    let (_, plain) = objective(&model.depth, &model.pose, &batch, &config);
-    let (_, same) = objective(&model.depth, &model.pose, &itself, &config);
+    let (_, plain) = objective(&model, &batch, &config);
+    let (_, same) = objective(&model, &itself, &config);
     assert_eq!(plain, same);
     // Detail whose 2x2 means are the input frames: a checkerboard of ±0.05 on top of them.
     let base = batch.frames.clone().reshape([b * n, 3, h, 1, w, 1]);
@@ -150,7 +152,7 @@ fn loss_frames_feed_every_scale_and_default_to_the_input_frames() {
         loss_frames: Some(sharp),
         ..batch.clone()
     };
-    let (_, sharp_bd) = objective(&model.depth, &model.pose, &with_sharp, &config);
+    let (_, sharp_bd) = objective(&model, &with_sharp, &config);
     println!("plain {plain:?}\nsharp {sharp_bd:?}");
     assert!(
         (sharp_bd.photometric_forward - plain.photometric_forward).abs()
@@ -159,10 +161,11 @@ fn loss_frames_feed_every_scale_and_default_to_the_input_frames() {
     );
     // Without super-resolution the finest scale is the input's: the 2x2 means are the input
     // frames again, so the objective is the plain one.
-    let no_sr = tiny_config().with_super_resolution(false);
+    let mut no_sr = tiny_model();
+    no_sr.depth_net.super_resolution = false;
     let model = MonobaModel::new(&no_sr, &d);
-    let (_, a) = objective(&model.depth, &model.pose, &batch, &no_sr);
-    let (_, c) = objective(&model.depth, &model.pose, &with_sharp, &no_sr);
+    let (_, a) = objective(&model, &batch, &config);
+    let (_, c) = objective(&model, &with_sharp, &config);
     assert!((a.total - c.total).abs() < 1e-5 * a.total, "{a:?} vs {c:?}");
 }
 
@@ -204,8 +207,8 @@ fn true_depth_is_depth_consistent_only_under_one_normaliser_per_snippet() {
         TensorData::new(vec![0.0f32, 0.0, (-m) as f32, 0.0, 0.0, 0.0], [1, 6]),
         &d,
     ));
-    let config = tiny_config().with_clip_loss(false);
-    let dc = |c: &MonobaConfig| {
+    let config = paper().with_clip_loss(false);
+    let dc = |c: &ObjectiveConfig| {
         let (_, bd) = objective_of_outputs(&disparities, std::slice::from_ref(&pose), &batch, c);
         (bd.depth_consistency_forward, bd.depth_consistency_backward)
     };
@@ -239,8 +242,9 @@ fn auto_mask_drops_what_moves_with_the_camera_and_only_from_the_photometric_term
         &d,
     ));
     let poses = vec![pose; n - 1];
-    let config = tiny_config().with_clip_loss(false);
-    let masked = config.clone().with_auto_mask(true);
+    let config = paper().with_clip_loss(false);
+    let mut masked = config.clone();
+    masked.extensions.auto_mask = true;
     // Every frame the same image: a scene that moves with the camera. No warp beats the
     // unwarped source (cost 0), so auto-masking silences every pixel.
     let still = tiny_batch(&d, b, 1, h, w);
@@ -310,11 +314,12 @@ fn scale_limit_acts_only_above_the_limit_and_only_on_the_raw_scale() {
         &d,
     ));
     let poses = vec![pose; n - 1];
-    let config = tiny_config().with_scale_limit_weight(1.0);
-    assert_eq!(config.scale_limit, 2.0);
+    let mut config = paper();
+    config.extensions.scale_limit = Some(ScaleLimitConfig::new(1.0));
+    assert_eq!(config.extensions.scale_limit.as_ref().unwrap().limit, 2.0);
     let (_, one) = objective_of_outputs(&maps(1.0), &poses, &batch, &config);
     let (_, twice) = objective_of_outputs(&maps(2.0), &poses, &batch, &config);
-    let (_, off) = objective_of_outputs(&maps(1.0), &poses, &batch, &tiny_config());
+    let (_, off) = objective_of_outputs(&maps(1.0), &poses, &batch, &paper());
     // A ramp's mean is c·(0.5 + (ws−1)/(2 ws)); the term: max(0, ln(m / 2))² over snippets.
     let ws = sizes[0].1 as f64;
     let expected = |f: f64| {
@@ -380,11 +385,10 @@ fn gradients_on_two_threads_equal_one_thread() {
     use burn::optim::SgdConfig;
     let ad = Device::flex().autodiff();
     // A scale limit below the initial raw scale, so that its term is in the objective.
-    let config = tiny_config()
-        .with_scale_limit_weight(1.0)
-        .with_scale_limit(0.5);
-    assert!(config.clip_loss && !config.mean_over_all_pixels);
-    let model = MonobaModel::new(&config, &ad);
+    let mut config = paper();
+    config.extensions.scale_limit = Some(ScaleLimitConfig::new(1.0).with_limit(0.5));
+    assert!(config.clip_loss);
+    let model = MonobaModel::new(&tiny_model(), &ad);
     // 3 snippets: shares of 2 and 1, so the weighting matters.
     let batch = tiny_batch(&ad, 3, 3, 32, 96);
     let (g1, bd1) = objective_gradients(&model, &batch, 1, &config);

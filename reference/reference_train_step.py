@@ -8,7 +8,7 @@ photometric (0.85 SSIM + 0.15 L1, monodepth2's SSIM) forward and backward, depth
 |z - d| / (z + d) for every (t, t+n) both ways, edge-aware smoothness, clip loss at the 95th
 percentile, scale weights 1 / 2^s, alpha = 1, beta = 0.01.
 
-Usage: python3 bench/reference_train_step.py [--batch 4] [--frames 3] [--height 128]
+Usage: python3 reference/reference_train_step.py [--batch 4] [--frames 3] [--height 128]
        [--width 416] [--steps 3] [--threads N]
 Prints one line: `reference_train_step seconds_per_step=<mean> min=<fastest step> torch=<version>
 threads=<n>`.

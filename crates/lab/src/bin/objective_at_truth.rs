@@ -6,7 +6,7 @@
 //! scores lower: more or better training can).
 //!
 //! ```text
-//! cargo run --release -p monoba-train --example objective_at_truth -- \
+//! cargo run --release -p monoba-lab --bin objective_at_truth -- \
 //!     PREPARED TRUTH RUN [SNIPPETS] [CONFIG.json]
 //! ```
 //! `PREPARED` is a `monoba prepare` folder of a `monoba synth` world, `TRUTH` its `truth/`
@@ -25,7 +25,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{bail, Context, Result};
 use burn::tensor::{Device, Tensor, TensorData};
 use monoba_core::objective::{network_outputs, objective_of_outputs, LossBreakdown};
-use monoba_core::MonobaConfig;
+use monoba_core::ObjectiveConfig;
 use monoba_eval::pose::{pairwise_from_global, read_kitti_poses};
 use monoba_train::batcher::{pack, to_batch, Augmentation};
 use monoba_train::checkpoint::Checkpoint;
@@ -73,9 +73,9 @@ fn main() -> Result<()> {
     let device = Device::flex();
     let checkpoint = Checkpoint::resolve(&run, false)?;
     let model = checkpoint.model(&device)?;
-    let config: MonobaConfig = match args.get(4) {
-        Some(p) => monoba_train::config::TrainConfig::read(Path::new(p))?.model,
-        None => checkpoint.config.model.clone(),
+    let config: ObjectiveConfig = match args.get(4) {
+        Some(p) => monoba_train::config::TrainConfig::read(Path::new(p))?.objective,
+        None => checkpoint.config.objective.clone(),
     };
     let data = SnippetDataset::open(&prepared, "train.txt", 256)?;
     let (w, h) = data.size();
@@ -177,7 +177,7 @@ fn main() -> Result<()> {
             .collect();
 
         // The model's outputs, as `objective` computes them.
-        let (model_disp, model_pose) = network_outputs(&model.depth, &model.pose, &batch);
+        let (model_disp, model_pose) = network_outputs(&model, &batch);
 
         // Pose errors of the model: rotation angle of R_trueᵀ R_model, angle between the
         // translation directions (the scales differ by the depth normalisation).

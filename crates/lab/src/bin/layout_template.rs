@@ -5,7 +5,7 @@
 //! protocol (Garg crop, 1e-3..80 m, per-image median scaling). A network that has learned only
 //! "where in the image things usually are" scores about this; beating it needs the image.
 //!
-//! Usage: `cargo run --release -p monoba-eval --example layout_template -- GT.npz
+//! Usage: `cargo run --release -p monoba-lab --bin layout_template -- GT.npz
 //! TRUTH_DEPTH_DIR...` where each `TRUTH_DEPTH_DIR` holds one `.npy` depth map per frame
 //! (`monoba synth`'s `truth/<drive>/depth`; 0 = no surface, the sky) and `GT.npz` is
 //! `monoba export-gt`'s ground truth of the test frames.

@@ -1,4 +1,5 @@
-//! Video input for `predict`: frames decoded by the `ffmpeg` program, streamed as PPM.
+//! Video input (`monoba predict` today, `prepare` later): frames decoded by the `ffmpeg`
+//! program, streamed as PPM.
 //!
 //! Why a subprocess rather than linking libav*: the binary keeps building and running without
 //! FFmpeg's development libraries; a user who has `ffmpeg` on `PATH` (every distribution
@@ -9,8 +10,17 @@ use std::io::{BufRead, BufReader, Read};
 use std::path::{Path, PathBuf};
 use std::process::{Child, ChildStdout, Command, Stdio};
 
-use anyhow::{bail, Context, Result};
 use image::RgbImage;
+
+use crate::{DataError, Result};
+
+/// A video error naming the file.
+fn video_error(path: &Path, message: impl Into<String>) -> DataError {
+    DataError::BadInput {
+        path: path.to_path_buf(),
+        message: message.into(),
+    }
+}
 
 /// File extensions taken as video (anything else is an image).
 pub const VIDEO_EXTENSIONS: [&str; 7] = ["mp4", "mkv", "avi", "mov", "webm", "m4v", "mpg"];
@@ -33,7 +43,7 @@ impl VideoFrames {
     /// Starts `ffmpeg` on `path`.
     pub fn open(path: &Path) -> Result<Self> {
         if !path.is_file() {
-            bail!("{}: no such video file", path.display());
+            return Err(video_error(path, "no such video file"));
         }
         let mut child = Command::new("ffmpeg")
             .args(["-nostdin", "-v", "error", "-i"])
@@ -52,10 +62,12 @@ impl VideoFrames {
             .stderr(Stdio::piped())
             .spawn()
             .map_err(|e| {
-                anyhow::anyhow!(
-                    "{}: decoding a video needs the `ffmpeg` program on PATH ({e}); install it \
-                     (e.g. `apt install ffmpeg`) or pass a folder of extracted frames",
-                    path.display()
+                video_error(
+                    path,
+                    format!(
+                        "decoding a video needs the `ffmpeg` program on PATH ({e}); install it \
+                         (e.g. `apt install ffmpeg`) or pass a folder of extracted frames"
+                    ),
                 )
             })?;
         let stdout = BufReader::new(child.stdout.take().expect("piped stdout"));
@@ -70,30 +82,35 @@ impl VideoFrames {
     /// The next frame, or `None` at the end of the video. An `ffmpeg` failure (unreadable or
     /// corrupt file) is an error naming the file, with what `ffmpeg` said.
     pub fn next_frame(&mut self) -> Result<Option<RgbImage>> {
-        match read_ppm(&mut self.stdout).with_context(|| {
-            format!(
-                "{}: frame {} from ffmpeg",
-                self.path.display(),
-                self.decoded
+        let frame = read_ppm(&mut self.stdout).map_err(|e| {
+            video_error(
+                &self.path,
+                format!("frame {} from ffmpeg: {e}", self.decoded),
             )
-        })? {
+        })?;
+        match frame {
             Some(frame) => {
                 self.decoded += 1;
                 Ok(Some(frame))
             }
             None => {
-                let status = self.child.wait().context("waiting for ffmpeg")?;
+                let status = self
+                    .child
+                    .wait()
+                    .map_err(|e| DataError::io("wait for ffmpeg on", &self.path, e))?;
                 let mut err = String::new();
                 if let Some(mut e) = self.child.stderr.take() {
                     let _ = e.read_to_string(&mut err);
                 }
                 if !status.success() || self.decoded == 0 {
-                    bail!(
-                        "{}: ffmpeg could not decode the video ({status}, {} frames): {}",
-                        self.path.display(),
-                        self.decoded,
-                        err.trim()
-                    );
+                    return Err(video_error(
+                        &self.path,
+                        format!(
+                            "ffmpeg could not decode the video ({status}, {} frames): {}",
+                            self.decoded,
+                            err.trim()
+                        ),
+                    ));
                 }
                 Ok(None)
             }
@@ -109,8 +126,9 @@ impl Drop for VideoFrames {
 }
 
 /// Reads one binary PPM (`P6`, maxval 255) from `r`; `None` at a clean end of stream.
-fn read_ppm(r: &mut impl BufRead) -> Result<Option<RgbImage>> {
-    if r.fill_buf()?.is_empty() {
+fn read_ppm(r: &mut impl BufRead) -> std::result::Result<Option<RgbImage>, String> {
+    let io = |what: &str, e: std::io::Error| format!("{what}: {e}");
+    if r.fill_buf().map_err(|e| io("read", e))?.is_empty() {
         return Ok(None);
     }
     let mut fields = Vec::with_capacity(4);
@@ -118,11 +136,13 @@ fn read_ppm(r: &mut impl BufRead) -> Result<Option<RgbImage>> {
         let mut token = Vec::new();
         loop {
             let mut byte = [0u8];
-            r.read_exact(&mut byte).context("PPM header cut short")?;
+            r.read_exact(&mut byte)
+                .map_err(|e| io("PPM header cut short", e))?;
             match byte[0] {
                 b'#' if token.is_empty() => {
                     let mut comment = Vec::new();
-                    r.read_until(b'\n', &mut comment)?;
+                    r.read_until(b'\n', &mut comment)
+                        .map_err(|e| io("PPM comment", e))?;
                 }
                 c if c.is_ascii_whitespace() => {
                     if !token.is_empty() {
@@ -135,19 +155,20 @@ fn read_ppm(r: &mut impl BufRead) -> Result<Option<RgbImage>> {
         fields.push(String::from_utf8_lossy(&token).into_owned());
     }
     if fields[0] != "P6" {
-        bail!("not a binary PPM frame (magic {:?})", fields[0]);
+        return Err(format!("not a binary PPM frame (magic {:?})", fields[0]));
     }
-    let num = |i: usize, what: &str| -> Result<u32> {
+    let num = |i: usize, what: &str| -> std::result::Result<u32, String> {
         fields[i]
             .parse()
-            .with_context(|| format!("PPM {what} {:?}", fields[i]))
+            .map_err(|_| format!("PPM {what} {:?}", fields[i]))
     };
     let (w, h, max) = (num(1, "width")?, num(2, "height")?, num(3, "maxval")?);
     if max != 255 || w == 0 || h == 0 {
-        bail!("unsupported PPM frame {w}x{h}, maxval {max}");
+        return Err(format!("unsupported PPM frame {w}x{h}, maxval {max}"));
     }
     let mut data = vec![0u8; w as usize * h as usize * 3];
-    r.read_exact(&mut data).context("PPM pixels cut short")?;
+    r.read_exact(&mut data)
+        .map_err(|e| io("PPM pixels cut short", e))?;
     Ok(Some(
         RgbImage::from_raw(w, h, data).expect("w x h x 3 bytes"),
     ))

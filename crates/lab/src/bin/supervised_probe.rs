@@ -5,7 +5,7 @@
 //! optimisation); if not, it is the network's or the budget's.
 //!
 //! ```text
-//! cargo run --release -p monoba-train --example supervised_probe -- \
+//! cargo run --release -p monoba-lab --bin supervised_probe -- \
 //!     PREPARED TRUTH STEPS EVAL_ROOT EVAL_SPLIT EVAL_GT [MIN_CHANNELS]
 //! ```
 //! `PREPARED` is a `monoba prepare` folder of a `monoba synth` world, `TRUTH` its `truth/`
@@ -77,9 +77,10 @@ fn main() -> Result<()> {
     )?;
     let mut config = TrainConfig::cpu_demo();
     if let Some(m) = args.get(6) {
-        config.model.min_channels = m
+        let m = m
             .parse()
             .with_context(|| format!("MIN_CHANNELS `{m}` is not a number"))?;
+        config.model = config.model.narrowed(4, m);
         config.validate()?;
     }
     let device = Device::flex().autodiff();
@@ -160,7 +161,7 @@ fn main() -> Result<()> {
         let loss = ((log_pred - log_true).abs() * mask.clone()).sum() / mask.sum();
         let value = monoba_core::geometry::to_f64_vec(loss.clone().detach())[0];
         let grads = GradientsParams::from_grads(loss.backward(), &model);
-        model = optim.step(config.model.learning_rate, model, grads);
+        model = optim.step(config.schedule.learning_rate, model, grads);
         if step % 100 == 0 {
             println!("step {step}: loss {value:.4}");
         }

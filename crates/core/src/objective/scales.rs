@@ -1,0 +1,240 @@
+//! The paper's objective summed over the depth network's 4 scales and the snippet's pairs
+//! (module docs of [`super`]).
+
+use burn::tensor::module::interpolate;
+use burn::tensor::ops::{InterpolateMode, InterpolateOptions};
+use burn::tensor::Tensor;
+
+use super::pairs::{pair_costs, PairCosts, PhotometricOptions, ScaleData};
+use super::rho::rho;
+use super::{BatchShare, LossBreakdown};
+use crate::batch::Batch;
+use crate::config::ObjectiveConfig;
+use crate::geometry::{
+    chain_transforms, invert_intrinsics, invert_rigid, pixel_grid, scale_intrinsics, to_f64_vec,
+};
+use crate::losses::{photometric_cost, smoothness_loss};
+use crate::nets::{
+    downsample2, normalize_inverse_depth, snippet_inverse_depth_mean, snippet_means,
+};
+
+/// Resizes `image [B,C,H,W]` (no gradient) to `height x width`.
+///
+/// Convention: `align_corners = false` throughout. Exact halvings use 2x2 average pooling
+/// (equal to bilinear down-sampling by 2 for even sizes); anything else, the 2x up-sampling of
+/// super-resolution included, is bilinear interpolation.
+fn resize_image(image: Tensor<4>, height: usize, width: usize) -> Tensor<4> {
+    let [_, _, h, w] = image.dims();
+    if (h, w) == (height, width) {
+        return image;
+    }
+    if h % 2 == 0 && w % 2 == 0 && h / 2 >= height && w / 2 >= width {
+        return resize_image(downsample2(image), height, width);
+    }
+    interpolate(
+        image,
+        InterpolateOptions::new(InterpolateMode::Bilinear)
+            .with_align_corners(false)
+            .with_output_size([height, width]),
+    )
+}
+
+/// Adds `term_weight · scale_weight · t` to `total`; returns `scale_weight · t` (host value).
+fn add_term(
+    total: &mut Option<Tensor<1>>,
+    t: Tensor<1>,
+    scale_weight: f64,
+    term_weight: f64,
+) -> f64 {
+    let value = to_f64_vec(t.clone().detach())[0] * scale_weight;
+    let t = t.mul_scalar(scale_weight * term_weight);
+    *total = Some(match total.take() {
+        Some(acc) => acc + t,
+        None => t,
+    });
+    value
+}
+
+/// The objective of `disparities` and `next_from_current` (see [`super::objective_of_outputs`])
+/// on `batch`, as one share of its whole batch: the masked means divide by the whole batch's
+/// pixel counts and clip at its percentile, and the plain means (smoothness, scale limit) are
+/// weighted by the share's fraction, so the shares' objectives sum to the batch's.
+pub(super) fn objective_of_outputs(
+    disparities: &[Tensor<4>],
+    next_from_current: &[Tensor<3>],
+    batch: &Batch,
+    config: &ObjectiveConfig,
+    share: &dyn BatchShare,
+) -> (Tensor<1>, LossBreakdown) {
+    let fraction = share.fraction();
+    let [b, n, _, h, w] = batch.frames.dims();
+    assert_eq!(
+        next_from_current.len(),
+        n - 1,
+        "objective: {} poses for a snippet of {n} frames",
+        next_from_current.len()
+    );
+    let loss_frames = batch
+        .loss_frames
+        .clone()
+        .unwrap_or_else(|| batch.frames.clone());
+    {
+        let [lb, ln, lc, _, _] = loss_frames.dims();
+        assert_eq!(
+            [lb, ln, lc],
+            [b, n, 3],
+            "objective: loss frames {:?} do not match frames {:?}",
+            loss_frames.dims(),
+            batch.frames.dims()
+        );
+    }
+    let clip = config.clip_loss.then_some(config.clip_percentile);
+    let mut total: Option<Tensor<1>> = None;
+    let mut bd = LossBreakdown::default();
+    let snippet_mean = config
+        .normalize_over_snippet
+        .then(|| snippet_inverse_depth_mean(disparities[0].clone(), n));
+    for (s, disp) in disparities.iter().enumerate() {
+        let scale_weight = 1.0 / f64::powi(2.0, s as i32);
+        let [_, _, hs, ws] = disp.dims();
+        let disp_norm = match &snippet_mean {
+            Some(mean) => disp.clone() / mean.clone(),
+            None => normalize_inverse_depth(disp.clone()),
+        };
+        let depth_all = disp_norm.clone().recip();
+        let k = scale_intrinsics(
+            batch.intrinsics.clone(),
+            ws as f64 / w as f64,
+            hs as f64 / h as f64,
+        );
+        let data = ScaleData {
+            images: (0..n)
+                .map(|i| {
+                    let frame = loss_frames.clone().narrow(1, i, 1);
+                    let [_, _, _, lh, lw] = frame.dims();
+                    resize_image(frame.reshape([b, 3, lh, lw]), hs, ws).detach()
+                })
+                .collect(),
+            depths: (0..n)
+                .map(|i| depth_all.clone().narrow(0, i * b, b))
+                .collect(),
+            disps: (0..n)
+                .map(|i| disp_norm.clone().narrow(0, i * b, b))
+                .collect(),
+            inv_intrinsics: invert_intrinsics(k.clone()),
+            intrinsics: k,
+        };
+        let grid = pixel_grid(hs, ws, &disp.device(), disp.dtype());
+
+        // Consecutive pairs: photometric (and depth consistency, from the same warp),
+        // forward (target i, source i+1) and backward (target i+1, source i).
+        let dc = config.depth_consistency;
+        let (mut photo_f, mut photo_b, mut dc_f, mut dc_b) = (vec![], vec![], vec![], vec![]);
+        let push = |costs: PairCosts, photo: &mut Vec<_>, depth: &mut Vec<_>| {
+            photo.extend(costs.photometric);
+            depth.extend(costs.depth_consistency);
+        };
+        for (i, next_from_i) in next_from_current.iter().enumerate() {
+            // The unwarped cost is symmetric in its two images (SSIM and L1 are): one serves
+            // the forward and the backward warp of the pair.
+            let identity = config.extensions.auto_mask.then(|| {
+                photometric_cost(
+                    data.images[i + 1].clone(),
+                    data.images[i].clone(),
+                    config.ssim_weight,
+                )
+            });
+            let photo_options = || PhotometricOptions {
+                ssim_weight: config.ssim_weight,
+                identity: identity.clone(),
+            };
+            let forward = pair_costs(
+                &data,
+                i,
+                i + 1,
+                next_from_i.clone(),
+                &grid,
+                Some(photo_options()),
+                dc,
+            );
+            push(forward, &mut photo_f, &mut dc_f);
+            if config.backward_sequence {
+                let backward = pair_costs(
+                    &data,
+                    i + 1,
+                    i,
+                    invert_rigid(next_from_i.clone()),
+                    &grid,
+                    Some(photo_options()),
+                    dc,
+                );
+                push(backward, &mut photo_b, &mut dc_b);
+            }
+        }
+        // Depth consistency of the non-consecutive pairs (t, t+n), n >= 2.
+        if dc {
+            for t in 0..n {
+                for t2 in t + 2..n {
+                    let t2_from_t = chain_transforms(next_from_current, t, t2);
+                    if config.backward_sequence {
+                        let backward = pair_costs(
+                            &data,
+                            t2,
+                            t,
+                            invert_rigid(t2_from_t.clone()),
+                            &grid,
+                            None,
+                            true,
+                        );
+                        push(backward, &mut vec![], &mut dc_b);
+                    }
+                    let forward = pair_costs(&data, t, t2, t2_from_t, &grid, None, true);
+                    push(forward, &mut vec![], &mut dc_f);
+                }
+            }
+        }
+        bd.photometric_forward +=
+            add_term(&mut total, rho(photo_f, clip, share), scale_weight, 1.0);
+        if !photo_b.is_empty() {
+            bd.photometric_backward +=
+                add_term(&mut total, rho(photo_b, clip, share), scale_weight, 1.0);
+        }
+        let alpha = config.depth_consistency_weight;
+        if !dc_f.is_empty() {
+            bd.depth_consistency_forward +=
+                add_term(&mut total, rho(dc_f, clip, share), scale_weight, alpha);
+        }
+        if !dc_b.is_empty() {
+            bd.depth_consistency_backward +=
+                add_term(&mut total, rho(dc_b, clip, share), scale_weight, alpha);
+        }
+
+        // Smoothness, averaged over frames.
+        let mut smooth: Option<Tensor<1>> = None;
+        for i in 0..n {
+            let l = smoothness_loss(data.disps[i].clone(), data.images[i].clone());
+            smooth = Some(match smooth {
+                Some(acc) => acc + l,
+                None => l,
+            });
+        }
+        let smooth = smooth.expect("n >= 2").mul_scalar(fraction / n as f64);
+        bd.smoothness += add_term(&mut total, smooth, scale_weight, config.smoothness_weight);
+    }
+    if let Some(limit) = config
+        .extensions
+        .scale_limit
+        .as_ref()
+        .filter(|l| l.weight > 0.0)
+    {
+        // Mean over the share's snippets of max(0, ln(m / limit))², weighted by the share's
+        // fraction as smoothness is.
+        let m = snippet_means(disparities[0].clone(), n);
+        let over = m.div_scalar(limit.limit).log().clamp_min(0.0);
+        let term = (over.clone() * over).mean().mul_scalar(fraction);
+        bd.scale_limit += add_term(&mut total, term, 1.0, limit.weight);
+    }
+    let total = total.expect("at least one scale");
+    bd.total = to_f64_vec(total.clone().detach())[0];
+    (total, bd)
+}

@@ -1,0 +1,68 @@
+//! The flat `config.json` that monoba 0.1 wrote beside every checkpoint loads as the same run
+//! in the nested layout; a removed switch that was on is refused, naming it.
+
+use std::path::PathBuf;
+
+use monoba_train::TrainConfig;
+
+fn fixture(name: &str) -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/data")
+        .join(name)
+}
+
+#[test]
+fn flat_configs_of_version_0_1_load_as_the_same_presets() {
+    for (file, preset) in [
+        ("config-0.1-cpu-demo.json", TrainConfig::cpu_demo()),
+        ("config-0.1-paper.json", TrainConfig::paper_128x416()),
+        ("config-0.1-paper192x640.json", TrainConfig::paper_192x640()),
+    ] {
+        let loaded = TrainConfig::read(&fixture(file)).unwrap();
+        assert_eq!(
+            loaded.differences(&preset),
+            Vec::<String>::new(),
+            "{file} differs from its preset"
+        );
+        assert_eq!(loaded.to_json(), preset.to_json(), "{file}");
+    }
+}
+
+#[test]
+fn a_removed_switch_that_was_on_is_refused_by_name() {
+    let text = std::fs::read_to_string(fixture("config-0.1-cpu-demo.json")).unwrap();
+    for (key, on) in [("he_init", "true"), ("mean_over_all_pixels", "true")] {
+        let changed = text.replace(&format!("\"{key}\": false"), &format!("\"{key}\": {on}"));
+        assert_ne!(changed, text, "the fixture holds {key}");
+        let err = TrainConfig::from_json(&changed).unwrap_err();
+        assert!(err.contains(key) && err.contains("removed"), "{err}");
+    }
+    let warm = text.replace("\"warmup_steps\": 0", "\"warmup_steps\": 100");
+    assert_ne!(warm, text, "the fixture holds warmup_steps");
+    let err = TrainConfig::from_json(&warm).unwrap_err();
+    assert!(err.contains("warmup_steps"), "{err}");
+    // A flat file with a key 0.1 never had is not silently read either.
+    let typo = text.replace("\"keep_checkpoints\"", "\"keep_checkpoint\"");
+    let err = TrainConfig::from_json(&typo).unwrap_err();
+    assert!(err.contains("keep_checkpoint"), "{err}");
+}
+
+#[test]
+fn a_flat_scale_limit_becomes_the_optional_extension() {
+    let text = std::fs::read_to_string(fixture("config-0.1-cpu-demo.json")).unwrap();
+    let on = text.replace("\"scale_limit_weight\": 0.0", "\"scale_limit_weight\": 0.5");
+    assert_ne!(on, text, "the fixture holds scale_limit_weight");
+    let c = TrainConfig::from_json(&on).unwrap();
+    let limit = c
+        .objective
+        .extensions
+        .scale_limit
+        .expect("weight > 0 turns it on");
+    assert_eq!((limit.weight, limit.limit), (0.5, 2.0));
+    assert!(TrainConfig::from_json(&text)
+        .unwrap()
+        .objective
+        .extensions
+        .scale_limit
+        .is_none());
+}
