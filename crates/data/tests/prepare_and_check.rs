@@ -1,7 +1,6 @@
 //! `prepare` and `check` on a tiny synthetic world, a custom frame folder and the real sample.
 
 use std::collections::HashSet;
-use std::path::Path;
 
 use monoba_data::check::check_kitti_tree;
 use monoba_data::prepare::{prepare, read_snippets, scale_intrinsics, PrepareConfig};
