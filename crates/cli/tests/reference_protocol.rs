@@ -210,6 +210,7 @@ fn eval_pose_runs_both_protocols_on_a_real_trajectory() {
     let dir = tempfile::tempdir().unwrap();
     // Pairwise poses in monodepth2's convention, with translations doubled: ATE 0 after scaling.
     let pairwise: Vec<_> = monoba_eval::pose::pairwise_from_global(&poses)
+        .unwrap()
         .into_iter()
         .map(|mut m| {
             for r in 0..3 {

@@ -9,6 +9,7 @@
 use std::io::{BufRead, BufReader, Read};
 use std::path::{Path, PathBuf};
 use std::process::{Child, ChildStdout, Command, Stdio};
+use std::thread::JoinHandle;
 
 use image::RgbImage;
 
@@ -36,16 +37,46 @@ pub struct VideoFrames {
     path: PathBuf,
     child: Child,
     stdout: BufReader<ChildStdout>,
+    /// Drains ffmpeg's stderr while frames are read (a full stderr pipe would stall ffmpeg,
+    /// and so the frames); yields the last [`STDERR_TAIL`] bytes.
+    stderr: Option<JoinHandle<String>>,
     decoded: usize,
+}
+
+/// How much of ffmpeg's last words an error keeps.
+const STDERR_TAIL: usize = 4096;
+
+/// Reads `r` to its end on a thread, keeping its last [`STDERR_TAIL`] bytes.
+fn drain_tail(mut r: impl Read + Send + 'static) -> JoinHandle<String> {
+    std::thread::spawn(move || {
+        let mut tail: Vec<u8> = Vec::new();
+        let mut buf = [0u8; 8192];
+        while let Ok(n) = r.read(&mut buf) {
+            if n == 0 {
+                break;
+            }
+            tail.extend_from_slice(&buf[..n]);
+            if tail.len() > 2 * STDERR_TAIL {
+                tail.drain(..tail.len() - STDERR_TAIL);
+            }
+        }
+        let start = tail.len().saturating_sub(STDERR_TAIL);
+        String::from_utf8_lossy(&tail[start..]).into_owned()
+    })
 }
 
 impl VideoFrames {
     /// Starts `ffmpeg` on `path`.
     pub fn open(path: &Path) -> Result<Self> {
+        Self::open_with(Path::new("ffmpeg"), path)
+    }
+
+    /// Starts `program` (an `ffmpeg`, or a stand-in in tests) on `path`.
+    pub fn open_with(program: &Path, path: &Path) -> Result<Self> {
         if !path.is_file() {
             return Err(video_error(path, "no such video file"));
         }
-        let mut child = Command::new("ffmpeg")
+        let mut child = Command::new(program)
             .args(["-nostdin", "-v", "error", "-i"])
             .arg(path)
             .args([
@@ -71,10 +102,12 @@ impl VideoFrames {
                 )
             })?;
         let stdout = BufReader::new(child.stdout.take().expect("piped stdout"));
+        let stderr = child.stderr.take().map(drain_tail);
         Ok(Self {
             path: path.to_path_buf(),
             child,
             stdout,
+            stderr,
             decoded: 0,
         })
     }
@@ -98,10 +131,11 @@ impl VideoFrames {
                     .child
                     .wait()
                     .map_err(|e| DataError::io("wait for ffmpeg on", &self.path, e))?;
-                let mut err = String::new();
-                if let Some(mut e) = self.child.stderr.take() {
-                    let _ = e.read_to_string(&mut err);
-                }
+                let err = self
+                    .stderr
+                    .take()
+                    .and_then(|t| t.join().ok())
+                    .unwrap_or_default();
                 if !status.success() || self.decoded == 0 {
                     return Err(video_error(
                         &self.path,

@@ -12,7 +12,7 @@
 //! in an `.npz` the array named `data`, `pred`, `disp` or `depth`, or the only array.
 
 use std::fs::File;
-use std::io::BufWriter;
+use std::io::{BufWriter, Read};
 use std::path::{Path, PathBuf};
 
 use ndarray::{s, Array2, Array3, ArrayD, IxDyn};
@@ -67,7 +67,157 @@ fn to_maps(path: &Path, array: ArrayD<f32>) -> Result<Vec<DepthMap>> {
         .collect())
 }
 
+/// What an `.npy` header declares: the bytes its data needs, and where the data starts.
+#[derive(Debug, Clone, PartialEq)]
+struct NpyHeader {
+    shape: Vec<usize>,
+    /// `None` when the shape's byte count overflows.
+    data_bytes: Option<u64>,
+    data_offset: u64,
+}
+
+/// The longest `.npy` header read (numpy writes a few hundred bytes at most).
+const MAX_NPY_HEADER: usize = 1 << 16;
+
+/// Parses the header at the start of an `.npy` (format versions 1 to 3) from `r`, reading no
+/// further than the header itself. Only a plain numeric `descr` (`<f4`, `|u1`, ...) gives a
+/// byte count; the array reader names any other.
+fn npy_header(r: &mut impl Read) -> std::result::Result<NpyHeader, String> {
+    let mut lead = [0u8; 8];
+    r.read_exact(&mut lead)
+        .map_err(|e| format!("too short for an .npy header ({e})"))?;
+    if &lead[..6] != b"\x93NUMPY" {
+        return Err("not an .npy file (no \\x93NUMPY magic)".into());
+    }
+    let (len_bytes, major) = match lead[6] {
+        1 => (2, 1),
+        2 | 3 => (4, lead[6]),
+        v => return Err(format!("unknown .npy format version {v}")),
+    };
+    let mut len = [0u8; 4];
+    r.read_exact(&mut len[..len_bytes])
+        .map_err(|e| format!("header length cut short ({e})"))?;
+    let header_len = u32::from_le_bytes(len) as usize;
+    if header_len > MAX_NPY_HEADER {
+        return Err(format!("header of {header_len} bytes (format {major}): not an array header"));
+    }
+    let mut text = vec![0u8; header_len];
+    r.read_exact(&mut text)
+        .map_err(|e| format!("header cut short ({e})"))?;
+    let text = String::from_utf8_lossy(&text);
+    let after = |key: &str| text.find(key).map(|i| &text[i + key.len()..]);
+    let shape_text = after("'shape':")
+        .and_then(|t| {
+            let open = t.find('(')?;
+            let close = t[open..].find(')')? + open;
+            Some(&t[open + 1..close])
+        })
+        .ok_or_else(|| format!("header without a shape: {text}"))?;
+    let shape = shape_text
+        .split(',')
+        .map(str::trim)
+        .filter(|d| !d.is_empty())
+        .map(|d| d.parse::<usize>().map_err(|_| format!("shape dimension `{d}`")))
+        .collect::<std::result::Result<Vec<_>, _>>()?;
+    let item_size = after("'descr':")
+        .and_then(|t| t.trim_start().strip_prefix('\''))
+        .and_then(|t| t.split('\'').next())
+        .and_then(|d| d.get(2..).and_then(|n| n.parse::<u64>().ok()));
+    let elements = shape
+        .iter()
+        .try_fold(1u64, |acc, &d| acc.checked_mul(d as u64));
+    let data_bytes = match item_size {
+        Some(size) => elements.and_then(|n| n.checked_mul(size)),
+        None => Some(0),
+    };
+    Ok(NpyHeader {
+        shape,
+        data_bytes,
+        data_offset: (6 + 2 + len_bytes + header_len) as u64,
+    })
+}
+
+/// Refuses an array whose header declares more data than `available` bytes after the header
+/// (a damaged or hostile header would otherwise make the reader allocate it all).
+fn check_declared_size(
+    path: &Path,
+    what: &str,
+    header: &NpyHeader,
+    available: u64,
+) -> Result<()> {
+    match header.data_bytes {
+        Some(n) if n <= available => Ok(()),
+        declared => Err(bad(
+            path,
+            format!(
+                "{what} declares shape {:?} ({}) but holds only {available} bytes of data: \
+                 truncated or damaged",
+                header.shape,
+                declared.map_or("more bytes than can be counted".to_string(), |n| format!(
+                    "{n} bytes"
+                ))
+            ),
+        )),
+    }
+}
+
+/// Checks an `.npy` file's header against its size before any array is allocated.
+fn check_npy_file(path: &Path) -> Result<()> {
+    let mut file = File::open(path).map_err(|e| read_err(path, e))?;
+    let size = file.metadata().map_err(|e| read_err(path, e))?.len();
+    let header = npy_header(&mut file)
+        .map_err(|e| bad(path, format!("not a float32/float64 .npy array: {e}")))?;
+    check_declared_size(
+        path,
+        "the array",
+        &header,
+        size.saturating_sub(header.data_offset),
+    )
+}
+
+/// Deflate's largest expansion (zlib's technical details: 1032:1), bounding what an `.npz`
+/// entry's declared size may be.
+const MAX_DEFLATE_RATIO: u64 = 1032;
+
+/// Checks each named entry of an `.npz`: its declared size against its compressed size, and its
+/// array header against its declared size, before any array is allocated.
+fn check_npz_entries(path: &Path, names: &[&str]) -> Result<()> {
+    let file = File::open(path).map_err(|e| read_err(path, e))?;
+    let mut zip =
+        zip::ZipArchive::new(file).map_err(|e| bad(path, format!("not an .npz archive: {e}")))?;
+    for name in names {
+        let entry_name = format!("{name}.npy");
+        let mut entry = match zip.by_name(&entry_name) {
+            Ok(e) => e,
+            Err(_) => continue,
+        };
+        let (size, packed) = (entry.size(), entry.compressed_size());
+        let bound = match entry.compression() {
+            zip::CompressionMethod::Stored => packed,
+            _ => packed.saturating_mul(MAX_DEFLATE_RATIO).saturating_add(1024),
+        };
+        if size > bound {
+            return Err(bad(
+                path,
+                format!(
+                    "entry `{entry_name}` declares {size} bytes from {packed} compressed: damaged"
+                ),
+            ));
+        }
+        let header = npy_header(&mut entry)
+            .map_err(|e| bad(path, format!("entry `{entry_name}`: {e}")))?;
+        check_declared_size(
+            path,
+            &format!("entry `{entry_name}`"),
+            &header,
+            size.saturating_sub(header.data_offset),
+        )?;
+    }
+    Ok(())
+}
+
 fn read_npy_any(path: &Path) -> Result<ArrayD<f32>> {
+    check_npy_file(path)?;
     let open = || File::open(path).map_err(|e| read_err(path, e));
     match ArrayD::<f32>::read_npy(open()?) {
         Ok(a) => Ok(a),
@@ -76,6 +226,22 @@ fn read_npy_any(path: &Path) -> Result<ArrayD<f32>> {
             Err(_) => Err(bad(
                 path,
                 format!("not a float32/float64 .npy array: {e32}"),
+            )),
+        },
+    }
+}
+
+/// A float64 or float32 `.npy` array as f64, its header checked against the file first.
+pub fn read_npy_f64(path: &Path) -> Result<ArrayD<f64>> {
+    check_npy_file(path)?;
+    let open = || File::open(path).map_err(|e| read_err(path, e));
+    match ArrayD::<f64>::read_npy(open()?) {
+        Ok(a) => Ok(a),
+        Err(e64) => match ArrayD::<f32>::read_npy(open()?) {
+            Ok(a) => Ok(a.mapv(f64::from)),
+            Err(_) => Err(bad(
+                path,
+                format!("not a float64/float32 .npy array: {e64}"),
             )),
         },
     }
@@ -142,6 +308,7 @@ pub fn read_maps(path: &Path) -> Result<Vec<DepthMap>> {
                         format!("no array named {ARRAY_NAMES:?} and not exactly one array: found {names:?}"),
                     )
                 })?;
+            check_npz_entries(path, &[&name, "shapes"])?;
             let mut maps = to_maps(path, npz_array(path, &mut npz, &name)?)?;
             if names.iter().any(|n| n == "shapes") {
                 let shapes: ArrayD<i32> = npz
@@ -334,6 +501,60 @@ mod tests {
             .contains("not an .npz"));
         let txt = dir.path().join("pred.txt");
         assert!(read_maps(&txt).unwrap_err().to_string().contains("`txt`"));
+    }
+
+    /// A 4-byte-per-value f4 `.npy` header declaring `shape`, with `data` after it.
+    fn npy_with_header(shape: &str, data: &[u8]) -> Vec<u8> {
+        let mut header = format!("{{'descr': '<f4', 'fortran_order': False, 'shape': {shape}, }}");
+        while (10 + header.len() + 1) % 64 != 0 {
+            header.push(' ');
+        }
+        header.push('\n');
+        let mut bytes = b"\x93NUMPY\x01\x00".to_vec();
+        bytes.extend_from_slice(&(header.len() as u16).to_le_bytes());
+        bytes.extend_from_slice(header.as_bytes());
+        bytes.extend_from_slice(data);
+        bytes
+    }
+
+    #[test]
+    fn a_header_declaring_more_data_than_the_file_holds_is_refused_before_allocating() {
+        let dir = tempfile::tempdir().unwrap();
+        // 144 bytes on disk declaring ~4 PB: read as is, it aborts the process.
+        let huge = npy_with_header("(99999999, 99999, 99)", &[0; 16]);
+        let path = dir.path().join("pred.npy");
+        std::fs::write(&path, &huge).unwrap();
+        let msg = read_maps(&path).unwrap_err().to_string();
+        assert!(
+            msg.contains("pred.npy") && msg.contains("99999999") && msg.contains("16 bytes"),
+            "{msg}"
+        );
+        assert!(read_npy_f64(&path).is_err());
+        // A byte count that overflows u64 is refused as well.
+        let overflow = npy_with_header("(18446744073709551615, 4)", &[]);
+        std::fs::write(&path, &overflow).unwrap();
+        assert!(read_maps(&path).unwrap_err().to_string().contains("damaged"));
+        // One value short: truncated.
+        std::fs::write(&path, npy_with_header("(1, 2, 2)", &[0; 12])).unwrap();
+        assert!(read_maps(&path).unwrap_err().to_string().contains("truncated"));
+        // The same lie inside an .npz, stored and deflated.
+        for method in [zip::CompressionMethod::Stored, zip::CompressionMethod::Deflated] {
+            let npz = dir.path().join("gt.npz");
+            let mut w = zip::ZipWriter::new(File::create(&npz).unwrap());
+            let options = zip::write::SimpleFileOptions::default().compression_method(method);
+            w.start_file("gt_depths.npy", options).unwrap();
+            std::io::Write::write_all(&mut w, &huge).unwrap();
+            w.finish().unwrap();
+            let msg = read_maps(&npz).unwrap_err().to_string();
+            assert!(
+                msg.contains("gt.npz") && msg.contains("gt_depths.npy") && msg.contains("99999999"),
+                "{method:?}: {msg}"
+            );
+        }
+        // An honest file still reads.
+        let ok: Vec<u8> = [1.0f32, 2.0, 3.0, 4.0].iter().flat_map(|v| v.to_le_bytes()).collect();
+        std::fs::write(&path, npy_with_header("(1, 2, 2)", &ok)).unwrap();
+        assert_eq!(read_maps(&path).unwrap()[0].data, vec![1.0, 2.0, 3.0, 4.0]);
     }
 
     #[test]

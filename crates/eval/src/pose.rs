@@ -59,7 +59,37 @@ fn numbers(path: &Path, line_no: usize, line: &str, expected: usize) -> Result<V
     Ok(values)
 }
 
-/// Reads a KITTI odometry pose file: one row-major 3x4 `[R|t]` per line.
+/// Smallest |det| of a pose's 3x3 part taken as invertible: a rotation's is 1, a similarity's
+/// the cube of its scale, so only a degenerate matrix comes near.
+const MIN_POSE_DETERMINANT: f64 = 1e-12;
+
+/// Why `pose` cannot be a camera pose (non-finite, or a singular 3x3 part), if it cannot.
+pub fn pose_problem(pose: &Matrix4<f64>) -> Option<String> {
+    if pose.iter().any(|v| !v.is_finite()) {
+        return Some("non-finite value".to_string());
+    }
+    let det = pose.fixed_view::<3, 3>(0, 0).determinant();
+    if det.abs() <= MIN_POSE_DETERMINANT || pose.try_inverse().is_none() {
+        return Some(format!(
+            "singular pose (its 3x3 part has determinant {det:e}): not a rotation"
+        ));
+    }
+    None
+}
+
+/// `poses` if every one is a valid pose, else an error naming the first bad one (`what`
+/// says whose poses they are).
+fn check_poses(poses: &[Matrix4<f64>], what: &str) -> Result<()> {
+    for (i, p) in poses.iter().enumerate() {
+        if let Some(problem) = pose_problem(p) {
+            return Err(EvalError::Mismatch(format!("{what} pose {i}: {problem}")));
+        }
+    }
+    Ok(())
+}
+
+/// Reads a KITTI odometry pose file: one row-major 3x4 `[R|t]` per line. A singular or
+/// non-finite pose is an error naming its line.
 pub fn read_kitti_poses(path: &Path) -> Result<Vec<Matrix4<f64>>> {
     let text = read_text(path)?;
     text.lines()
@@ -73,9 +103,37 @@ pub fn read_kitti_poses(path: &Path) -> Result<Vec<Matrix4<f64>>> {
                     m[(r, c)] = v[r * 4 + c];
                 }
             }
-            Ok(m)
+            match pose_problem(&m) {
+                Some(problem) => Err(bad_line(path, i + 1, problem)),
+                None => Ok(m),
+            }
         })
         .collect()
+}
+
+/// Reads poses from a `[N, 4, 4]` float `.npy` (f64 or f32), each checked as
+/// [`read_kitti_poses`] checks a line (the error names the pose's index).
+pub fn read_pose_npy(path: &Path) -> Result<Vec<Matrix4<f64>>> {
+    let array = crate::arrays::read_npy_f64(path)?;
+    if array.ndim() != 3 || array.shape()[1..] != [4, 4] {
+        return Err(EvalError::BadArray {
+            path: path.to_path_buf(),
+            message: format!("shape {:?}, expected [N, 4, 4]", array.shape()),
+        });
+    }
+    let poses: Vec<Matrix4<f64>> = array
+        .outer_iter()
+        .map(|m| Matrix4::from_fn(|r, c| m[[r, c]]))
+        .collect();
+    for (i, p) in poses.iter().enumerate() {
+        if let Some(problem) = pose_problem(p) {
+            return Err(EvalError::BadArray {
+                path: path.to_path_buf(),
+                message: format!("pose {i}: {problem}"),
+            });
+        }
+    }
+    Ok(poses)
 }
 
 /// Writes poses in the KITTI odometry format.
@@ -107,7 +165,15 @@ pub fn read_tum(path: &Path) -> Result<Vec<TumPose>> {
         .filter(|(_, l)| !l.trim().is_empty() && !l.trim_start().starts_with('#'))
         .map(|(i, l)| {
             let v = numbers(path, i + 1, l, 8)?;
-            let q = UnitQuaternion::from_quaternion(Quaternion::new(v[7], v[4], v[5], v[6]));
+            let raw = Quaternion::new(v[7], v[4], v[5], v[6]);
+            if !(raw.norm() > 1e-12) {
+                return Err(bad_line(
+                    path,
+                    i + 1,
+                    "zero quaternion: not a rotation".to_string(),
+                ));
+            }
+            let q = UnitQuaternion::from_quaternion(raw);
             let mut m = q.to_homogeneous();
             m.fixed_view_mut::<3, 1>(0, 3)
                 .copy_from(&Vector3::new(v[1], v[2], v[3]));
@@ -200,19 +266,19 @@ impl AteReport {
 }
 
 /// Positions of the 5-frame snippet starting at `start`, relative to its first frame:
-/// `inv(world_from_first) · world_from_frame`.
+/// `inv(world_from_first) · world_from_frame`; an error if the first pose is singular.
 pub fn snippet_positions(
     world_from_camera: &[Matrix4<f64>],
     start: usize,
     len: usize,
-) -> Vec<Vector3<f64>> {
-    let first_from_world = world_from_camera[start]
-        .try_inverse()
-        .expect("a pose is invertible");
-    world_from_camera[start..start + len]
+) -> Result<Vec<Vector3<f64>>> {
+    let first_from_world = world_from_camera[start].try_inverse().ok_or_else(|| {
+        EvalError::Mismatch(format!("pose {start} is singular: not a camera pose"))
+    })?;
+    Ok(world_from_camera[start..start + len]
         .iter()
         .map(|p| (first_from_world * p).fixed_view::<3, 1>(0, 3).into_owned())
-        .collect()
+        .collect())
 }
 
 fn check_lengths(gt: usize, pred: usize) -> Result<()> {
@@ -233,14 +299,16 @@ fn check_lengths(gt: usize, pred: usize) -> Result<()> {
 /// 5-frame window is a snippet.
 pub fn sfmlearner_ate(gt: &[Matrix4<f64>], pred: &[Matrix4<f64>]) -> Result<AteReport> {
     check_lengths(gt.len(), pred.len())?;
+    check_poses(gt, "ground-truth")?;
+    check_poses(pred, "predicted")?;
     let errors = (0..=gt.len() - SNIPPET_LENGTH)
         .map(|s| {
-            compute_ate(
-                &snippet_positions(gt, s, SNIPPET_LENGTH),
-                &snippet_positions(pred, s, SNIPPET_LENGTH),
-            )
+            Ok(compute_ate(
+                &snippet_positions(gt, s, SNIPPET_LENGTH)?,
+                &snippet_positions(pred, s, SNIPPET_LENGTH)?,
+            ))
         })
-        .collect();
+        .collect::<Result<_>>()?;
     Ok(AteReport::new("sfmlearner-snippet", errors))
 }
 
@@ -289,14 +357,20 @@ pub fn dump_xyz(transforms: &[Matrix4<f64>]) -> Vec<Vector3<f64>> {
 }
 
 /// monodepth2's pairwise convention from a global trajectory: pose `i` is
-/// `inv(inv(T_i) · T_{i+1})` (its `gt_local_poses`), for `i` in `0..N-1`.
-pub fn pairwise_from_global(world_from_camera: &[Matrix4<f64>]) -> Vec<Matrix4<f64>> {
+/// `inv(inv(T_i) · T_{i+1})` (its `gt_local_poses`), for `i` in `0..N-1`; an error naming
+/// the first singular pose.
+pub fn pairwise_from_global(world_from_camera: &[Matrix4<f64>]) -> Result<Vec<Matrix4<f64>>> {
+    check_poses(world_from_camera, "ground-truth")?;
     world_from_camera
         .windows(2)
-        .map(|w| {
-            (w[0].try_inverse().expect("invertible") * w[1])
-                .try_inverse()
-                .expect("invertible")
+        .enumerate()
+        .map(|(i, w)| {
+            w[0].try_inverse()
+                .map(|first| first * w[1])
+                .and_then(|local| local.try_inverse())
+                .ok_or_else(|| {
+                    EvalError::Mismatch(format!("poses {i} and {}: singular", i + 1))
+                })
         })
         .collect()
 }
@@ -307,7 +381,8 @@ pub fn monodepth2_ate(
     gt_world_from_camera: &[Matrix4<f64>],
     pred_pairwise: &[Matrix4<f64>],
 ) -> Result<AteReport> {
-    let gt_local = pairwise_from_global(gt_world_from_camera);
+    let gt_local = pairwise_from_global(gt_world_from_camera)?;
+    check_poses(pred_pairwise, "predicted pairwise")?;
     if gt_local.len() != pred_pairwise.len() {
         return Err(EvalError::Mismatch(format!(
             "{} pairwise predictions for {} ground-truth poses: expected {}",

@@ -37,7 +37,7 @@ fn ground_truth_against_itself_and_scaled_is_zero() {
     for k in [0.1, 3.7] {
         let r = sfmlearner_ate(&gt, &scale_translation(&gt, k)).unwrap();
         assert!(r.mean < 1e-9, "k = {k}: {}", r.mean);
-        let pairwise = pairwise_from_global(&scale_translation(&gt, k));
+        let pairwise = pairwise_from_global(&scale_translation(&gt, k)).unwrap();
         let r = monodepth2_ate(&gt, &pairwise).unwrap();
         assert_eq!(r.snippets, 1590);
         assert!(r.mean < 1e-9, "k = {k}: {}", r.mean);
@@ -61,7 +61,7 @@ fn a_known_perturbation_gives_its_known_error() {
     let eps = 0.05;
     let mut checked = 0;
     for start in (0..=gt.len() - SNIPPET_LENGTH).step_by(7) {
-        let g = snippet_positions(&gt, start, SNIPPET_LENGTH);
+        let g = snippet_positions(&gt, start, SNIPPET_LENGTH).unwrap();
         let last = g[4];
         if last.norm() < 0.5 {
             continue; // the car stands still: no perpendicular direction worth testing
@@ -96,7 +96,7 @@ fn mismatched_lengths_are_errors() {
     let Some(gt) = trajectory("04") else { return };
     let msg = sfmlearner_ate(&gt, &gt[..10]).unwrap_err().to_string();
     assert!(msg.contains("10 predicted poses"), "{msg}");
-    let msg = monodepth2_ate(&gt, &pairwise_from_global(&gt[..20]))
+    let msg = monodepth2_ate(&gt, &pairwise_from_global(&gt[..20]).unwrap())
         .unwrap_err()
         .to_string();
     assert!(msg.contains("19 pairwise"), "{msg}");
@@ -142,4 +142,47 @@ fn tum_snippets_round_trip() {
     }
     let r = sfmlearner_ate_snippets(&[(back.clone(), back)], 0.01).unwrap();
     assert!(r.mean < 1e-12);
+}
+
+/// A singular (e.g. all-zero) or non-finite pose, in the prediction or the ground truth, is an
+/// error naming the file and line (or the pose's index), in both protocols: never a panic.
+#[test]
+fn singular_poses_are_errors_naming_where_they_are_not_panics() {
+    let dir = tempfile::tempdir().unwrap();
+    let identity = "1 0 0 0 0 1 0 0 0 0 1 0\n";
+    let zero = "0 0 0 0 0 0 0 0 0 0 0 0\n";
+    let good = dir.path().join("good.txt");
+    std::fs::write(&good, identity.repeat(6)).unwrap();
+    let bad = dir.path().join("bad.txt");
+    std::fs::write(&bad, format!("{}{zero}{}", identity.repeat(2), identity.repeat(3))).unwrap();
+    let err = read_kitti_poses(&bad).unwrap_err().to_string();
+    assert!(err.contains("bad.txt:3") && err.contains("singular"), "{err}");
+    // The math itself refuses a singular pose given directly, in either trajectory.
+    let gt = read_kitti_poses(&good).unwrap();
+    let mut singular = gt.clone();
+    singular[2] = Matrix4::zeros();
+    for (g, p) in [(&gt, &singular), (&singular, &gt)] {
+        let e = sfmlearner_ate(g, p).unwrap_err().to_string();
+        assert!(e.contains("pose 2") && e.contains("singular"), "{e}");
+    }
+    let e = monodepth2_ate(&singular, &gt[..5]).unwrap_err().to_string();
+    assert!(e.contains("pose 2"), "{e}");
+    let e = monodepth2_ate(&gt, &singular[..5]).unwrap_err().to_string();
+    assert!(e.contains("pose 2"), "{e}");
+    // A [N, 4, 4] .npy of pairwise poses: the bad one named by index.
+    let npy = dir.path().join("pairwise.npy");
+    let mut stack = ndarray::Array3::<f64>::zeros((3, 4, 4));
+    for i in [0, 2] {
+        for d in 0..4 {
+            stack[[i, d, d]] = 1.0;
+        }
+    }
+    ndarray_npy::write_npy(&npy, &stack).unwrap();
+    let e = monoba_eval::pose::read_pose_npy(&npy).unwrap_err().to_string();
+    assert!(e.contains("pairwise.npy") && e.contains("pose 1"), "{e}");
+    // A zero quaternion in a TUM file.
+    let tum = dir.path().join("snippet.txt");
+    std::fs::write(&tum, "0.0 0 0 0 0 0 0 1\n0.1 0 0 0 0 0 0 0\n").unwrap();
+    let e = monoba_eval::pose::read_tum(&tum).unwrap_err().to_string();
+    assert!(e.contains("snippet.txt:2") && e.contains("quaternion"), "{e}");
 }

@@ -3,7 +3,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{bail, Context, Result};
 use clap::ValueEnum;
 use monoba_eval::pose::{
-    monodepth2_ate, read_kitti_poses, read_tum, sfmlearner_ate, sfmlearner_ate_snippets,
+    monodepth2_ate, read_kitti_poses, read_pose_npy, read_tum, sfmlearner_ate, sfmlearner_ate_snippets,
 };
 use nalgebra::Matrix4;
 
@@ -33,27 +33,7 @@ pub struct Args {
 
 fn read_pairwise(path: &Path) -> Result<Vec<Matrix4<f64>>> {
     if path.extension().is_some_and(|e| e == "npy") {
-        use ndarray_npy::ReadNpyExt;
-        let file =
-            std::fs::File::open(path).with_context(|| format!("opening {}", path.display()))?;
-        let a = ndarray::Array3::<f64>::read_npy(file)
-            .or_else(|_| {
-                let file = std::fs::File::open(path)?;
-                ndarray::Array3::<f32>::read_npy(file)
-                    .map(|a| a.mapv(f64::from))
-                    .map_err(std::io::Error::other)
-            })
-            .with_context(|| format!("{}: expected a float [N, 4, 4] array", path.display()))?;
-        if a.shape()[1..] != [4, 4] {
-            bail!(
-                "{}: shape {:?}, expected [N, 4, 4]",
-                path.display(),
-                a.shape()
-            );
-        }
-        Ok(a.outer_iter()
-            .map(|m| Matrix4::from_fn(|r, c| m[[r, c]]))
-            .collect())
+        Ok(read_pose_npy(path)?)
     } else {
         Ok(read_kitti_poses(path)?)
     }

@@ -125,7 +125,7 @@ fn main() -> Result<()> {
                 let path = truth.join(drive).join("poses_cam2.txt");
                 let first_from_frame =
                     read_kitti_poses(&path).with_context(|| format!("{}", path.display()))?;
-                next_from_current.insert(drive.clone(), pairwise_from_global(&first_from_frame));
+                next_from_current.insert(drive.clone(), pairwise_from_global(&first_from_frame)?);
             }
             let pairwise = &next_from_current[drive];
             let mut mean_disp = 0.0;
