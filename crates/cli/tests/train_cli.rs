@@ -348,3 +348,108 @@ fn objective_weights_are_flags_and_bad_ones_are_named_before_anything_is_read() 
         assert!(!run.exists(), "{flag}: the run folder was created");
     }
 }
+
+#[test]
+fn bad_flags_are_refused_before_any_work_naming_the_flag() {
+    let tmp = tempfile::tempdir().unwrap();
+    let root = tmp.path();
+    let demo_out = root.join("demo");
+    let out = root.join("out");
+    let run = root.join("run");
+    let cases: Vec<(Vec<&str>, &str)> = vec![
+        (
+            vec!["demo", "--out", s(&demo_out), "--steps", "0"],
+            "max steps",
+        ),
+        (
+            vec!["demo", "--out", s(&demo_out), "--width", "100"],
+            "multiples of 8",
+        ),
+        (
+            vec![
+                "predict",
+                "--checkpoint",
+                "x",
+                "--input",
+                "y",
+                "--out",
+                s(&out),
+                "--batch",
+                "0",
+            ],
+            "--batch 0",
+        ),
+        (
+            vec![
+                "predict",
+                "--checkpoint",
+                "x",
+                "--input",
+                "y",
+                "--out",
+                s(&out),
+                "--scale",
+                "0",
+            ],
+            "--scale",
+        ),
+        (
+            vec![
+                "train",
+                "--data",
+                "d",
+                "--run",
+                s(&run),
+                "--eval-split",
+                "split.txt",
+            ],
+            "--eval-kitti-raw",
+        ),
+        (
+            vec![
+                "train",
+                "--data",
+                "d",
+                "--run",
+                s(&run),
+                "--step-threads",
+                "100000",
+            ],
+            "--step-threads",
+        ),
+        (
+            vec![
+                "train",
+                "--data",
+                "d",
+                "--run",
+                s(&run),
+                "--eval-kitti-raw",
+                "k",
+                "--eval-split",
+                "s",
+                "--eval-gt",
+                "g",
+                "--eval-stride",
+                "0",
+            ],
+            "--eval-stride 0",
+        ),
+    ];
+    for (args, expected) in cases {
+        let t0 = Instant::now();
+        let result = monoba(&args).output().unwrap();
+        let err = String::from_utf8_lossy(&result.stderr);
+        assert!(!result.status.success(), "{args:?} was accepted");
+        assert!(err.contains(expected), "{args:?}: {err}");
+        assert!(
+            t0.elapsed() < Duration::from_secs(20),
+            "{args:?} did work first"
+        );
+    }
+    assert!(
+        !demo_out.join("synth").exists(),
+        "the demo synthesised before refusing"
+    );
+    assert!(!run.join("checkpoints").exists());
+}

@@ -45,7 +45,11 @@ fn a_decoder_flooding_stderr_ends_in_an_error_with_its_last_words() {
     });
     assert!(err.contains("clip.mp4"), "{err}");
     assert!(err.contains("moov atom not found"), "{err}");
-    assert!(err.len() < 10_000, "keeps only the tail: {} bytes", err.len());
+    assert!(
+        err.len() < 10_000,
+        "keeps only the tail: {} bytes",
+        err.len()
+    );
 }
 
 #[test]

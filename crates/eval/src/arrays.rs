@@ -99,7 +99,9 @@ fn npy_header(r: &mut impl Read) -> std::result::Result<NpyHeader, String> {
         .map_err(|e| format!("header length cut short ({e})"))?;
     let header_len = u32::from_le_bytes(len) as usize;
     if header_len > MAX_NPY_HEADER {
-        return Err(format!("header of {header_len} bytes (format {major}): not an array header"));
+        return Err(format!(
+            "header of {header_len} bytes (format {major}): not an array header"
+        ));
     }
     let mut text = vec![0u8; header_len];
     r.read_exact(&mut text)
@@ -117,7 +119,10 @@ fn npy_header(r: &mut impl Read) -> std::result::Result<NpyHeader, String> {
         .split(',')
         .map(str::trim)
         .filter(|d| !d.is_empty())
-        .map(|d| d.parse::<usize>().map_err(|_| format!("shape dimension `{d}`")))
+        .map(|d| {
+            d.parse::<usize>()
+                .map_err(|_| format!("shape dimension `{d}`"))
+        })
         .collect::<std::result::Result<Vec<_>, _>>()?;
     let item_size = after("'descr':")
         .and_then(|t| t.trim_start().strip_prefix('\''))
@@ -139,12 +144,7 @@ fn npy_header(r: &mut impl Read) -> std::result::Result<NpyHeader, String> {
 
 /// Refuses an array whose header declares more data than `available` bytes after the header
 /// (a damaged or hostile header would otherwise make the reader allocate it all).
-fn check_declared_size(
-    path: &Path,
-    what: &str,
-    header: &NpyHeader,
-    available: u64,
-) -> Result<()> {
+fn check_declared_size(path: &Path, what: &str, header: &NpyHeader, available: u64) -> Result<()> {
     match header.data_bytes {
         Some(n) if n <= available => Ok(()),
         declared => Err(bad(
@@ -194,7 +194,9 @@ fn check_npz_entries(path: &Path, names: &[&str]) -> Result<()> {
         let (size, packed) = (entry.size(), entry.compressed_size());
         let bound = match entry.compression() {
             zip::CompressionMethod::Stored => packed,
-            _ => packed.saturating_mul(MAX_DEFLATE_RATIO).saturating_add(1024),
+            _ => packed
+                .saturating_mul(MAX_DEFLATE_RATIO)
+                .saturating_add(1024),
         };
         if size > bound {
             return Err(bad(
@@ -204,8 +206,8 @@ fn check_npz_entries(path: &Path, names: &[&str]) -> Result<()> {
                 ),
             ));
         }
-        let header = npy_header(&mut entry)
-            .map_err(|e| bad(path, format!("entry `{entry_name}`: {e}")))?;
+        let header =
+            npy_header(&mut entry).map_err(|e| bad(path, format!("entry `{entry_name}`: {e}")))?;
         check_declared_size(
             path,
             &format!("entry `{entry_name}`"),
@@ -533,12 +535,21 @@ mod tests {
         // A byte count that overflows u64 is refused as well.
         let overflow = npy_with_header("(18446744073709551615, 4)", &[]);
         std::fs::write(&path, &overflow).unwrap();
-        assert!(read_maps(&path).unwrap_err().to_string().contains("damaged"));
+        assert!(read_maps(&path)
+            .unwrap_err()
+            .to_string()
+            .contains("damaged"));
         // One value short: truncated.
         std::fs::write(&path, npy_with_header("(1, 2, 2)", &[0; 12])).unwrap();
-        assert!(read_maps(&path).unwrap_err().to_string().contains("truncated"));
+        assert!(read_maps(&path)
+            .unwrap_err()
+            .to_string()
+            .contains("truncated"));
         // The same lie inside an .npz, stored and deflated.
-        for method in [zip::CompressionMethod::Stored, zip::CompressionMethod::Deflated] {
+        for method in [
+            zip::CompressionMethod::Stored,
+            zip::CompressionMethod::Deflated,
+        ] {
             let npz = dir.path().join("gt.npz");
             let mut w = zip::ZipWriter::new(File::create(&npz).unwrap());
             let options = zip::write::SimpleFileOptions::default().compression_method(method);
@@ -552,7 +563,10 @@ mod tests {
             );
         }
         // An honest file still reads.
-        let ok: Vec<u8> = [1.0f32, 2.0, 3.0, 4.0].iter().flat_map(|v| v.to_le_bytes()).collect();
+        let ok: Vec<u8> = [1.0f32, 2.0, 3.0, 4.0]
+            .iter()
+            .flat_map(|v| v.to_le_bytes())
+            .collect();
         std::fs::write(&path, npy_with_header("(1, 2, 2)", &ok)).unwrap();
         assert_eq!(read_maps(&path).unwrap()[0].data, vec![1.0, 2.0, 3.0, 4.0]);
     }

@@ -166,7 +166,7 @@ pub fn read_tum(path: &Path) -> Result<Vec<TumPose>> {
         .map(|(i, l)| {
             let v = numbers(path, i + 1, l, 8)?;
             let raw = Quaternion::new(v[7], v[4], v[5], v[6]);
-            if !(raw.norm() > 1e-12) {
+            if raw.norm() <= 1e-12 {
                 return Err(bad_line(
                     path,
                     i + 1,
@@ -368,9 +368,7 @@ pub fn pairwise_from_global(world_from_camera: &[Matrix4<f64>]) -> Result<Vec<Ma
             w[0].try_inverse()
                 .map(|first| first * w[1])
                 .and_then(|local| local.try_inverse())
-                .ok_or_else(|| {
-                    EvalError::Mismatch(format!("poses {i} and {}: singular", i + 1))
-                })
+                .ok_or_else(|| EvalError::Mismatch(format!("poses {i} and {}: singular", i + 1)))
         })
         .collect()
 }

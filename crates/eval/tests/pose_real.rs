@@ -154,9 +154,16 @@ fn singular_poses_are_errors_naming_where_they_are_not_panics() {
     let good = dir.path().join("good.txt");
     std::fs::write(&good, identity.repeat(6)).unwrap();
     let bad = dir.path().join("bad.txt");
-    std::fs::write(&bad, format!("{}{zero}{}", identity.repeat(2), identity.repeat(3))).unwrap();
+    std::fs::write(
+        &bad,
+        format!("{}{zero}{}", identity.repeat(2), identity.repeat(3)),
+    )
+    .unwrap();
     let err = read_kitti_poses(&bad).unwrap_err().to_string();
-    assert!(err.contains("bad.txt:3") && err.contains("singular"), "{err}");
+    assert!(
+        err.contains("bad.txt:3") && err.contains("singular"),
+        "{err}"
+    );
     // The math itself refuses a singular pose given directly, in either trajectory.
     let gt = read_kitti_poses(&good).unwrap();
     let mut singular = gt.clone();
@@ -178,11 +185,16 @@ fn singular_poses_are_errors_naming_where_they_are_not_panics() {
         }
     }
     ndarray_npy::write_npy(&npy, &stack).unwrap();
-    let e = monoba_eval::pose::read_pose_npy(&npy).unwrap_err().to_string();
+    let e = monoba_eval::pose::read_pose_npy(&npy)
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("pairwise.npy") && e.contains("pose 1"), "{e}");
     // A zero quaternion in a TUM file.
     let tum = dir.path().join("snippet.txt");
     std::fs::write(&tum, "0.0 0 0 0 0 0 0 1\n0.1 0 0 0 0 0 0 0\n").unwrap();
     let e = monoba_eval::pose::read_tum(&tum).unwrap_err().to_string();
-    assert!(e.contains("snippet.txt:2") && e.contains("quaternion"), "{e}");
+    assert!(
+        e.contains("snippet.txt:2") && e.contains("quaternion"),
+        "{e}"
+    );
 }

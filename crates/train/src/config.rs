@@ -221,6 +221,13 @@ impl TrainConfig {
         if self.batch_size == 0 || self.batch_size > 256 {
             return Err(bad("batch size", self.batch_size, "must be in 1..=256"));
         }
+        if self.system.step_threads > self.batch_size {
+            return Err(bad(
+                "step threads",
+                self.system.step_threads,
+                "each thread takes whole snippets: at most the batch size (0: automatic)",
+            ));
+        }
         Ok(())
     }
 
@@ -589,6 +596,10 @@ mod tests {
             (
                 paper().with_checkpoints(CheckpointConfig::new().with_keep(0)),
                 "keep checkpoints",
+            ),
+            (
+                paper().with_system(SystemConfig::new().with_step_threads(5)),
+                "step threads",
             ),
         ];
         for (config, expected) in cases {

@@ -79,6 +79,59 @@ pub struct Faults {
     pub nan_at_step: Option<usize>,
 }
 
+/// The lock file of a run folder (see [`RunLock`]).
+pub const LOCK_FILE: &str = "train.lock";
+
+/// One writer per run folder: an exclusive OS lock on `RUN/train.lock`, held while a [`Run`]
+/// lives and released by the kernel when the process ends, however it ends (so a `kill -9`
+/// never leaves a stale lock). The file holds the holder's pid, for the refusal message.
+pub struct RunLock {
+    _file: std::fs::File,
+}
+
+impl RunLock {
+    /// Takes the lock of the run folder `run`, or refuses naming the process that holds it.
+    pub fn take(run: &Path) -> Result<Self> {
+        use std::io::{Read, Seek, Write};
+        let path = run.join(LOCK_FILE);
+        let mut file = std::fs::OpenOptions::new()
+            .create(true)
+            .truncate(false)
+            .read(true)
+            .write(true)
+            .open(&path)
+            .map_err(|e| TrainError::io("open", &path, e))?;
+        match file.try_lock() {
+            Ok(()) => {
+                let pid = std::process::id().to_string();
+                file.set_len(0)
+                    .and_then(|_| file.rewind())
+                    .and_then(|_| file.write_all(pid.as_bytes()))
+                    .and_then(|_| file.flush())
+                    .map_err(|e| TrainError::io("write", &path, e))?;
+                Ok(Self { _file: file })
+            }
+            Err(std::fs::TryLockError::WouldBlock) => {
+                let mut holder = String::new();
+                let _ = file.read_to_string(&mut holder);
+                let holder = match holder.trim() {
+                    "" => "another process".to_string(),
+                    pid => format!("process {pid}"),
+                };
+                Err(TrainError::checkpoint(
+                    run,
+                    format!(
+                        "{holder} is training in this run folder ({}); wait for it to end or \
+                         stop it (nothing was changed)",
+                        path.display()
+                    ),
+                ))
+            }
+            Err(std::fs::TryLockError::Error(e)) => Err(TrainError::io("lock", &path, e)),
+        }
+    }
+}
+
 /// Adam with the run's β1, β2 and ε.
 pub fn adam(config: &TrainConfig) -> ModuleOptimizer {
     config.optimizer.init()
@@ -108,6 +161,7 @@ pub struct Run<'a> {
     elapsed_before: f64,
     faults: Faults,
     notes: Vec<String>,
+    _lock: RunLock,
 }
 
 impl<'a> Run<'a> {
@@ -121,6 +175,7 @@ impl<'a> Run<'a> {
         device: &Device,
     ) -> Result<Self> {
         std::fs::create_dir_all(run).map_err(|e| TrainError::io("create", run, e))?;
+        let lock = RunLock::take(run)?;
         if let Some(c) = Checkpoint::latest(run, false)? {
             return Err(TrainError::checkpoint(
                 &c.dir,
@@ -142,8 +197,7 @@ impl<'a> Run<'a> {
         let optim = adam(config);
         Self::open(
             config.clone(),
-            data,
-            run,
+            (data, run, lock),
             eval,
             device,
             model,
@@ -162,6 +216,13 @@ impl<'a> Run<'a> {
         eval: Option<&'a EvalSet>,
         device: &Device,
     ) -> Result<Self> {
+        if !run.is_dir() {
+            return Err(TrainError::checkpoint(
+                run,
+                "--resume: the run folder holds no checkpoint",
+            ));
+        }
+        let lock = RunLock::take(run)?;
         let c = Checkpoint::latest(run, true)?.ok_or_else(|| {
             TrainError::checkpoint(run, "--resume: the run folder holds no checkpoint")
         })?;
@@ -174,8 +235,7 @@ impl<'a> Run<'a> {
         let state = c.state.clone();
         Self::open(
             config,
-            data,
-            run,
+            (data, run, lock),
             eval,
             device,
             model,
@@ -195,8 +255,7 @@ impl<'a> Run<'a> {
     #[allow(clippy::too_many_arguments)]
     fn open(
         config: TrainConfig,
-        data: &Path,
-        run: &Path,
+        (data, run, lock): (&Path, &Path, RunLock),
         eval: Option<&'a EvalSet>,
         device: &Device,
         model: MonobaModel,
@@ -286,6 +345,7 @@ impl<'a> Run<'a> {
             elapsed_before,
             faults: Faults::default(),
             notes,
+            _lock: lock,
         })
     }
 

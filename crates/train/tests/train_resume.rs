@@ -11,7 +11,7 @@ use monoba_kitti::splits::SplitList;
 use monoba_train::checkpoint::{Checkpoint, MODEL_FILE};
 use monoba_train::infer::DepthPredictor;
 use monoba_train::log::{read, Record};
-use monoba_train::trainer::{BudgetExtension, Faults, Run, Silent};
+use monoba_train::trainer::{BudgetExtension, Faults, Run, RunLock, Silent};
 use monoba_train::validation::EvalSet;
 use monoba_train::{TrainConfig, TrainError};
 
@@ -375,4 +375,37 @@ fn data_at_twice_the_network_size_becomes_the_loss_images_and_other_sizes_are_re
         e.contains("96x32") && e.contains("64x16") && e.contains("prepared96"),
         "{e}"
     );
+}
+
+#[test]
+fn a_second_writer_of_a_run_folder_is_refused_naming_the_first() {
+    let f = fixture();
+    let dir = f.root.join("locked");
+    std::fs::create_dir_all(&dir).unwrap();
+    // Another process's lock, as the kernel sees it: a second open file description.
+    let held = RunLock::take(&dir).unwrap();
+    let err = Run::new(&for_steps(1), &f.prepared, &dir, None, &device())
+        .err()
+        .expect("refused while locked")
+        .to_string();
+    let pid = std::process::id().to_string();
+    assert!(
+        err.contains(&pid) && err.contains("train.lock"),
+        "names the holder: {err}"
+    );
+    assert!(!dir.join("checkpoints").exists(), "nothing was written");
+    // Resuming is refused alike; once the holder is gone the folder is free.
+    drop(held);
+    run(&f, "locked", &for_steps(1), false).unwrap();
+    let held = RunLock::take(&dir).unwrap();
+    let budget = BudgetExtension {
+        max_steps: Some(2),
+        max_minutes: None,
+    };
+    let err = Run::resume(&f.prepared, &dir, budget, None, &device())
+        .err()
+        .expect("refused while locked")
+        .to_string();
+    assert!(err.contains(&pid), "{err}");
+    drop(held);
 }

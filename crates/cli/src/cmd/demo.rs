@@ -75,6 +75,14 @@ fn metrics_row(label: &str, v: &ValidationRecord) -> String {
 }
 
 pub fn run(args: Args) -> Result<()> {
+    // The training flags are checked before the minutes of synthesis and preparation.
+    let mut planned = monoba_train::TrainConfig::cpu_demo();
+    planned.model = planned.model.at_size(args.height, args.width);
+    planned.budget.max_steps = Some(args.steps);
+    planned.budget.max_minutes = Some(args.minutes);
+    planned
+        .validate()
+        .context("demo: bad --steps, --minutes, --width or --height")?;
     let start = Instant::now();
     let out = &args.out;
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;

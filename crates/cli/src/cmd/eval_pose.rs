@@ -1,9 +1,10 @@
 use std::path::{Path, PathBuf};
 
-use anyhow::{bail, Context, Result};
+use anyhow::{Context, Result};
 use clap::ValueEnum;
 use monoba_eval::pose::{
-    monodepth2_ate, read_kitti_poses, read_pose_npy, read_tum, sfmlearner_ate, sfmlearner_ate_snippets,
+    monodepth2_ate, read_kitti_poses, read_pose_npy, read_tum, sfmlearner_ate,
+    sfmlearner_ate_snippets,
 };
 use nalgebra::Matrix4;
 

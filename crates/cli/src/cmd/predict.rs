@@ -172,6 +172,15 @@ fn inputs(args: &Args) -> Result<Vec<(String, PathBuf)>> {
 }
 
 pub fn run(args: Args) -> Result<()> {
+    if args.batch == 0 {
+        bail!("--batch 0: at least one image per forward pass");
+    }
+    if !(args.scale.is_finite() && args.scale > 0.0) {
+        bail!(
+            "--scale {}: the depth scale must be a positive number",
+            args.scale
+        );
+    }
     let device = device(args.device)?;
     let checkpoint = Checkpoint::resolve(&args.checkpoint, false)?;
     let predictor = DepthPredictor::from_checkpoint(&checkpoint, &device)?;

@@ -195,6 +195,12 @@ impl TrainFlags {
         set!(self.checkpoint_every, c.checkpoints.every_steps);
         set!(self.checkpoint_minutes, c.checkpoints.every_minutes);
         set!(self.step_threads, c.system.step_threads);
+        if let Some(t) = self.step_threads {
+            let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+            if t > cores {
+                anyhow::bail!("--step-threads {t}: this machine has {cores} cores");
+            }
+        }
         c.validate()?;
         Ok(c)
     }
@@ -256,10 +262,10 @@ pub struct EvalFlags {
     #[arg(long, requires_all = ["eval_split", "eval_gt"])]
     pub eval_kitti_raw: Option<PathBuf>,
     /// Evaluation split (e.g. the synthetic world's splits/test_files.txt or Eigen's).
-    #[arg(long)]
+    #[arg(long, requires_all = ["eval_kitti_raw", "eval_gt"])]
     pub eval_split: Option<PathBuf>,
     /// Its ground truth from `monoba export-gt`.
-    #[arg(long)]
+    #[arg(long, requires_all = ["eval_kitti_raw", "eval_split"])]
     pub eval_gt: Option<PathBuf>,
     /// Validate on every n-th frame of the split only.
     #[arg(long, default_value_t = 1)]
@@ -268,6 +274,9 @@ pub struct EvalFlags {
 
 impl EvalFlags {
     pub fn open(&self) -> Result<Option<EvalSet>> {
+        if self.eval_stride == 0 {
+            anyhow::bail!("--eval-stride 0: validate on every n-th frame, n at least 1");
+        }
         match (&self.eval_kitti_raw, &self.eval_split, &self.eval_gt) {
             (Some(root), Some(split), Some(gt)) => Ok(Some(
                 EvalSet::open(root, split, gt)
