@@ -137,6 +137,16 @@ pub fn adam(config: &TrainConfig) -> ModuleOptimizer {
     config.optimizer.init()
 }
 
+/// Where a run starts: fresh weights or a checkpoint's, with the folder's lock already held.
+struct Start {
+    model: MonobaModel,
+    optim: ModuleOptimizer,
+    state: TrainState,
+    /// The checkpoint resumed from, if any.
+    resumed_from: Option<PathBuf>,
+    lock: RunLock,
+}
+
 /// A training run in a run folder, between steps.
 pub struct Run<'a> {
     config: TrainConfig,
@@ -194,17 +204,14 @@ impl<'a> Run<'a> {
             elapsed_seconds: 0.0,
             last_loss: None,
         };
-        let optim = adam(config);
-        Self::open(
-            config.clone(),
-            (data, run, lock),
-            eval,
-            device,
+        let start = Start {
             model,
-            optim,
+            optim: adam(config),
             state,
-            None,
-        )
+            resumed_from: None,
+            lock,
+        };
+        Self::open(config.clone(), data, run, eval, device, start)
     }
 
     /// Continues the run in `run` from its latest checkpoint, with the config saved there
@@ -216,33 +223,25 @@ impl<'a> Run<'a> {
         eval: Option<&'a EvalSet>,
         device: &Device,
     ) -> Result<Self> {
+        let no_checkpoint =
+            || TrainError::checkpoint(run, "--resume: the run folder holds no checkpoint");
         if !run.is_dir() {
-            return Err(TrainError::checkpoint(
-                run,
-                "--resume: the run folder holds no checkpoint",
-            ));
+            return Err(no_checkpoint());
         }
         let lock = RunLock::take(run)?;
-        let c = Checkpoint::latest(run, true)?.ok_or_else(|| {
-            TrainError::checkpoint(run, "--resume: the run folder holds no checkpoint")
-        })?;
+        let c = Checkpoint::latest(run, true)?.ok_or_else(no_checkpoint)?;
         let mut config = c.config.clone();
         config.budget.max_steps = budget.max_steps.or(config.budget.max_steps);
         config.budget.max_minutes = budget.max_minutes.or(config.budget.max_minutes);
         config.validate()?;
-        let model = c.model(device)?;
-        let optim = c.optimizer(adam(&config))?;
-        let state = c.state.clone();
-        Self::open(
-            config,
-            (data, run, lock),
-            eval,
-            device,
-            model,
-            optim,
-            state,
-            Some(c.dir),
-        )
+        let start = Start {
+            model: c.model(device)?,
+            optim: c.optimizer(adam(&config))?,
+            state: c.state.clone(),
+            resumed_from: Some(c.dir),
+            lock,
+        };
+        Self::open(config, data, run, eval, device, start)
     }
 
     /// Injects `faults` (tests only).
@@ -252,17 +251,21 @@ impl<'a> Run<'a> {
         self
     }
 
-    #[allow(clippy::too_many_arguments)]
     fn open(
         config: TrainConfig,
-        (data, run, lock): (&Path, &Path, RunLock),
+        data: &Path,
+        run: &Path,
         eval: Option<&'a EvalSet>,
         device: &Device,
-        model: MonobaModel,
-        optim: ModuleOptimizer,
-        state: TrainState,
-        resumed_from: Option<PathBuf>,
+        start: Start,
     ) -> Result<Self> {
+        let Start {
+            model,
+            optim,
+            state,
+            resumed_from,
+            lock,
+        } = start;
         write_atomic(
             &run.join(checkpoint::CONFIG_FILE),
             config.to_json().as_bytes(),
