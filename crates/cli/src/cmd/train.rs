@@ -131,9 +131,16 @@ pub struct TrainFlags {
 impl TrainFlags {
     /// The config: the preset or file, then `--set`, then the flags; validated.
     pub fn config(&self) -> Result<TrainConfig> {
-        let mut c = match &self.config {
-            Some(p) => TrainConfig::read(p)?,
-            None => match self.preset.unwrap_or(Preset::Paper) {
+        self.config_over(None)
+    }
+
+    /// [`Self::config`], starting from `base` when neither --preset nor --config is given
+    /// (from the `paper` preset when `base` is `None` too).
+    pub fn config_over(&self, base: Option<TrainConfig>) -> Result<TrainConfig> {
+        let mut c = match (&self.config, self.preset, base) {
+            (Some(p), _, _) => TrainConfig::read(p)?,
+            (None, None, Some(base)) => base,
+            (None, preset, _) => match preset.unwrap_or(Preset::Paper) {
                 Preset::Paper => TrainConfig::paper_128x416(),
                 Preset::Paper192x640 => TrainConfig::paper_192x640(),
                 Preset::CpuDemo => TrainConfig::cpu_demo(),
@@ -203,55 +210,6 @@ impl TrainFlags {
         }
         c.validate()?;
         Ok(c)
-    }
-
-    /// The flags given that set something other than the budget (a resumed run keeps its
-    /// saved config).
-    pub fn model_flags_given(&self) -> Vec<&'static str> {
-        let mut given = Vec::new();
-        let mut note = |name: &'static str, set: bool| {
-            if set {
-                given.push(name);
-            }
-        };
-        note("--preset", self.preset.is_some());
-        note("--config", self.config.is_some());
-        note("--set", !self.set.is_empty());
-        note("--width", self.width.is_some());
-        note("--height", self.height.is_some());
-        note("--channel-divisor", self.channel_divisor.is_some());
-        note("--min-channels", self.min_channels.is_some());
-        note("--super-resolution", self.super_resolution.is_some());
-        note("--pose-output-scale", self.pose_output_scale.is_some());
-        note(
-            "--pose-initial-forward",
-            self.pose_initial_forward.is_some(),
-        );
-        note("--clip-loss", self.clip_loss.is_some());
-        note("--clip-percentile", self.clip_percentile.is_some());
-        note("--depth-consistency", self.depth_consistency.is_some());
-        note(
-            "--depth-consistency-weight",
-            self.depth_consistency_weight.is_some(),
-        );
-        note("--smoothness-weight", self.smoothness_weight.is_some());
-        note("--backward-sequence", self.backward_sequence.is_some());
-        note("--auto-mask", self.auto_mask.is_some());
-        note("--learning-rate", self.learning_rate.is_some());
-        note(
-            "--decayed-learning-rate",
-            self.decayed_learning_rate.is_some(),
-        );
-        note("--decay-at-fraction", self.decay_at_fraction.is_some());
-        note("--epochs", self.epochs.is_some());
-        note("--batch-size", self.batch_size.is_some());
-        note("--seed", self.seed.is_some());
-        note("--augment", self.augment.is_some());
-        note("--validate-every", self.validate_every.is_some());
-        note("--checkpoint-every", self.checkpoint_every.is_some());
-        note("--checkpoint-minutes", self.checkpoint_minutes.is_some());
-        note("--step-threads", self.step_threads.is_some());
-        given
     }
 }
 
@@ -433,11 +391,12 @@ pub fn run(args: Args) -> Result<()> {
     let eval = eval_flags(&args)?.open()?;
     let device = device(args.train.device)?.autodiff();
     let run = if args.resume {
-        if !args.train.model_flags_given().is_empty() {
-            // The same command again with --resume is fine; a flag that would change the run
-            // is refused, not ignored.
-            let saved = TrainConfig::read(&args.run.join("config.json"))?;
-            let asked = args.train.config()?;
+        // The same command again with --resume is fine; a flag that would change the run is
+        // refused, not ignored. Without --preset or --config the flags apply to the saved config.
+        let saved_file = args.run.join("config.json");
+        if saved_file.is_file() {
+            let saved = TrainConfig::read(&saved_file)?;
+            let asked = args.train.config_over(Some(saved.clone()))?;
             let changed: Vec<String> = saved
                 .differences(&asked)
                 .into_iter()
@@ -447,7 +406,7 @@ pub fn run(args: Args) -> Result<()> {
                 anyhow::bail!(
                     "--resume continues the run with its saved config ({}); only --max-steps and \
                      --max-minutes may change it, and these flags would change {}",
-                    args.run.join("config.json").display(),
+                    saved_file.display(),
                     changed.join(", ")
                 );
             }
