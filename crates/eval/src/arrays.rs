@@ -218,35 +218,34 @@ fn check_npz_entries(path: &Path, names: &[&str]) -> Result<()> {
     Ok(())
 }
 
-fn read_npy_any(path: &Path) -> Result<ArrayD<f32>> {
+/// A float `.npy` array as `T`, its header checked against the file first: read as `T`, or
+/// else as the other float type `U` and converted.
+fn read_float_npy<T, U>(path: &Path, convert: impl Fn(U) -> T) -> Result<ArrayD<T>>
+where
+    T: ndarray_npy::ReadableElement + Clone,
+    U: ndarray_npy::ReadableElement + Clone,
+{
     check_npy_file(path)?;
     let open = || File::open(path).map_err(|e| read_err(path, e));
-    match ArrayD::<f32>::read_npy(open()?) {
+    match ArrayD::<T>::read_npy(open()?) {
         Ok(a) => Ok(a),
-        Err(e32) => match ArrayD::<f64>::read_npy(open()?) {
-            Ok(a) => Ok(a.mapv(|v| v as f32)),
+        Err(first) => match ArrayD::<U>::read_npy(open()?) {
+            Ok(a) => Ok(a.mapv(convert)),
             Err(_) => Err(bad(
                 path,
-                format!("not a float32/float64 .npy array: {e32}"),
+                format!("not a float32/float64 .npy array: {first}"),
             )),
         },
     }
 }
 
+fn read_npy_any(path: &Path) -> Result<ArrayD<f32>> {
+    read_float_npy(path, |v: f64| v as f32)
+}
+
 /// A float64 or float32 `.npy` array as f64, its header checked against the file first.
 pub fn read_npy_f64(path: &Path) -> Result<ArrayD<f64>> {
-    check_npy_file(path)?;
-    let open = || File::open(path).map_err(|e| read_err(path, e));
-    match ArrayD::<f64>::read_npy(open()?) {
-        Ok(a) => Ok(a),
-        Err(e64) => match ArrayD::<f32>::read_npy(open()?) {
-            Ok(a) => Ok(a.mapv(f64::from)),
-            Err(_) => Err(bad(
-                path,
-                format!("not a float64/float32 .npy array: {e64}"),
-            )),
-        },
-    }
+    read_float_npy(path, |v: f32| f64::from(v))
 }
 
 fn npz_array(path: &Path, npz: &mut NpzReader<File>, name: &str) -> Result<ArrayD<f32>> {

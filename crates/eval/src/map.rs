@@ -17,13 +17,19 @@ pub enum Depth {}
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum InverseDepth {}
 
-/// `height x width` values meaning `M`.
+/// `height x width` values meaning `M`: a [`DepthMap`] grid (read through `Deref`) with its
+/// meaning in the type.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Map<M> {
-    pub height: usize,
-    pub width: usize,
-    pub data: Vec<f32>,
+    grid: DepthMap,
     meaning: PhantomData<M>,
+}
+
+impl<M> std::ops::Deref for Map<M> {
+    type Target = DepthMap;
+    fn deref(&self) -> &DepthMap {
+        &self.grid
+    }
 }
 
 impl<M> Map<M> {
@@ -39,26 +45,26 @@ impl<M> Map<M> {
             height * width
         );
         Self {
-            height,
-            width,
-            data,
+            grid: DepthMap {
+                height,
+                width,
+                data,
+            },
             meaning: PhantomData,
         }
     }
 
     /// The values as a plain grid (what the evaluation protocols read).
-    pub fn grid(&self) -> DepthMap {
-        DepthMap {
-            height: self.height,
-            width: self.width,
-            data: self.data.clone(),
-        }
+    pub fn into_grid(self) -> DepthMap {
+        self.grid
     }
 
     /// Resized to `height x width`, OpenCV's bilinear rule.
     pub fn resized(&self, height: usize, width: usize) -> Self {
-        let out = crate::resize::bilinear(&self.grid(), height, width);
-        Self::new(out.height, out.width, out.data)
+        Self {
+            grid: crate::resize::bilinear(&self.grid, height, width),
+            meaning: PhantomData,
+        }
     }
 }
 
@@ -66,7 +72,7 @@ impl Map<InverseDepth> {
     /// Depth `scale / inverse depth` at `height x width` (the inverse depth resized first, as
     /// the Eigen protocol resizes a disparity prediction).
     pub fn to_depth(&self, height: usize, width: usize, scale: f32) -> Map<Depth> {
-        let up = self.resized(height, width);
+        let up = crate::resize::bilinear(&self.grid, height, width);
         Map::new(height, width, up.data.iter().map(|d| scale / d).collect())
     }
 }

@@ -13,6 +13,7 @@ use image::RgbImage;
 use monoba_core::{objective, MonobaModel};
 use monoba_eval::arrays::read_maps;
 use monoba_eval::depth::{evaluate, DepthEvalOptions, DepthReport};
+use monoba_eval::map::Map;
 use monoba_eval::DepthMap;
 use monoba_kitti::splits::SplitList;
 
@@ -81,8 +82,8 @@ impl EvalSet {
     pub fn evaluate(&self, predictor: &DepthPredictor) -> Result<DepthReport> {
         let pred: Vec<DepthMap> = predictor
             .inverse_depth(&self.images, 8)
-            .iter()
-            .map(|m| m.grid())
+            .into_iter()
+            .map(Map::into_grid)
             .collect();
         // The default options read the predictions as inverse depth (`PredKind::Disparity`).
         Ok(evaluate(&self.gt, &pred, &DepthEvalOptions::default())?)
