@@ -472,4 +472,34 @@ mod tests {
             plain.objective.clip_percentile
         );
     }
+
+    #[test]
+    fn set_reaches_a_setting_without_a_flag_and_names_a_bad_one() {
+        let parse = |args: &[&str]| {
+            let mut all = vec!["monoba", "--preset", "cpu-demo"];
+            all.extend_from_slice(args);
+            Cli::try_parse_from(all).unwrap().train.config()
+        };
+        let c = parse(&["--set", "objective.ssim_weight=0.5"]).unwrap();
+        assert_eq!(c.objective.ssim_weight, 0.5);
+        // A flag still wins over --set.
+        let c = parse(&["--set", "objective.clip_loss=false", "--clip-loss", "true"]).unwrap();
+        assert!(c.objective.clip_loss);
+        let no_value = parse(&["--set", "objective.clip_loss"])
+            .unwrap_err()
+            .to_string();
+        assert!(no_value.contains("PATH=VALUE"), "{no_value}");
+        let unknown = parse(&["--set", "objective.clip=0.5"])
+            .unwrap_err()
+            .to_string();
+        assert!(
+            unknown.contains("objective.clip=0.5") && unknown.contains("clip_loss"),
+            "{unknown}"
+        );
+        // The result is validated like any config.
+        let invalid = parse(&["--set", "objective.ssim_weight=2"])
+            .unwrap_err()
+            .to_string();
+        assert!(invalid.contains("ssim weight"), "{invalid}");
+    }
 }
