@@ -8,6 +8,8 @@
 //! `cargo bench -p monoba-core --bench train_step` (env: `MONOBA_BENCH_STEPS`, default 3;
 //! `MONOBA_BENCH_BATCH`, `MONOBA_BENCH_HEIGHT`, `MONOBA_BENCH_WIDTH`, `MONOBA_BENCH_DIVISOR`
 //! (network channels divided by it) to shrink it;
+//! `MONOBA_BENCH_BASELINE=1` first times the same steps with burn's convolutions (the path
+//! before monoba had its own kernels) and prints the speed-up;
 //! `MONOBA_BENCH_PROFILE=1` adds a split of the step: networks alone, one warp, SSIM,
 //! `avg_pool2d`, monoba's sampler and burn's `grid_sample_2d`).
 //!
@@ -18,6 +20,7 @@ use std::time::Instant;
 
 use burn::optim::{AdamConfig, GradientsParams};
 use burn::tensor::{Device, Tensor, TensorData};
+use monoba_core::kernels::{set_conv_path, ConvPath};
 use monoba_core::{
     automatic_step_threads, objective, objective_gradients, Batch, ModelConfig, MonobaModel,
     ObjectiveConfig,
@@ -123,32 +126,57 @@ fn main() {
         )
     };
 
-    let (m, loss0, _) = step(model); // warm-up
-    model = m;
-    let start = Instant::now();
-    let mut parts = [0.0; 3];
-    let mut loss = loss0;
-    let mut burn_min = f64::INFINITY;
-    for _ in 0..steps {
-        let t0 = Instant::now();
-        let (m, l, p) = step(model);
-        burn_min = burn_min.min(t0.elapsed().as_secs_f64());
+    // One timed run of `steps` steps (after a warm-up step) on the convolution path `path`.
+    let mut timed = |mut model: MonobaModel, path: ConvPath| {
+        set_conv_path(path);
+        let (m, loss0, _) = step(model); // warm-up
         model = m;
-        loss = l;
-        for i in 0..3 {
-            parts[i] += p[i] / steps as f64;
+        let start = Instant::now();
+        let mut parts = [0.0; 3];
+        let mut loss = loss0;
+        let mut burn_min = f64::INFINITY;
+        for _ in 0..steps {
+            let t0 = Instant::now();
+            let (m, l, p) = step(model);
+            burn_min = burn_min.min(t0.elapsed().as_secs_f64());
+            model = m;
+            loss = l;
+            for i in 0..3 {
+                parts[i] += p[i] / steps as f64;
+            }
         }
+        let burn_s = start.elapsed().as_secs_f64() / steps as f64;
+        println!(
+            "burn 0.22.1 {} ({threads} step threads, {} convolutions): {burn_s:.3} s/step, min \
+             {burn_min:.3} (forward {:.3}, backward {:.3}, adam {:.3}); B={b} N={n} {h}x{w}; \
+             loss {loss0:.4} -> {loss:.4}",
+            std::env::var("MONOBA_BENCH_DEVICE").unwrap_or_else(|_| "flex".into()),
+            match path {
+                ConvPath::Own => "monoba's",
+                ConvPath::Burn => "burn's",
+            },
+            parts[0],
+            parts[1],
+            parts[2]
+        );
+        (model, burn_s, burn_min)
+    };
+    // burn's convolutions first, from the same initial weights, when asked for.
+    let baseline = if std::env::var("MONOBA_BENCH_BASELINE").as_deref() == Ok("1") {
+        let (_, mean, min) = timed(model.clone(), ConvPath::Burn);
+        Some((mean, min))
+    } else {
+        None
+    };
+    let (m, burn_s, burn_min) = timed(model, ConvPath::Own);
+    model = m;
+    if let Some((mean, min)) = baseline {
+        println!(
+            "monoba's convolutions against burn's: {:.2}x faster (means), {:.2}x (fastest steps)",
+            mean / burn_s,
+            min / burn_min
+        );
     }
-    let burn_s = start.elapsed().as_secs_f64() / steps as f64;
-    println!(
-        "burn 0.22.1 {} ({threads} step threads): {burn_s:.3} s/step, min {burn_min:.3} \
-         (forward {:.3}, backward {:.3}, adam {:.3}); B={b} N={n} {h}x{w}; loss {loss0:.4} -> \
-         {loss:.4}",
-        std::env::var("MONOBA_BENCH_DEVICE").unwrap_or_else(|_| "flex".into()),
-        parts[0],
-        parts[1],
-        parts[2]
-    );
 
     if std::env::var("MONOBA_BENCH_PROFILE").is_ok() {
         profile(&model, &batch);

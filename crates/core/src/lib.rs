@@ -40,6 +40,7 @@ pub mod batch;
 pub mod config;
 pub mod error;
 pub mod geometry;
+pub mod kernels;
 pub mod losses;
 pub mod model;
 pub mod nets;

@@ -12,10 +12,13 @@ use burn::nn::PaddingConfig2d;
 use burn::prelude::Config;
 use burn::tensor::activation::{relu, sigmoid};
 use burn::tensor::module::{avg_pool2d, interpolate};
-use burn::tensor::ops::{AvgPoolOptions, InterpolateMode, InterpolateOptions};
+use burn::tensor::ops::{
+    AvgPoolOptions, ConvOptions, ConvTransposeOptions, InterpolateMode, InterpolateOptions,
+};
 use burn::tensor::{Device, Tensor};
 
 use crate::error::ConfigError;
+use crate::kernels;
 
 /// SfMLearner's `DISP_SCALING`: inverse depth = `DISP_SCALING * sigmoid(x) + MIN_DISP`.
 pub const DISP_SCALING: f64 = 10.0;
@@ -62,6 +65,44 @@ fn upconv(cin: usize, cout: usize, device: &Device) -> ConvTranspose2d {
         .with_padding([1, 1])
         .with_padding_out([1, 1])
         .init(device)
+}
+
+/// `conv` applied to `x` on monoba's kernels ([`crate::kernels::conv2d`]); the same result
+/// as `conv.forward(x)`, which any padding other than explicit still takes.
+fn apply_conv(conv: &Conv2d, x: Tensor<4>) -> Tensor<4> {
+    let PaddingConfig2d::Explicit(top, left, bottom, right) = conv.padding else {
+        return conv.forward(x);
+    };
+    let options = ConvOptions::new_with_padding(
+        conv.stride,
+        [(top, bottom), (left, right)],
+        conv.dilation,
+        conv.groups,
+    );
+    kernels::conv2d(
+        x,
+        conv.weight.val(),
+        conv.bias.as_ref().map(|b| b.val()),
+        options,
+    )
+}
+
+/// `upconv` applied to `x` on monoba's kernels ([`crate::kernels::conv_transpose2d`]); the
+/// same result as `upconv.forward(x)`.
+fn apply_upconv(upconv: &ConvTranspose2d, x: Tensor<4>) -> Tensor<4> {
+    let options = ConvTransposeOptions::new(
+        upconv.stride,
+        upconv.padding,
+        upconv.padding_out,
+        upconv.dilation,
+        upconv.groups,
+    );
+    kernels::conv_transpose2d(
+        x,
+        upconv.weight.val(),
+        upconv.bias.as_ref().map(|b| b.val()),
+        options,
+    )
 }
 
 /// Crops `x [B,C,H,W]` to `[.., height, width]` (top-left); `x` must be at least that large.
@@ -117,7 +158,7 @@ impl EncoderBlock {
         }
     }
     fn forward(&self, x: Tensor<4>) -> Tensor<4> {
-        relu(self.same.forward(relu(self.down.forward(x))))
+        relu(apply_conv(&self.same, relu(apply_conv(&self.down, x))))
     }
 }
 
@@ -262,7 +303,7 @@ impl DispNet {
             } else {
                 (h, w)
             };
-            let up = crop_to(relu(self.upconvs[level].forward(x)), th, tw);
+            let up = crop_to(relu(apply_upconv(&self.upconvs[level], x)), th, tw);
             let mut parts = vec![up];
             if level < 6 {
                 parts.push(skips[5 - level].clone());
@@ -270,9 +311,9 @@ impl DispNet {
             if let Some(d) = coarse_disp.take() {
                 parts.push(upsample2_to(d, th, tw));
             }
-            x = relu(self.iconvs[level].forward(Tensor::cat(parts, 1)));
+            x = relu(apply_conv(&self.iconvs[level], Tensor::cat(parts, 1)));
             if level >= 3 && level - 3 < self.heads.len() {
-                let disp = disp_head(self.heads[level - 3].forward(x.clone()));
+                let disp = disp_head(apply_conv(&self.heads[level - 3], x.clone()));
                 coarse_disp = Some(disp.clone());
                 heads_out.push(disp);
             }
@@ -280,7 +321,7 @@ impl DispNet {
         heads_out.reverse(); // finest first: disp1 (H), disp2, disp3, disp4 (H/8)
         match &self.super_resolution {
             Some(sr) => {
-                let finest = disp_head(sr.forward(Tensor::cat(vec![image, x], 1)));
+                let finest = disp_head(apply_upconv(sr, Tensor::cat(vec![image, x], 1)));
                 let mut disparities = vec![finest];
                 for _ in 0..3 {
                     let next = downsample2(disparities.last().unwrap().clone());
@@ -444,9 +485,9 @@ impl PoseNet {
     pub fn forward(&self, frame_a: Tensor<4>, frame_b: Tensor<4>) -> Tensor<2> {
         let mut x = Tensor::cat(vec![frame_a, frame_b], 1);
         for c in &self.convs {
-            x = relu(c.forward(x));
+            x = relu(apply_conv(c, x));
         }
-        let x = self.pose_pred.forward(x);
+        let x = apply_conv(&self.pose_pred, x);
         let [b, six, _, _] = x.dims();
         x.reshape([b as i64, six as i64, -1])
             .mean_dim(2)

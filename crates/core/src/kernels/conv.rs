@@ -1,0 +1,725 @@
+//! Convolution and transposed convolution, forward and both gradients, on plain slices.
+//!
+//! Convention: tensors are NCHW, row-major and dense; weights are `[C_out, C_in, kh, kw]` for a
+//! convolution and `[C_in, C_out, kh, kw]` for a transposed one (burn's and PyTorch's layouts);
+//! groups 1, dilation 1. Output pixel `(oy, ox)` reads input pixel
+//! `(oy · stride + ky − pad, ox · stride + kx − pad)`, zero outside the image.
+//!
+//! Everything is three primitives over one [`ConvGeometry`] (a convolution from an "input"
+//! plane to an "output" plane): `im2col` (gather the patches of a band of output rows),
+//! `col2im` (scatter-add them back), and a GEMM. A transposed convolution is described by the
+//! convolution it transposes, so its forward pass is that convolution's input gradient, its
+//! input gradient that convolution's forward pass, and its weight gradient that convolution's
+//! weight gradient with the roles of the two planes swapped.
+//!
+//! Why bands: the patch matrix of a whole 64x208 plane with 32 channels and a 7x7 kernel is
+//! 83 MB; a band of output rows keeps it near the size of the caches whatever the layer.
+
+use gemm::Parallelism;
+use num_traits::Float;
+use rayon::prelude::*;
+
+/// The element types the kernels run on (`gemm` has kernels for both).
+pub trait Element: Float + Send + Sync + std::fmt::Debug + 'static {}
+impl Element for f32 {}
+impl Element for f64 {}
+
+/// Target size of one band's patch matrix, in elements: about 1 MiB of f32, so the band
+/// stays in a core's L2 cache while the GEMM reads it.
+const BAND_ELEMENTS: usize = 1 << 18;
+
+/// Fewest columns (output pixels) one GEMM should get: below this the GEMM's packing and
+/// edge handling cost more than its arithmetic, so small planes are batched across images.
+const MIN_COLUMNS: usize = 256;
+
+/// One 2-D convolution from an input plane `[channels_in, input]` to an output plane
+/// `[channels_out, output]`, per image.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct ConvGeometry {
+    pub channels_in: usize,
+    pub channels_out: usize,
+    /// `[kh, kw]`.
+    pub kernel: [usize; 2],
+    pub stride: [usize; 2],
+    /// Padding before the first row and column (the end padding only changes `output`).
+    pub padding: [usize; 2],
+    /// `[height, width]` of the input plane.
+    pub input: [usize; 2],
+    /// `[height, width]` of the output plane.
+    pub output: [usize; 2],
+}
+
+impl ConvGeometry {
+    /// A convolution's geometry, with its output size from the input size and the padding on
+    /// both sides (`(H + pad_begin + pad_end − k) / stride + 1`).
+    pub fn convolution(
+        channels: [usize; 2],
+        kernel: [usize; 2],
+        stride: [usize; 2],
+        padding: [(usize, usize); 2],
+        input: [usize; 2],
+    ) -> ConvGeometry {
+        let out = |d: usize| {
+            let padded = input[d] + padding[d].0 + padding[d].1;
+            assert!(
+                padded >= kernel[d] && stride[d] > 0,
+                "convolution: kernel {kernel:?} larger than the padded input {input:?}"
+            );
+            (padded - kernel[d]) / stride[d] + 1
+        };
+        ConvGeometry {
+            channels_in: channels[0],
+            channels_out: channels[1],
+            kernel,
+            stride,
+            padding: [padding[0].0, padding[1].0],
+            input,
+            output: [out(0), out(1)],
+        }
+    }
+
+    /// The convolution that a transposed convolution `[channels_in → channels_out]` with
+    /// this stride, padding and output padding transposes: its input plane is the transposed
+    /// convolution's output (`(H − 1) · stride − 2 · pad + k + out_pad`), its output plane the
+    /// transposed convolution's input.
+    pub fn transposed(
+        channels: [usize; 2],
+        kernel: [usize; 2],
+        stride: [usize; 2],
+        padding: [usize; 2],
+        padding_out: [usize; 2],
+        input: [usize; 2],
+    ) -> ConvGeometry {
+        let size = |d: usize| {
+            let full = (input[d] - 1) * stride[d] + kernel[d] + padding_out[d];
+            assert!(
+                full >= 2 * padding[d],
+                "transposed convolution: padding {padding:?} larger than the output"
+            );
+            full - 2 * padding[d]
+        };
+        ConvGeometry {
+            channels_in: channels[1],
+            channels_out: channels[0],
+            kernel,
+            stride,
+            padding,
+            input: [size(0), size(1)],
+            output: input,
+        }
+    }
+
+    /// Rows of the patch matrix: `channels_in · kh · kw`.
+    pub fn patch_len(&self) -> usize {
+        self.channels_in * self.kernel[0] * self.kernel[1]
+    }
+
+    fn input_plane(&self) -> usize {
+        self.channels_in * self.input[0] * self.input[1]
+    }
+
+    fn output_plane(&self) -> usize {
+        self.channels_out * self.output[0] * self.output[1]
+    }
+
+    fn output_pixels(&self) -> usize {
+        self.output[0] * self.output[1]
+    }
+
+    /// A 1x1, stride-1, unpadded convolution: the input plane is its own patch matrix.
+    fn is_pointwise(&self) -> bool {
+        self.kernel == [1, 1] && self.stride == [1, 1] && self.padding == [0, 0]
+    }
+
+    /// Valid output columns `[lo, hi)` for kernel column `kx`: those reading inside the input.
+    fn valid_columns(&self, kx: usize) -> (usize, usize) {
+        let (s, p, w) = (self.stride[1], self.padding[1], self.input[1]);
+        let lo = if p > kx { (p - kx).div_ceil(s) } else { 0 };
+        let hi = if w + p > kx {
+            (w + p - kx).div_ceil(s)
+        } else {
+            0
+        };
+        (
+            lo.min(self.output[1]),
+            hi.min(self.output[1]).max(lo.min(self.output[1])),
+        )
+    }
+
+    /// The input row read by output row `oy` at kernel row `ky`, if inside the image.
+    fn input_row(&self, oy: usize, ky: usize) -> Option<usize> {
+        let y = (oy * self.stride[0] + ky).checked_sub(self.padding[0])?;
+        (y < self.input[0]).then_some(y)
+    }
+}
+
+/// How one call is cut into tasks: `group` consecutive images per task, and within a
+/// one-image task, bands of `band_rows` output rows; `parallelism` inside each GEMM.
+#[derive(Clone, Copy, Debug)]
+struct Plan {
+    group: usize,
+    band_rows: usize,
+    tasks: usize,
+    parallelism: Parallelism,
+}
+
+impl Plan {
+    fn new(g: &ConvGeometry, images: usize) -> Plan {
+        let [oh, ow] = g.output;
+        let pixels = g.output_pixels().max(1);
+        let (group, band_rows) = if pixels >= MIN_COLUMNS {
+            let by_cache = BAND_ELEMENTS / (g.patch_len() * ow).max(1);
+            let by_width = MIN_COLUMNS.div_ceil(ow.max(1));
+            let rows = if g.is_pointwise() {
+                oh
+            } else {
+                by_cache.max(by_width)
+            };
+            (1, rows.clamp(1, oh.max(1)))
+        } else {
+            (
+                MIN_COLUMNS.div_ceil(pixels).clamp(1, images.max(1)),
+                oh.max(1),
+            )
+        };
+        let tasks = images.div_ceil(group);
+        let threads = rayon::current_num_threads();
+        let parallelism = if tasks >= threads || threads == 1 {
+            Parallelism::None
+        } else {
+            Parallelism::Rayon(threads)
+        };
+        Plan {
+            group,
+            band_rows,
+            tasks,
+            parallelism,
+        }
+    }
+
+    /// The blocks of one task of `images` images: `(oy0, rows)` bands of the whole group.
+    fn bands(&self, g: &ConvGeometry, images: usize) -> Vec<(usize, usize)> {
+        if images > 1 {
+            return vec![(0, g.output[0])];
+        }
+        (0..g.output[0])
+            .step_by(self.band_rows)
+            .map(|oy0| (oy0, self.band_rows.min(g.output[0] - oy0)))
+            .collect()
+    }
+}
+
+/// Gathers the patches of output rows `[oy0, oy0 + rows)` of one image's input plane `x` into
+/// `col` (row `(ci · kh + ky) · kw + kx` at `r · col_stride`, the band's pixels from column
+/// `col_offset`).
+fn im2col<E: Element>(
+    g: &ConvGeometry,
+    x: &[E],
+    (oy0, rows): (usize, usize),
+    col: &mut [E],
+    col_stride: usize,
+    col_offset: usize,
+) {
+    let [kh, kw] = g.kernel;
+    let (ow, iw, ih) = (g.output[1], g.input[1], g.input[0]);
+    let sx = g.stride[1];
+    for ci in 0..g.channels_in {
+        let plane = &x[ci * ih * iw..(ci + 1) * ih * iw];
+        for ky in 0..kh {
+            for kx in 0..kw {
+                let r = (ci * kh + ky) * kw + kx;
+                let start = r * col_stride + col_offset;
+                let out = &mut col[start..start + rows * ow];
+                let (lo, hi) = g.valid_columns(kx);
+                for (j, oy) in (oy0..oy0 + rows).enumerate() {
+                    let dst = &mut out[j * ow..(j + 1) * ow];
+                    let Some(y) = g.input_row(oy, ky) else {
+                        dst.fill(E::zero());
+                        continue;
+                    };
+                    let src = &plane[y * iw..(y + 1) * iw];
+                    dst[..lo].fill(E::zero());
+                    dst[hi..].fill(E::zero());
+                    let first = lo * sx + kx - g.padding[1];
+                    if sx == 1 {
+                        dst[lo..hi].copy_from_slice(&src[first..first + (hi - lo)]);
+                    } else {
+                        for (d, s) in dst[lo..hi].iter_mut().zip(src[first..].iter().step_by(sx)) {
+                            *d = *s;
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// Adds the patches in `col` (as [`im2col`] lays them out) back onto one image's input plane
+/// `x`: the adjoint of [`im2col`].
+fn col2im<E: Element>(
+    g: &ConvGeometry,
+    col: &[E],
+    col_stride: usize,
+    col_offset: usize,
+    (oy0, rows): (usize, usize),
+    x: &mut [E],
+) {
+    let [kh, kw] = g.kernel;
+    let (ow, iw, ih) = (g.output[1], g.input[1], g.input[0]);
+    let sx = g.stride[1];
+    for ci in 0..g.channels_in {
+        let plane = &mut x[ci * ih * iw..(ci + 1) * ih * iw];
+        for ky in 0..kh {
+            for kx in 0..kw {
+                let r = (ci * kh + ky) * kw + kx;
+                let start = r * col_stride + col_offset;
+                let src_rows = &col[start..start + rows * ow];
+                let (lo, hi) = g.valid_columns(kx);
+                if lo >= hi {
+                    continue;
+                }
+                for (j, oy) in (oy0..oy0 + rows).enumerate() {
+                    let Some(y) = g.input_row(oy, ky) else {
+                        continue;
+                    };
+                    let src = &src_rows[j * ow + lo..j * ow + hi];
+                    let dst = &mut plane[y * iw..(y + 1) * iw];
+                    let first = lo * sx + kx - g.padding[1];
+                    if sx == 1 {
+                        for (d, s) in dst[first..first + (hi - lo)].iter_mut().zip(src) {
+                            *d = *d + *s;
+                        }
+                    } else {
+                        for (d, s) in dst[first..].iter_mut().step_by(sx).zip(src) {
+                            *d = *d + *s;
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// A read-only matrix view: element `(i, j)` at `data[i · row_stride + j · col_stride]`.
+#[derive(Clone, Copy)]
+struct View<'a, E> {
+    data: &'a [E],
+    rows: usize,
+    cols: usize,
+    row_stride: usize,
+    col_stride: usize,
+}
+
+impl<'a, E> View<'a, E> {
+    /// A dense row-major `rows x cols` matrix.
+    fn dense(data: &'a [E], rows: usize, cols: usize) -> Self {
+        View {
+            data,
+            rows,
+            cols,
+            row_stride: cols,
+            col_stride: 1,
+        }
+    }
+
+    /// Rows of `cols` elements, `row_stride` apart.
+    fn strided(data: &'a [E], rows: usize, cols: usize, row_stride: usize) -> Self {
+        View {
+            data,
+            rows,
+            cols,
+            row_stride,
+            col_stride: 1,
+        }
+    }
+
+    /// The transpose (no copy).
+    fn t(self) -> Self {
+        View {
+            data: self.data,
+            rows: self.cols,
+            cols: self.rows,
+            row_stride: self.col_stride,
+            col_stride: self.row_stride,
+        }
+    }
+
+    fn fits(&self) -> bool {
+        self.rows == 0
+            || self.cols == 0
+            || (self.rows - 1) * self.row_stride + (self.cols - 1) * self.col_stride
+                < self.data.len()
+    }
+}
+
+/// `dst = (accumulate ? dst : 0) + lhs · rhs`, `dst` dense row-major with row stride
+/// `dst_stride` (bounds checked here, so the unsafe call below stays inside the slices).
+fn matmul<E: Element>(
+    dst: &mut [E],
+    dst_stride: usize,
+    lhs: View<E>,
+    rhs: View<E>,
+    accumulate: bool,
+    parallelism: Parallelism,
+) {
+    let (m, k, n) = (lhs.rows, lhs.cols, rhs.cols);
+    assert_eq!(k, rhs.rows, "matmul: inner dimensions differ");
+    assert!(
+        lhs.fits() && rhs.fits(),
+        "matmul: operand outside its slice"
+    );
+    if m == 0 || n == 0 {
+        return;
+    }
+    assert!(
+        (m - 1) * dst_stride + n <= dst.len(),
+        "matmul: destination too small"
+    );
+    if k == 0 {
+        if !accumulate {
+            for i in 0..m {
+                dst[i * dst_stride..i * dst_stride + n].fill(E::zero());
+            }
+        }
+        return;
+    }
+    // SAFETY: every index the GEMM touches is inside the three slices (checked above), and
+    // `dst` is borrowed mutably, so it aliases neither operand.
+    unsafe {
+        gemm::gemm(
+            m,
+            n,
+            k,
+            dst.as_mut_ptr(),
+            1,
+            dst_stride as isize,
+            accumulate,
+            lhs.data.as_ptr(),
+            lhs.col_stride as isize,
+            lhs.row_stride as isize,
+            rhs.data.as_ptr(),
+            rhs.col_stride as isize,
+            rhs.row_stride as isize,
+            E::one(),
+            E::one(),
+            false,
+            false,
+            false,
+            parallelism,
+        );
+    }
+}
+
+/// Copies the output-plane rows `[oy0, oy0 + rows)` of `images` consecutive planes of `planes`
+/// into one `[channels_out, images · rows · out_w]` matrix (images side by side).
+fn gather_outputs<E: Element>(
+    g: &ConvGeometry,
+    planes: &[E],
+    images: usize,
+    (oy0, rows): (usize, usize),
+    out: &mut Vec<E>,
+) {
+    let (p, band) = (g.output_pixels(), rows * g.output[1]);
+    let ncols = images * band;
+    out.resize(g.channels_out * ncols, E::zero());
+    for j in 0..images {
+        for c in 0..g.channels_out {
+            let src = (j * g.channels_out + c) * p + oy0 * g.output[1];
+            out[c * ncols + j * band..c * ncols + (j + 1) * band]
+                .copy_from_slice(&planes[src..src + band]);
+        }
+    }
+}
+
+/// The forward pass of one task: `images` consecutive input planes `x` to their output
+/// planes `y`.
+fn forward_task<E: Element>(g: &ConvGeometry, plan: &Plan, x: &[E], weight: &[E], y: &mut [E]) {
+    let (k, p) = (g.patch_len(), g.output_pixels());
+    let images = x.len() / g.input_plane();
+    let w = View::dense(weight, g.channels_out, k);
+    if images == 1 && g.is_pointwise() {
+        matmul(y, p, w, View::dense(x, k, p), false, plan.parallelism);
+        return;
+    }
+    let mut col = Vec::new();
+    let mut out = Vec::new();
+    for band in plan.bands(g, images) {
+        let width = band.1 * g.output[1];
+        let ncols = images * width;
+        col.resize(k * ncols, E::zero());
+        for j in 0..images {
+            let xj = &x[j * g.input_plane()..(j + 1) * g.input_plane()];
+            im2col(g, xj, band, &mut col, ncols, j * width);
+        }
+        let col = View::dense(&col[..k * ncols], k, ncols);
+        if images == 1 {
+            matmul(
+                &mut y[band.0 * g.output[1]..],
+                p,
+                w,
+                col,
+                false,
+                plan.parallelism,
+            );
+        } else {
+            out.resize(g.channels_out * ncols, E::zero());
+            matmul(&mut out, ncols, w, col, false, plan.parallelism);
+            for j in 0..images {
+                for c in 0..g.channels_out {
+                    y[(j * g.channels_out + c) * p..][..width]
+                        .copy_from_slice(&out[c * ncols + j * width..][..width]);
+                }
+            }
+        }
+    }
+}
+
+/// The input gradient of one task: `images` consecutive output-plane gradients `dy` to their
+/// input-plane gradients `dx` (`col2im(Wᵀ · dy)`).
+fn input_grad_task<E: Element>(
+    g: &ConvGeometry,
+    plan: &Plan,
+    dy: &[E],
+    weight: &[E],
+    dx: &mut [E],
+) {
+    let (k, p) = (g.patch_len(), g.output_pixels());
+    let images = dy.len() / g.output_plane();
+    let wt = View::dense(weight, g.channels_out, k).t();
+    if images == 1 && g.is_pointwise() {
+        matmul(
+            dx,
+            p,
+            wt,
+            View::dense(dy, g.channels_out, p),
+            false,
+            plan.parallelism,
+        );
+        return;
+    }
+    dx.fill(E::zero());
+    let mut col = Vec::new();
+    let mut gathered = Vec::new();
+    for band in plan.bands(g, images) {
+        let width = band.1 * g.output[1];
+        let ncols = images * width;
+        let dy_band = if images == 1 {
+            View::strided(&dy[band.0 * g.output[1]..], g.channels_out, width, p)
+        } else {
+            gather_outputs(g, dy, images, band, &mut gathered);
+            View::dense(&gathered, g.channels_out, ncols)
+        };
+        col.resize(k * ncols, E::zero());
+        matmul(&mut col, ncols, wt, dy_band, false, plan.parallelism);
+        for j in 0..images {
+            let dxj = &mut dx[j * g.input_plane()..(j + 1) * g.input_plane()];
+            col2im(g, &col, ncols, j * width, band, dxj);
+        }
+    }
+}
+
+/// Adds the weight gradient of one task to `dw`: `dw += dy · im2col(x)ᵀ`.
+fn weight_grad_task<E: Element>(
+    g: &ConvGeometry,
+    plan: &Plan,
+    x: &[E],
+    dy: &[E],
+    dw: &mut [E],
+    scratch: &mut (Vec<E>, Vec<E>),
+) {
+    let (k, p) = (g.patch_len(), g.output_pixels());
+    let images = x.len() / g.input_plane();
+    if images == 1 && g.is_pointwise() {
+        let xt = View::dense(x, k, p).t();
+        matmul(
+            dw,
+            k,
+            View::dense(dy, g.channels_out, p),
+            xt,
+            true,
+            plan.parallelism,
+        );
+        return;
+    }
+    let (col, gathered) = scratch;
+    for band in plan.bands(g, images) {
+        let width = band.1 * g.output[1];
+        let ncols = images * width;
+        col.resize(k * ncols, E::zero());
+        for j in 0..images {
+            let xj = &x[j * g.input_plane()..(j + 1) * g.input_plane()];
+            im2col(g, xj, band, col, ncols, j * width);
+        }
+        let dy_band = if images == 1 {
+            View::strided(&dy[band.0 * g.output[1]..], g.channels_out, width, p)
+        } else {
+            gather_outputs(g, dy, images, band, gathered);
+            View::dense(gathered, g.channels_out, ncols)
+        };
+        let colt = View::dense(&col[..k * ncols], k, ncols).t();
+        matmul(dw, k, dy_band, colt, true, plan.parallelism);
+    }
+}
+
+/// `Σ_images dy · im2col(x)ᵀ` as `[channels_out, patch_len]`: the tasks split into one
+/// contiguous run per thread, each run summed into its own buffer, the buffers then added
+/// in run order (so the result does not depend on scheduling).
+fn weight_grad_all<E: Element>(g: &ConvGeometry, x: &[E], dy: &[E], images: usize) -> Vec<E> {
+    let len = g.channels_out * g.patch_len();
+    let plan = Plan::new(g, images);
+    let runs = rayon::current_num_threads().clamp(1, plan.tasks.max(1));
+    let tasks_per_run = plan.tasks.div_ceil(runs);
+    let images_per_run = tasks_per_run * plan.group;
+    let partials: Vec<Vec<E>> = (0..runs)
+        .into_par_iter()
+        .map(|run| {
+            let mut dw = vec![E::zero(); len];
+            let mut scratch = (Vec::new(), Vec::new());
+            let first = run * images_per_run;
+            let last = ((run + 1) * images_per_run).min(images);
+            let mut b = first;
+            while b < last {
+                let n = plan.group.min(last - b);
+                let xs = &x[b * g.input_plane()..(b + n) * g.input_plane()];
+                let dys = &dy[b * g.output_plane()..(b + n) * g.output_plane()];
+                weight_grad_task(g, &plan, xs, dys, &mut dw, &mut scratch);
+                b += n;
+            }
+            dw
+        })
+        .collect();
+    let mut parts = partials.into_iter();
+    let mut dw = parts.next().unwrap_or_else(|| vec![E::zero(); len]);
+    for part in parts {
+        dw.iter_mut().zip(part).for_each(|(a, b)| *a = *a + b);
+    }
+    dw
+}
+
+/// Adds `bias[c]` to every pixel of channel `c` of NCHW `y` with `pixels` per channel.
+fn add_bias<E: Element>(y: &mut [E], bias: &[E], pixels: usize) {
+    if pixels == 0 {
+        return;
+    }
+    for (i, channel) in y.chunks_mut(pixels).enumerate() {
+        let b = bias[i % bias.len()];
+        channel.iter_mut().for_each(|v| *v = *v + b);
+    }
+}
+
+fn check_len<E>(what: &str, data: &[E], expected: usize) {
+    assert_eq!(
+        data.len(),
+        expected,
+        "{what}: {} elements, expected {expected}",
+        data.len()
+    );
+}
+
+/// Convolution forward: `x [images, C_in, H, W]`, `weight [C_out, C_in, kh, kw]`, optional
+/// `bias [C_out]` → `[images, C_out, Ho, Wo]`.
+pub fn conv2d<E: Element>(
+    g: &ConvGeometry,
+    images: usize,
+    x: &[E],
+    weight: &[E],
+    bias: Option<&[E]>,
+) -> Vec<E> {
+    check_len("conv2d input", x, images * g.input_plane());
+    check_len("conv2d weight", weight, g.channels_out * g.patch_len());
+    let mut y = vec![E::zero(); images * g.output_plane()];
+    let plan = Plan::new(g, images);
+    if g.output_plane() > 0 && g.input_plane() > 0 {
+        y.par_chunks_mut(plan.group * g.output_plane())
+            .zip(x.par_chunks(plan.group * g.input_plane()))
+            .for_each(|(yb, xb)| forward_task(g, &plan, xb, weight, yb));
+    }
+    if let Some(bias) = bias {
+        add_bias(&mut y, bias, g.output_pixels());
+    }
+    y
+}
+
+/// Convolution input gradient: `dy [images, C_out, Ho, Wo]` → `dx [images, C_in, H, W]`.
+pub fn conv2d_input_grad<E: Element>(
+    g: &ConvGeometry,
+    images: usize,
+    dy: &[E],
+    weight: &[E],
+) -> Vec<E> {
+    check_len("conv2d output gradient", dy, images * g.output_plane());
+    check_len("conv2d weight", weight, g.channels_out * g.patch_len());
+    let mut dx = vec![E::zero(); images * g.input_plane()];
+    let plan = Plan::new(g, images);
+    if g.output_plane() > 0 && g.input_plane() > 0 {
+        dx.par_chunks_mut(plan.group * g.input_plane())
+            .zip(dy.par_chunks(plan.group * g.output_plane()))
+            .for_each(|(dxb, dyb)| input_grad_task(g, &plan, dyb, weight, dxb));
+    }
+    dx
+}
+
+/// Convolution weight gradient: `[C_out, C_in, kh, kw]` from the input and the output gradient.
+pub fn conv2d_weight_grad<E: Element>(
+    g: &ConvGeometry,
+    images: usize,
+    x: &[E],
+    dy: &[E],
+) -> Vec<E> {
+    check_len("conv2d input", x, images * g.input_plane());
+    check_len("conv2d output gradient", dy, images * g.output_plane());
+    weight_grad_all(g, x, dy, images)
+}
+
+/// Transposed convolution forward, `g` as [`ConvGeometry::transposed`] gives it:
+/// `x [images, C_in, Hin, Win]`, `weight [C_in, C_out, kh, kw]`, optional `bias [C_out]` →
+/// `[images, C_out, Hout, Wout]`.
+pub fn conv_transpose2d<E: Element>(
+    g: &ConvGeometry,
+    images: usize,
+    x: &[E],
+    weight: &[E],
+    bias: Option<&[E]>,
+) -> Vec<E> {
+    let mut y = conv2d_input_grad(g, images, x, weight);
+    if let Some(bias) = bias {
+        add_bias(&mut y, bias, g.input[0] * g.input[1]);
+    }
+    y
+}
+
+/// Transposed convolution input gradient: `dy [images, C_out, Hout, Wout]` → `[images, C_in,
+/// Hin, Win]`.
+pub fn conv_transpose2d_input_grad<E: Element>(
+    g: &ConvGeometry,
+    images: usize,
+    dy: &[E],
+    weight: &[E],
+) -> Vec<E> {
+    conv2d(g, images, dy, weight, None)
+}
+
+/// Transposed convolution weight gradient `[C_in, C_out, kh, kw]`.
+pub fn conv_transpose2d_weight_grad<E: Element>(
+    g: &ConvGeometry,
+    images: usize,
+    x: &[E],
+    dy: &[E],
+) -> Vec<E> {
+    conv2d_weight_grad(g, images, dy, x)
+}
+
+/// Bias gradient of either convolution: `dy [images, C, H, W]` summed to `[C]`.
+pub fn bias_grad<E: Element>(dy: &[E], images: usize, channels: usize) -> Vec<E> {
+    let mut db = vec![E::zero(); channels];
+    if images == 0 || channels == 0 {
+        return db;
+    }
+    let pixels = dy.len() / (images * channels);
+    for plane in dy.chunks(channels * pixels) {
+        for (d, channel) in db.iter_mut().zip(plane.chunks(pixels)) {
+            *d = *d + channel.iter().fold(E::zero(), |a, v| a + *v);
+        }
+    }
+    db
+}

@@ -1,0 +1,517 @@
+//! monoba's own CPU kernels, behind two functions the networks call: [`conv2d`] and
+//! [`conv_transpose2d`].
+//!
+//! On the Flex device (plain or autodiff) they run [`conv`]'s kernels: band-wise im2col +
+//! GEMM (the `gemm` crate) for the forward pass and both gradients, with the autodiff
+//! backward written here (burn's generic backward computes the weight gradient as a
+//! convolution with the output gradient as its kernel, which on Flex is one skinny GEMM per
+//! input channel). On every other device, and for grouped or dilated convolutions, they are
+//! burn's `conv2d` / `conv_transpose2d`, which also serve as the reference in the tests.
+//!
+//! The routing is burn's backend-extension mechanism: [`ConvKernels`] is implemented for
+//! `Flex` (the kernels) and for `Autodiff<B>` (forward on `B`, backward through `B`'s gradient
+//! kernels); `#[backend_extension]` generates the `Dispatch` glue that picks between them at
+//! run time.
+
+pub mod conv;
+
+use std::borrow::Cow;
+use std::sync::atomic::{AtomicU8, Ordering};
+
+use burn::backend::autodiff::checkpoint::base::Checkpointer;
+use burn::backend::autodiff::checkpoint::strategy::CheckpointStrategy;
+use burn::backend::autodiff::grads::Gradients;
+use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
+use burn::backend::autodiff::NodeId;
+use burn::backend::flex::FlexTensor;
+use burn::backend::ops::ModuleOps;
+use burn::backend::tensor::FloatTensor;
+use burn::backend::{backend_extension, Autodiff, Backend, Dispatch, Flex};
+use burn::tensor::ops::{ConvOptions, ConvTransposeOptions};
+use burn::tensor::{DType, Device, Tensor, TensorData};
+
+use conv::{ConvGeometry, Element};
+
+/// A convolution as [`burn::tensor::module::conv2d`] computes it (`x [N, C_in, H, W]`,
+/// `weight [C_out, C_in / groups, kh, kw]`), on monoba's kernels where they apply.
+pub fn conv2d(
+    x: Tensor<4>,
+    weight: Tensor<4>,
+    bias: Option<Tensor<1>>,
+    options: ConvOptions<2>,
+) -> Tensor<4> {
+    if !runs_own_kernels(&x.device(), options.dilation, options.groups) {
+        return burn::tensor::module::conv2d(x, weight, bias, options);
+    }
+    let out = <Dispatch as ConvKernels>::monoba_conv2d(
+        x.into_dispatch(),
+        weight.into_dispatch(),
+        options,
+    );
+    with_bias(Tensor::from_dispatch(out), bias)
+}
+
+/// A transposed convolution as [`burn::tensor::module::conv_transpose2d`] computes it
+/// (`weight [C_in, C_out / groups, kh, kw]`), on monoba's kernels where they apply.
+pub fn conv_transpose2d(
+    x: Tensor<4>,
+    weight: Tensor<4>,
+    bias: Option<Tensor<1>>,
+    options: ConvTransposeOptions<2>,
+) -> Tensor<4> {
+    if !runs_own_kernels(&x.device(), options.dilation, options.groups) {
+        return burn::tensor::module::conv_transpose2d(x, weight, bias, options);
+    }
+    let out = <Dispatch as ConvKernels>::monoba_conv_transpose2d(
+        x.into_dispatch(),
+        weight.into_dispatch(),
+        options,
+    );
+    with_bias(Tensor::from_dispatch(out), bias)
+}
+
+/// `y + bias` per channel (the bias as its own op, so its gradient is burn's broadcast sum).
+fn with_bias(y: Tensor<4>, bias: Option<Tensor<1>>) -> Tensor<4> {
+    match bias {
+        Some(bias) => {
+            let channels = bias.dims()[0];
+            y + bias.reshape([1, channels, 1, 1])
+        }
+        None => y,
+    }
+}
+
+/// Which convolutions run on the Flex device.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ConvPath {
+    /// monoba's kernels (the default).
+    Own,
+    /// burn's ops, as before monoba had its own: for benchmarks and comparisons.
+    Burn,
+}
+
+static CONV_PATH: AtomicU8 = AtomicU8::new(UNSET);
+const UNSET: u8 = 0;
+const OWN: u8 = 1;
+const BURN: u8 = 2;
+
+/// Sets the convolution path for the whole process (benchmarks compare the two).
+pub fn set_conv_path(path: ConvPath) {
+    CONV_PATH.store(
+        if path == ConvPath::Burn { BURN } else { OWN },
+        Ordering::Relaxed,
+    );
+}
+
+/// The convolution path: as set by [`set_conv_path`], else `MONOBA_CONV=burn` in the
+/// environment selects burn's ops, else monoba's.
+pub fn conv_path() -> ConvPath {
+    match CONV_PATH.load(Ordering::Relaxed) {
+        OWN => ConvPath::Own,
+        BURN => ConvPath::Burn,
+        _ => {
+            let path = match std::env::var("MONOBA_CONV").as_deref() {
+                Ok("burn") => ConvPath::Burn,
+                _ => ConvPath::Own,
+            };
+            set_conv_path(path);
+            path
+        }
+    }
+}
+
+/// Whether a convolution on `device` runs monoba's kernels: the Flex device, groups 1,
+/// dilation 1, unless [`conv_path`] says burn's.
+fn runs_own_kernels(device: &Device, dilation: [usize; 2], groups: usize) -> bool {
+    device.clone().without_autodiff() == Device::flex()
+        && dilation == [1, 1]
+        && groups == 1
+        && conv_path() == ConvPath::Own
+}
+
+/// The convolutions monoba computes itself, with burn's ops as the default body.
+#[backend_extension(Flex, Autodiff)]
+pub trait ConvKernels: Backend {
+    /// Convolution forward.
+    fn monoba_conv2d(
+        x: FloatTensor<Self>,
+        weight: FloatTensor<Self>,
+        options: ConvOptions<2>,
+    ) -> FloatTensor<Self> {
+        Self::conv2d(x, weight, None, options)
+    }
+
+    /// Convolution gradient in its input.
+    fn monoba_conv2d_x_backward(
+        x: FloatTensor<Self>,
+        weight: FloatTensor<Self>,
+        output_grad: FloatTensor<Self>,
+        options: ConvOptions<2>,
+    ) -> FloatTensor<Self> {
+        Self::conv2d_x_backward(x, weight, output_grad, options)
+    }
+
+    /// Convolution gradient in its weight.
+    fn monoba_conv2d_weight_backward(
+        x: FloatTensor<Self>,
+        weight: FloatTensor<Self>,
+        output_grad: FloatTensor<Self>,
+        options: ConvOptions<2>,
+    ) -> FloatTensor<Self> {
+        Self::conv2d_weight_backward(x, weight, output_grad, options)
+    }
+
+    /// Transposed convolution forward.
+    fn monoba_conv_transpose2d(
+        x: FloatTensor<Self>,
+        weight: FloatTensor<Self>,
+        options: ConvTransposeOptions<2>,
+    ) -> FloatTensor<Self> {
+        Self::conv_transpose2d(x, weight, None, options)
+    }
+
+    /// Transposed convolution gradient in its input.
+    fn monoba_conv_transpose2d_x_backward(
+        x: FloatTensor<Self>,
+        weight: FloatTensor<Self>,
+        output_grad: FloatTensor<Self>,
+        options: ConvTransposeOptions<2>,
+    ) -> FloatTensor<Self> {
+        let _ = x;
+        Self::conv_transpose2d_x_backward(weight, output_grad, options)
+    }
+
+    /// Transposed convolution gradient in its weight.
+    fn monoba_conv_transpose2d_weight_backward(
+        x: FloatTensor<Self>,
+        weight: FloatTensor<Self>,
+        output_grad: FloatTensor<Self>,
+        options: ConvTransposeOptions<2>,
+    ) -> FloatTensor<Self> {
+        Self::conv_transpose2d_weight_backward(x, weight, output_grad, options)
+    }
+}
+
+// ---------------------------------------------------------------------------------------
+// Flex: the kernels.
+// ---------------------------------------------------------------------------------------
+
+/// A Flex tensor's values as a dense slice of `E` (a copy only when it is not dense).
+fn values<E: Element + burn::tensor::Element + bytemuck::Pod>(t: &FlexTensor) -> Cow<'_, [E]> {
+    match t.as_slice::<E>() {
+        Some(slice) => Cow::Borrowed(slice),
+        None => Cow::Owned(
+            t.to_contiguous()
+                .as_slice::<E>()
+                .expect("contiguous")
+                .to_vec(),
+        ),
+    }
+}
+
+fn flex_tensor<E: burn::tensor::Element>(data: Vec<E>, shape: Vec<usize>) -> FlexTensor {
+    FlexTensor::from_data(TensorData::new(data, shape))
+}
+
+fn dims4(t: &FlexTensor) -> [usize; 4] {
+    let s = t.layout().shape();
+    [s[0], s[1], s[2], s[3]]
+}
+
+/// Runs `f` on f32 or f64 values; any other dtype takes burn's op (`fallback`).
+macro_rules! by_dtype {
+    ($dtype:expr, $f:ident ( $($arg:expr),* ), $fallback:expr) => {
+        match $dtype {
+            DType::F32 => $f::<f32>($($arg),*),
+            DType::F64 => $f::<f64>($($arg),*),
+            _ => $fallback,
+        }
+    };
+}
+
+fn conv_geometry(x: &FlexTensor, weight: &FlexTensor, options: &ConvOptions<2>) -> ConvGeometry {
+    let [_, cin, h, w] = dims4(x);
+    let [cout, wcin, kh, kw] = dims4(weight);
+    assert_eq!(
+        cin, wcin,
+        "conv2d: input has {cin} channels, the weight {wcin}"
+    );
+    ConvGeometry::convolution(
+        [cin, cout],
+        [kh, kw],
+        options.stride,
+        options.padding,
+        [h, w],
+    )
+}
+
+fn transposed_geometry(
+    x: &FlexTensor,
+    weight: &FlexTensor,
+    options: &ConvTransposeOptions<2>,
+) -> ConvGeometry {
+    let [_, cin, h, w] = dims4(x);
+    let [wcin, cout, kh, kw] = dims4(weight);
+    assert_eq!(
+        cin, wcin,
+        "conv_transpose2d: input has {cin} channels, the weight {wcin}"
+    );
+    ConvGeometry::transposed(
+        [cin, cout],
+        [kh, kw],
+        options.stride,
+        options.padding,
+        options.padding_out,
+        [h, w],
+    )
+}
+
+fn flex_conv2d<E: Element + burn::tensor::Element + bytemuck::Pod>(
+    x: FlexTensor,
+    weight: FlexTensor,
+    options: ConvOptions<2>,
+) -> FlexTensor {
+    let g = conv_geometry(&x, &weight, &options);
+    let n = dims4(&x)[0];
+    let y = conv::conv2d(&g, n, &values::<E>(&x), &values::<E>(&weight), None);
+    flex_tensor(y, vec![n, g.channels_out, g.output[0], g.output[1]])
+}
+
+fn flex_conv2d_x_backward<E: Element + burn::tensor::Element + bytemuck::Pod>(
+    x: FlexTensor,
+    weight: FlexTensor,
+    output_grad: FlexTensor,
+    options: ConvOptions<2>,
+) -> FlexTensor {
+    let g = conv_geometry(&x, &weight, &options);
+    let n = dims4(&x)[0];
+    let dx = conv::conv2d_input_grad(&g, n, &values::<E>(&output_grad), &values::<E>(&weight));
+    flex_tensor(dx, vec![n, g.channels_in, g.input[0], g.input[1]])
+}
+
+fn flex_conv2d_weight_backward<E: Element + burn::tensor::Element + bytemuck::Pod>(
+    x: FlexTensor,
+    weight: FlexTensor,
+    output_grad: FlexTensor,
+    options: ConvOptions<2>,
+) -> FlexTensor {
+    let g = conv_geometry(&x, &weight, &options);
+    let n = dims4(&x)[0];
+    let dw = conv::conv2d_weight_grad(&g, n, &values::<E>(&x), &values::<E>(&output_grad));
+    flex_tensor(dw, dims4(&weight).to_vec())
+}
+
+fn flex_conv_transpose2d<E: Element + burn::tensor::Element + bytemuck::Pod>(
+    x: FlexTensor,
+    weight: FlexTensor,
+    options: ConvTransposeOptions<2>,
+) -> FlexTensor {
+    let g = transposed_geometry(&x, &weight, &options);
+    let n = dims4(&x)[0];
+    let y = conv::conv_transpose2d(&g, n, &values::<E>(&x), &values::<E>(&weight), None);
+    flex_tensor(y, vec![n, g.channels_in, g.input[0], g.input[1]])
+}
+
+fn flex_conv_transpose2d_x_backward<E: Element + burn::tensor::Element + bytemuck::Pod>(
+    x: FlexTensor,
+    weight: FlexTensor,
+    output_grad: FlexTensor,
+    options: ConvTransposeOptions<2>,
+) -> FlexTensor {
+    let g = transposed_geometry(&x, &weight, &options);
+    let n = dims4(&x)[0];
+    let dx =
+        conv::conv_transpose2d_input_grad(&g, n, &values::<E>(&output_grad), &values::<E>(&weight));
+    flex_tensor(dx, dims4(&x).to_vec())
+}
+
+fn flex_conv_transpose2d_weight_backward<E: Element + burn::tensor::Element + bytemuck::Pod>(
+    x: FlexTensor,
+    weight: FlexTensor,
+    output_grad: FlexTensor,
+    options: ConvTransposeOptions<2>,
+) -> FlexTensor {
+    let g = transposed_geometry(&x, &weight, &options);
+    let n = dims4(&x)[0];
+    let dw =
+        conv::conv_transpose2d_weight_grad(&g, n, &values::<E>(&x), &values::<E>(&output_grad));
+    flex_tensor(dw, dims4(&weight).to_vec())
+}
+
+impl ConvKernels for Flex {
+    fn monoba_conv2d(x: FlexTensor, weight: FlexTensor, options: ConvOptions<2>) -> FlexTensor {
+        by_dtype!(
+            x.dtype(),
+            flex_conv2d(x, weight, options),
+            Flex::conv2d(x, weight, None, options)
+        )
+    }
+
+    fn monoba_conv2d_x_backward(
+        x: FlexTensor,
+        weight: FlexTensor,
+        output_grad: FlexTensor,
+        options: ConvOptions<2>,
+    ) -> FlexTensor {
+        by_dtype!(
+            x.dtype(),
+            flex_conv2d_x_backward(x, weight, output_grad, options),
+            Flex::conv2d_x_backward(x, weight, output_grad, options)
+        )
+    }
+
+    fn monoba_conv2d_weight_backward(
+        x: FlexTensor,
+        weight: FlexTensor,
+        output_grad: FlexTensor,
+        options: ConvOptions<2>,
+    ) -> FlexTensor {
+        by_dtype!(
+            x.dtype(),
+            flex_conv2d_weight_backward(x, weight, output_grad, options),
+            Flex::conv2d_weight_backward(x, weight, output_grad, options)
+        )
+    }
+
+    fn monoba_conv_transpose2d(
+        x: FlexTensor,
+        weight: FlexTensor,
+        options: ConvTransposeOptions<2>,
+    ) -> FlexTensor {
+        by_dtype!(
+            x.dtype(),
+            flex_conv_transpose2d(x, weight, options),
+            Flex::conv_transpose2d(x, weight, None, options)
+        )
+    }
+
+    fn monoba_conv_transpose2d_x_backward(
+        x: FlexTensor,
+        weight: FlexTensor,
+        output_grad: FlexTensor,
+        options: ConvTransposeOptions<2>,
+    ) -> FlexTensor {
+        by_dtype!(
+            x.dtype(),
+            flex_conv_transpose2d_x_backward(x, weight, output_grad, options),
+            Flex::conv_transpose2d_x_backward(weight, output_grad, options)
+        )
+    }
+
+    fn monoba_conv_transpose2d_weight_backward(
+        x: FlexTensor,
+        weight: FlexTensor,
+        output_grad: FlexTensor,
+        options: ConvTransposeOptions<2>,
+    ) -> FlexTensor {
+        by_dtype!(
+            x.dtype(),
+            flex_conv_transpose2d_weight_backward(x, weight, output_grad, options),
+            Flex::conv_transpose2d_weight_backward(x, weight, output_grad, options)
+        )
+    }
+}
+
+// ---------------------------------------------------------------------------------------
+// Autodiff: forward on the inner backend, backward through its gradient kernels.
+// ---------------------------------------------------------------------------------------
+
+/// Which of the two convolutions a backward step differentiates.
+#[derive(Clone, Debug)]
+enum Options {
+    Conv(ConvOptions<2>),
+    Transposed(ConvTransposeOptions<2>),
+}
+
+/// The backward step of either convolution: its parents are the input and the weight.
+#[derive(Debug)]
+struct ConvBackward;
+
+impl<B: Backend + ConvKernels> Backward<B, 2> for ConvBackward {
+    type State = (NodeId, NodeId, Options);
+
+    fn backward(
+        self,
+        ops: Ops<Self::State, 2>,
+        grads: &mut Gradients,
+        checkpointer: &mut Checkpointer,
+    ) {
+        let grad = grads.consume::<B>(&ops.node);
+        let (x_state, weight_state, options) = ops.state;
+        let x = checkpointer.retrieve_node_output::<FloatTensor<B>>(x_state);
+        let weight = checkpointer.retrieve_node_output::<FloatTensor<B>>(weight_state);
+        let [node_x, node_weight] = ops.parents;
+        if let Some(node) = node_weight {
+            let dw = match &options {
+                Options::Conv(o) => B::monoba_conv2d_weight_backward(
+                    x.clone(),
+                    weight.clone(),
+                    grad.clone(),
+                    o.clone(),
+                ),
+                Options::Transposed(o) => B::monoba_conv_transpose2d_weight_backward(
+                    x.clone(),
+                    weight.clone(),
+                    grad.clone(),
+                    o.clone(),
+                ),
+            };
+            grads.register::<B>(node.id, dw);
+        }
+        if let Some(node) = node_x {
+            let dx = match options {
+                Options::Conv(o) => B::monoba_conv2d_x_backward(x, weight, grad, o),
+                Options::Transposed(o) => B::monoba_conv_transpose2d_x_backward(x, weight, grad, o),
+            };
+            grads.register::<B>(node.id, dx);
+        }
+    }
+}
+
+/// Records one convolution on the autodiff graph: `forward` runs it on the inner backend.
+fn tracked<B: Backend + ConvKernels, C: CheckpointStrategy>(
+    x: FloatTensor<Autodiff<B, C>>,
+    weight: FloatTensor<Autodiff<B, C>>,
+    options: Options,
+    forward: impl FnOnce(FloatTensor<B>, FloatTensor<B>) -> FloatTensor<B>,
+) -> FloatTensor<Autodiff<B, C>> {
+    match ConvBackward
+        .prepare::<C>([x.node(), weight.node()])
+        .compute_bound()
+        .stateful()
+    {
+        OpsKind::Tracked(mut prep) => {
+            let x_state = prep.checkpoint(&x);
+            let weight_state = prep.checkpoint(&weight);
+            let out = forward(x.into_primitive(), weight.into_primitive());
+            prep.finish((x_state, weight_state, options), out)
+        }
+        OpsKind::UnTracked(prep) => {
+            prep.finish(forward(x.into_primitive(), weight.into_primitive()))
+        }
+    }
+}
+
+impl<B: Backend + ConvKernels, C: CheckpointStrategy> ConvKernels for Autodiff<B, C> {
+    fn monoba_conv2d(
+        x: FloatTensor<Self>,
+        weight: FloatTensor<Self>,
+        options: ConvOptions<2>,
+    ) -> FloatTensor<Self> {
+        let o = options.clone();
+        tracked::<B, C>(x, weight, Options::Conv(options), move |x, w| {
+            B::monoba_conv2d(x, w, o)
+        })
+    }
+
+    fn monoba_conv_transpose2d(
+        x: FloatTensor<Self>,
+        weight: FloatTensor<Self>,
+        options: ConvTransposeOptions<2>,
+    ) -> FloatTensor<Self> {
+        let o = options.clone();
+        tracked::<B, C>(x, weight, Options::Transposed(options), move |x, w| {
+            B::monoba_conv_transpose2d(x, w, o)
+        })
+    }
+}

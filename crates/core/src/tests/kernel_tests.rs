@@ -1,0 +1,366 @@
+//! monoba's convolution kernels against burn's ops (values and both gradients, f32, on every
+//! kernel/stride/padding the networks use plus odd sizes), against central finite
+//! differences in f64, and across thread counts.
+
+use burn::tensor::ops::{ConvOptions, ConvTransposeOptions};
+use burn::tensor::{Device, Tensor, TensorData};
+
+use super::common::{grad_check, t64, Rng};
+use crate::geometry::to_f64_vec;
+use crate::kernels::{conv2d, conv_transpose2d};
+
+/// One convolution to test: `[batch, C_in, H, W]` with a `k x k` kernel to `C_out` channels.
+#[derive(Clone, Copy, Debug)]
+struct Case {
+    batch: usize,
+    channels: [usize; 2],
+    kernel: usize,
+    stride: usize,
+    /// `(begin, end)` padding of both spatial dimensions.
+    padding: (usize, usize),
+    size: [usize; 2],
+}
+
+impl Case {
+    fn conv(
+        batch: usize,
+        channels: [usize; 2],
+        kernel: usize,
+        stride: usize,
+        size: [usize; 2],
+    ) -> Case {
+        let p = kernel / 2;
+        Case {
+            batch,
+            channels,
+            kernel,
+            stride,
+            padding: (p, p),
+            size,
+        }
+    }
+
+    fn options(&self) -> ConvOptions<2> {
+        ConvOptions::new_with_padding([self.stride; 2], [self.padding, self.padding], [1, 1], 1)
+    }
+}
+
+/// Every convolution shape family of DispNet, the SR head and PoseNet (kernel, stride,
+/// `SAME` padding), at small sizes, plus odd sizes, asymmetric padding, a 1x1 head and a
+/// layer large enough to be cut into several bands.
+fn conv_cases() -> Vec<Case> {
+    vec![
+        Case::conv(2, [3, 4], 7, 2, [13, 17]),
+        Case::conv(2, [4, 4], 7, 1, [7, 9]),
+        Case::conv(1, [4, 5], 5, 2, [9, 12]),
+        Case::conv(3, [5, 5], 5, 1, [6, 7]),
+        Case::conv(2, [5, 6], 3, 2, [5, 8]),
+        Case::conv(2, [6, 6], 3, 1, [5, 5]),
+        Case::conv(2, [7, 1], 3, 1, [8, 10]),
+        Case::conv(2, [6, 3], 1, 1, [3, 5]),
+        Case::conv(1, [3, 2], 3, 2, [1, 1]),
+        Case::conv(5, [2, 3], 3, 1, [4, 3]),
+        Case::conv(5, [3, 4], 3, 1, [12, 12]),
+        Case {
+            batch: 2,
+            channels: [3, 4],
+            kernel: 3,
+            stride: 2,
+            padding: (0, 1),
+            size: [8, 9],
+        },
+        Case {
+            batch: 1,
+            channels: [2, 3],
+            kernel: 4,
+            stride: 3,
+            padding: (2, 0),
+            size: [11, 10],
+        },
+        Case::conv(2, [16, 4], 7, 1, [20, 64]),
+    ]
+}
+
+/// A transposed convolution to test: stride 2, 3x3, padding 1, output padding 1 as the
+/// decoder and the SR layer use it, and other combinations.
+#[derive(Clone, Copy, Debug)]
+struct TransposedCase {
+    batch: usize,
+    channels: [usize; 2],
+    kernel: usize,
+    stride: usize,
+    padding: usize,
+    padding_out: usize,
+    size: [usize; 2],
+}
+
+impl TransposedCase {
+    fn options(&self) -> ConvTransposeOptions<2> {
+        ConvTransposeOptions::new(
+            [self.stride; 2],
+            [self.padding; 2],
+            [self.padding_out; 2],
+            [1, 1],
+            1,
+        )
+    }
+}
+
+fn transposed_cases() -> Vec<TransposedCase> {
+    let decoder = |batch, channels, size| TransposedCase {
+        batch,
+        channels,
+        kernel: 3,
+        stride: 2,
+        padding: 1,
+        padding_out: 1,
+        size,
+    };
+    vec![
+        decoder(2, [6, 4], [3, 5]),
+        decoder(1, [5, 3], [1, 1]),
+        decoder(3, [19, 1], [4, 7]),
+        decoder(2, [16, 8], [24, 40]),
+        TransposedCase {
+            batch: 2,
+            channels: [3, 4],
+            kernel: 3,
+            stride: 1,
+            padding: 1,
+            padding_out: 0,
+            size: [5, 6],
+        },
+        TransposedCase {
+            batch: 1,
+            channels: [4, 2],
+            kernel: 2,
+            stride: 2,
+            padding: 0,
+            padding_out: 0,
+            size: [3, 4],
+        },
+        TransposedCase {
+            batch: 2,
+            channels: [2, 3],
+            kernel: 5,
+            stride: 3,
+            padding: 2,
+            padding_out: 2,
+            size: [4, 3],
+        },
+    ]
+}
+
+fn random(rng: &mut Rng, n: usize) -> Vec<f32> {
+    (0..n).map(|_| rng.next_f64() as f32 * 2.0 - 1.0).collect()
+}
+
+fn t32<const D: usize>(v: Vec<f32>, shape: [usize; D], device: &Device) -> Tensor<D> {
+    Tensor::from_data(TensorData::new(v, shape), device)
+}
+
+fn host(t: Tensor<4>) -> Vec<f64> {
+    to_f64_vec(t)
+}
+
+/// max |a − b| / max |b| (0 when both are zero).
+fn rel_err(a: &[f64], b: &[f64]) -> f64 {
+    assert_eq!(a.len(), b.len(), "lengths differ");
+    let scale = b.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    let diff = a
+        .iter()
+        .zip(b)
+        .fold(0.0f64, |m, (x, y)| m.max((x - y).abs()));
+    if scale == 0.0 {
+        diff
+    } else {
+        diff / scale
+    }
+}
+
+/// Output, input gradient, weight gradient and bias gradient of `sum(op(x, w, b) · upstream)`.
+type Results = [Vec<f64>; 4];
+
+fn run(
+    x: &[f32],
+    x_shape: [usize; 4],
+    w: &[f32],
+    w_shape: [usize; 4],
+    b: &[f32],
+    upstream_seed: u64,
+    op: impl Fn(Tensor<4>, Tensor<4>, Option<Tensor<1>>) -> Tensor<4>,
+) -> Results {
+    let device = Device::flex().autodiff();
+    let xt = t32(x.to_vec(), x_shape, &device).require_grad();
+    let wt = t32(w.to_vec(), w_shape, &device).require_grad();
+    let bt = t32(b.to_vec(), [b.len()], &device).require_grad();
+    let y = op(xt.clone(), wt.clone(), Some(bt.clone()));
+    let mut rng = Rng(upstream_seed);
+    let up = t32(
+        random(&mut rng, y.dims().iter().product()),
+        y.dims(),
+        &device,
+    );
+    let grads = (y.clone() * up).sum().backward();
+    [
+        host(y),
+        host(xt.grad(&grads).expect("input gradient")),
+        host(wt.grad(&grads).expect("weight gradient")),
+        to_f64_vec(bt.grad(&grads).expect("bias gradient")),
+    ]
+}
+
+fn assert_close(case: &str, ours: &Results, reference: &Results) {
+    for (name, (a, b)) in [
+        "output",
+        "input gradient",
+        "weight gradient",
+        "bias gradient",
+    ]
+    .iter()
+    .zip(ours.iter().zip(reference))
+    {
+        let e = rel_err(a, b);
+        assert!(
+            e <= 1e-4,
+            "{case}: {name} differs from burn's by {e:e} (relative)"
+        );
+    }
+}
+
+#[test]
+fn conv2d_matches_burn_in_value_and_both_gradients() {
+    for (i, case) in conv_cases().into_iter().enumerate() {
+        let mut rng = Rng(100 + i as u64);
+        let [cin, cout] = case.channels;
+        let x_shape = [case.batch, cin, case.size[0], case.size[1]];
+        let w_shape = [cout, cin, case.kernel, case.kernel];
+        let x = random(&mut rng, x_shape.iter().product());
+        let w = random(&mut rng, w_shape.iter().product());
+        let b = random(&mut rng, cout);
+        let o = case.options();
+        let ours = run(&x, x_shape, &w, w_shape, &b, 7, |x, w, b| {
+            conv2d(x, w, b, o.clone())
+        });
+        let reference = run(&x, x_shape, &w, w_shape, &b, 7, |x, w, b| {
+            burn::tensor::module::conv2d(x, w, b, o.clone())
+        });
+        assert_eq!(ours[0].len(), reference[0].len(), "{case:?}: output size");
+        assert_close(&format!("{case:?}"), &ours, &reference);
+    }
+}
+
+#[test]
+fn conv_transpose2d_matches_burn_in_value_and_both_gradients() {
+    for (i, case) in transposed_cases().into_iter().enumerate() {
+        let mut rng = Rng(200 + i as u64);
+        let [cin, cout] = case.channels;
+        let x_shape = [case.batch, cin, case.size[0], case.size[1]];
+        let w_shape = [cin, cout, case.kernel, case.kernel];
+        let x = random(&mut rng, x_shape.iter().product());
+        let w = random(&mut rng, w_shape.iter().product());
+        let b = random(&mut rng, cout);
+        let o = case.options();
+        let ours = run(&x, x_shape, &w, w_shape, &b, 9, |x, w, b| {
+            conv_transpose2d(x, w, b, o.clone())
+        });
+        let reference = run(&x, x_shape, &w, w_shape, &b, 9, |x, w, b| {
+            burn::tensor::module::conv_transpose2d(x, w, b, o.clone())
+        });
+        assert_eq!(ours[0].len(), reference[0].len(), "{case:?}: output size");
+        assert_close(&format!("{case:?}"), &ours, &reference);
+    }
+}
+
+/// `sum(op(x, w) · upstream)` in f64 as a function of `x` (`wrt_input`) or of `w`, checked
+/// against central finite differences.
+fn check_f64(
+    name: &str,
+    x_shape: [usize; 4],
+    w_shape: [usize; 4],
+    op: impl Fn(Tensor<4>, Tensor<4>) -> Tensor<4>,
+) {
+    let mut rng = Rng(300);
+    let x0: Vec<f64> = (0..x_shape.iter().product())
+        .map(|_| rng.next_f64() - 0.5)
+        .collect();
+    let w0: Vec<f64> = (0..w_shape.iter().product())
+        .map(|_| rng.next_f64() - 0.5)
+        .collect();
+    let plain = Device::flex();
+    let out_dims = op(
+        t64(x0.clone(), x_shape, &plain),
+        t64(w0.clone(), w_shape, &plain),
+    )
+    .dims();
+    let up: Vec<f64> = (0..out_dims.iter().product())
+        .map(|_| rng.next_f64() - 0.5)
+        .collect();
+    let objective = |device: &Device, y: Tensor<4>| (y * t64(up.clone(), out_dims, device)).sum();
+    let by_input = grad_check(&x0, x_shape, 1e-6, None, |d, x| {
+        objective(d, op(x, t64(w0.clone(), w_shape, d)))
+    });
+    assert!(
+        by_input.max_rel_err < 1e-7,
+        "{name}: input gradient {by_input:?}"
+    );
+    let by_weight = grad_check(&w0, w_shape, 1e-6, None, |d, w| {
+        objective(d, op(t64(x0.clone(), x_shape, d), w))
+    });
+    assert!(
+        by_weight.max_rel_err < 1e-7,
+        "{name}: weight gradient {by_weight:?}"
+    );
+}
+
+#[test]
+fn conv_gradients_match_finite_differences_in_f64() {
+    for (k, s) in [(7, 2), (5, 1), (3, 2), (3, 1), (1, 1)] {
+        let o = ConvOptions::new([s, s], [k / 2, k / 2], [1, 1], 1);
+        check_f64(
+            &format!("conv2d k{k} s{s}"),
+            [2, 2, 6, 5],
+            [3, 2, k, k],
+            move |x, w| conv2d(x, w, None, o.clone()),
+        );
+    }
+    let o = ConvTransposeOptions::new([2, 2], [1, 1], [1, 1], [1, 1], 1);
+    check_f64(
+        "conv_transpose2d k3 s2",
+        [2, 3, 3, 4],
+        [3, 2, 3, 3],
+        move |x, w| conv_transpose2d(x, w, None, o.clone()),
+    );
+}
+
+#[test]
+fn the_thread_count_changes_no_result_beyond_rounding() {
+    let case = Case::conv(5, [6, 7], 3, 2, [15, 22]);
+    let [cin, cout] = case.channels;
+    let x_shape = [case.batch, cin, case.size[0], case.size[1]];
+    let w_shape = [cout, cin, 3, 3];
+    let mut rng = Rng(400);
+    let x = random(&mut rng, x_shape.iter().product());
+    let w = random(&mut rng, w_shape.iter().product());
+    let b = random(&mut rng, cout);
+    let o = case.options();
+    let on = |threads: usize| {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .expect("a thread pool")
+            .install(|| {
+                run(&x, x_shape, &w, w_shape, &b, 11, |x, w, b| {
+                    conv2d(x, w, b, o.clone())
+                })
+            })
+    };
+    let one = on(1);
+    for threads in [2, 3, 8] {
+        let many = on(threads);
+        for (a, b) in many.iter().zip(&one) {
+            let e = rel_err(a, b);
+            assert!(e <= 1e-6, "{threads} threads differ from 1 by {e:e}");
+        }
+    }
+}
