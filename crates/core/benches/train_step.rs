@@ -8,6 +8,7 @@
 //! `cargo bench -p monoba-core --bench train_step` (env: `MONOBA_BENCH_STEPS`, default 3;
 //! `MONOBA_BENCH_BATCH`, `MONOBA_BENCH_HEIGHT`, `MONOBA_BENCH_WIDTH`, `MONOBA_BENCH_DIVISOR`
 //! (network channels divided by it) to shrink it;
+//! `MONOBA_CONV=burn` times burn's convolutions instead of monoba's;
 //! `MONOBA_BENCH_BASELINE=1` first times the same steps with burn's convolutions (the path
 //! before monoba had its own kernels) and prints the speed-up;
 //! `MONOBA_BENCH_PROFILE=1` adds a split of the step: networks alone, one warp, SSIM,
@@ -20,7 +21,7 @@ use std::time::Instant;
 
 use burn::optim::{AdamConfig, GradientsParams};
 use burn::tensor::{Device, Tensor, TensorData};
-use monoba_core::kernels::{set_conv_path, ConvPath};
+use monoba_core::kernels::{conv_path, set_conv_path, simd_level, ConvPath};
 use monoba_core::{
     automatic_step_threads, objective, objective_gradients, Batch, ModelConfig, MonobaModel,
     ObjectiveConfig,
@@ -161,6 +162,9 @@ fn main() {
         );
         (model, burn_s, burn_min)
     };
+    // The path `MONOBA_CONV` names (monoba's unless `MONOBA_CONV=burn`), read before the
+    // baseline sets its own.
+    let main_path = conv_path();
     // burn's convolutions first, from the same initial weights, when asked for.
     let baseline = if std::env::var("MONOBA_BENCH_BASELINE").as_deref() == Ok("1") {
         let (_, mean, min) = timed(model.clone(), ConvPath::Burn);
@@ -168,7 +172,8 @@ fn main() {
     } else {
         None
     };
-    let (m, burn_s, burn_min) = timed(model, ConvPath::Own);
+    println!("SIMD level of the GEMM kernels: {}", simd_level());
+    let (m, burn_s, burn_min) = timed(model, main_path);
     model = m;
     if let Some((mean, min)) = baseline {
         println!(

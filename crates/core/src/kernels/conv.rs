@@ -474,6 +474,51 @@ fn forward_task<E: Element>(g: &ConvGeometry, plan: &Plan, x: &[E], weight: &[E]
     }
 }
 
+/// The forward pass with every (image, band) its own task: for fewer images than threads
+/// (inference on one image), where one GEMM per band is too small to spread over the pool.
+fn forward_bands_in_parallel<E: Element>(
+    g: &ConvGeometry,
+    images: usize,
+    x: &[E],
+    weight: &[E],
+    bands: &[(usize, usize)],
+    y: &mut [E],
+) {
+    let (k, p, ow) = (g.patch_len(), g.output_pixels(), g.output[1]);
+    let w = View::dense(weight, g.channels_out, k);
+    let blocks: Vec<(usize, usize)> = (0..images)
+        .flat_map(|b| (0..bands.len()).map(move |i| (b, i)))
+        .collect();
+    let results: Vec<Vec<E>> = blocks
+        .par_iter()
+        .map(|&(b, i)| {
+            let band = bands[i];
+            let width = band.1 * ow;
+            let mut col = vec![E::zero(); k * width];
+            im2col(
+                g,
+                &x[b * g.input_plane()..(b + 1) * g.input_plane()],
+                band,
+                &mut col,
+                width,
+                0,
+            );
+            let mut out = vec![E::zero(); g.channels_out * width];
+            let col = View::dense(&col, k, width);
+            matmul(&mut out, width, w, col, false, Parallelism::None);
+            out
+        })
+        .collect();
+    for (&(b, i), out) in blocks.iter().zip(results) {
+        let (oy0, rows) = bands[i];
+        let width = rows * ow;
+        for c in 0..g.channels_out {
+            y[(b * g.channels_out + c) * p + oy0 * ow..][..width]
+                .copy_from_slice(&out[c * width..(c + 1) * width]);
+        }
+    }
+}
+
 /// The input gradient of one task: `images` consecutive output-plane gradients `dy` to their
 /// input-plane gradients `dx` (`col2im(Wᵀ · dy)`).
 fn input_grad_task<E: Element>(
@@ -629,7 +674,12 @@ pub fn conv2d<E: Element>(
     check_len("conv2d weight", weight, g.channels_out * g.patch_len());
     let mut y = vec![E::zero(); images * g.output_plane()];
     let plan = Plan::new(g, images);
-    if g.output_plane() > 0 && g.input_plane() > 0 {
+    let bands = plan.bands(g, 1);
+    let empty = g.output_plane() == 0 || g.input_plane() == 0;
+    let spread_bands = plan.group == 1 && plan.tasks < rayon::current_num_threads();
+    if !empty && spread_bands && bands.len() > 1 {
+        forward_bands_in_parallel(g, images, x, weight, &bands, &mut y);
+    } else if !empty {
         y.par_chunks_mut(plan.group * g.output_plane())
             .zip(x.par_chunks(plan.group * g.input_plane()))
             .for_each(|(yb, xb)| forward_task(g, &plan, xb, weight, yb));

@@ -81,6 +81,22 @@ fn with_bias(y: Tensor<4>, bias: Option<Tensor<1>>) -> Tensor<4> {
     }
 }
 
+/// The widest SIMD the `gemm` kernels pick on this CPU at run time: `"avx512f"`,
+/// `"avx2+fma"` or `"baseline"` (also non-x86 CPUs: their own kernels).
+pub fn simd_level() -> &'static str {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            return "avx512f";
+        }
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+        {
+            return "avx2+fma";
+        }
+    }
+    "baseline"
+}
+
 /// Which convolutions run on the Flex device.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum ConvPath {

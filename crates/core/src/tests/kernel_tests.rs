@@ -78,6 +78,7 @@ fn conv_cases() -> Vec<Case> {
             size: [11, 10],
         },
         Case::conv(2, [16, 4], 7, 1, [20, 64]),
+        Case::conv(1, [16, 4], 7, 1, [20, 64]),
     ]
 }
 
@@ -362,5 +363,24 @@ fn the_thread_count_changes_no_result_beyond_rounding() {
             let e = rel_err(a, b);
             assert!(e <= 1e-6, "{threads} threads differ from 1 by {e:e}");
         }
+    }
+}
+
+/// `MONOBA_EXPECT_SIMD` (set by `scripts/kernels_without_avx512.sh`, which runs these tests
+/// under valgrind, whose CPU has no AVX-512) pins the SIMD level the kernels ran on, so the
+/// tests above are known to have exercised the fallback.
+#[test]
+fn the_kernels_run_on_the_expected_simd_level() {
+    let level = crate::kernels::simd_level();
+    if let Ok(expected) = std::env::var("MONOBA_EXPECT_SIMD") {
+        assert_eq!(
+            level, expected,
+            "the kernels ran on {level}, expected {expected}"
+        );
+    } else {
+        assert!(
+            ["avx512f", "avx2+fma", "baseline"].contains(&level),
+            "{level}"
+        );
     }
 }
