@@ -403,7 +403,7 @@ fn main() {
     for l in &layers {
         let ours = time_layer(l, true, repeats);
         let burn = if with_burn {
-            time_layer(l, false, 1.min(repeats).max(1))
+            time_layer(l, false, 1)
         } else {
             [f64::NAN; 3]
         };
