@@ -449,7 +449,8 @@ fn main() {
     // Inference: DispNet + SR, the whole network, batch 1 and 8.
     let device = Device::flex();
     let model = MonobaModel::new(&ModelConfig::paper_128x416(), &device);
-    let disp_flops: f64 = layers
+    // Over every layer of the network, whatever MONOBA_BENCH_LAYERS kept for the table.
+    let disp_flops: f64 = self::layers(h, w)
         .iter()
         .filter(|l| l.name.starts_with("disp"))
         .map(|l| l.flops() / l.batch as f64)
