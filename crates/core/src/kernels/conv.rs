@@ -431,6 +431,68 @@ fn gather_outputs<E: Element>(
     }
 }
 
+/// The inverse of [`gather_outputs`]: writes `out` (`[channels_out, images · rows · out_w]`)
+/// back into rows `[oy0, oy0 + rows)` of `images` consecutive output planes of `planes`.
+fn scatter_outputs<E: Element>(
+    g: &ConvGeometry,
+    out: &[E],
+    images: usize,
+    (oy0, rows): (usize, usize),
+    planes: &mut [E],
+) {
+    let (p, band) = (g.output_pixels(), rows * g.output[1]);
+    let ncols = images * band;
+    for j in 0..images {
+        for c in 0..g.channels_out {
+            let dst = (j * g.channels_out + c) * p + oy0 * g.output[1];
+            planes[dst..dst + band].copy_from_slice(&out[c * ncols + j * band..][..band]);
+        }
+    }
+}
+
+/// The band's output-plane rows of `images` consecutive planes of `dy` as one
+/// `[channels_out, images · rows · out_w]` matrix: a view into `dy` for one image, else
+/// gathered into `gathered`.
+fn output_band<'a, E: Element>(
+    g: &ConvGeometry,
+    dy: &'a [E],
+    images: usize,
+    band: (usize, usize),
+    gathered: &'a mut Vec<E>,
+) -> View<'a, E> {
+    let width = band.1 * g.output[1];
+    if images == 1 {
+        View::strided(
+            &dy[band.0 * g.output[1]..],
+            g.channels_out,
+            width,
+            g.output_pixels(),
+        )
+    } else {
+        gather_outputs(g, dy, images, band, gathered);
+        View::dense(gathered, g.channels_out, images * width)
+    }
+}
+
+/// The patch matrix of the band of `images` consecutive input planes `x`, images side by side,
+/// in `col` (resized to `[patch_len, images · rows · out_w]`); returns its column count.
+fn patches<E: Element>(
+    g: &ConvGeometry,
+    x: &[E],
+    images: usize,
+    band: (usize, usize),
+    col: &mut Vec<E>,
+) -> usize {
+    let width = band.1 * g.output[1];
+    let ncols = images * width;
+    col.resize(g.patch_len() * ncols, E::zero());
+    for j in 0..images {
+        let xj = &x[j * g.input_plane()..(j + 1) * g.input_plane()];
+        im2col(g, xj, band, col, ncols, j * width);
+    }
+    ncols
+}
+
 /// The forward pass of one task: `images` consecutive input planes `x` to their output
 /// planes `y`.
 fn forward_task<E: Element>(g: &ConvGeometry, plan: &Plan, x: &[E], weight: &[E], y: &mut [E]) {
@@ -444,13 +506,7 @@ fn forward_task<E: Element>(g: &ConvGeometry, plan: &Plan, x: &[E], weight: &[E]
     let mut col = Vec::new();
     let mut out = Vec::new();
     for band in plan.bands(g, images) {
-        let width = band.1 * g.output[1];
-        let ncols = images * width;
-        col.resize(k * ncols, E::zero());
-        for j in 0..images {
-            let xj = &x[j * g.input_plane()..(j + 1) * g.input_plane()];
-            im2col(g, xj, band, &mut col, ncols, j * width);
-        }
+        let ncols = patches(g, x, images, band, &mut col);
         let col = View::dense(&col[..k * ncols], k, ncols);
         if images == 1 {
             matmul(
@@ -464,12 +520,7 @@ fn forward_task<E: Element>(g: &ConvGeometry, plan: &Plan, x: &[E], weight: &[E]
         } else {
             out.resize(g.channels_out * ncols, E::zero());
             matmul(&mut out, ncols, w, col, false, plan.parallelism);
-            for j in 0..images {
-                for c in 0..g.channels_out {
-                    y[(j * g.channels_out + c) * p..][..width]
-                        .copy_from_slice(&out[c * ncols + j * width..][..width]);
-                }
-            }
+            scatter_outputs(g, &out, images, band, y);
         }
     }
 }
@@ -484,7 +535,7 @@ fn forward_bands_in_parallel<E: Element>(
     bands: &[(usize, usize)],
     y: &mut [E],
 ) {
-    let (k, p, ow) = (g.patch_len(), g.output_pixels(), g.output[1]);
+    let k = g.patch_len();
     let w = View::dense(weight, g.channels_out, k);
     let blocks: Vec<(usize, usize)> = (0..images)
         .flat_map(|b| (0..bands.len()).map(move |i| (b, i)))
@@ -492,17 +543,9 @@ fn forward_bands_in_parallel<E: Element>(
     let results: Vec<Vec<E>> = blocks
         .par_iter()
         .map(|&(b, i)| {
-            let band = bands[i];
-            let width = band.1 * ow;
-            let mut col = vec![E::zero(); k * width];
-            im2col(
-                g,
-                &x[b * g.input_plane()..(b + 1) * g.input_plane()],
-                band,
-                &mut col,
-                width,
-                0,
-            );
+            let xb = &x[b * g.input_plane()..(b + 1) * g.input_plane()];
+            let mut col = Vec::new();
+            let width = patches(g, xb, 1, bands[i], &mut col);
             let mut out = vec![E::zero(); g.channels_out * width];
             let col = View::dense(&col, k, width);
             matmul(&mut out, width, w, col, false, Parallelism::None);
@@ -510,12 +553,8 @@ fn forward_bands_in_parallel<E: Element>(
         })
         .collect();
     for (&(b, i), out) in blocks.iter().zip(results) {
-        let (oy0, rows) = bands[i];
-        let width = rows * ow;
-        for c in 0..g.channels_out {
-            y[(b * g.channels_out + c) * p + oy0 * ow..][..width]
-                .copy_from_slice(&out[c * width..(c + 1) * width]);
-        }
+        let planes = &mut y[b * g.output_plane()..(b + 1) * g.output_plane()];
+        scatter_outputs(g, &out, 1, bands[i], planes);
     }
 }
 
@@ -548,12 +587,7 @@ fn input_grad_task<E: Element>(
     for band in plan.bands(g, images) {
         let width = band.1 * g.output[1];
         let ncols = images * width;
-        let dy_band = if images == 1 {
-            View::strided(&dy[band.0 * g.output[1]..], g.channels_out, width, p)
-        } else {
-            gather_outputs(g, dy, images, band, &mut gathered);
-            View::dense(&gathered, g.channels_out, ncols)
-        };
+        let dy_band = output_band(g, dy, images, band, &mut gathered);
         col.resize(k * ncols, E::zero());
         matmul(&mut col, ncols, wt, dy_band, false, plan.parallelism);
         for j in 0..images {
@@ -588,19 +622,8 @@ fn weight_grad_task<E: Element>(
     }
     let (col, gathered) = scratch;
     for band in plan.bands(g, images) {
-        let width = band.1 * g.output[1];
-        let ncols = images * width;
-        col.resize(k * ncols, E::zero());
-        for j in 0..images {
-            let xj = &x[j * g.input_plane()..(j + 1) * g.input_plane()];
-            im2col(g, xj, band, col, ncols, j * width);
-        }
-        let dy_band = if images == 1 {
-            View::strided(&dy[band.0 * g.output[1]..], g.channels_out, width, p)
-        } else {
-            gather_outputs(g, dy, images, band, gathered);
-            View::dense(gathered, g.channels_out, ncols)
-        };
+        let ncols = patches(g, x, images, band, col);
+        let dy_band = output_band(g, dy, images, band, gathered);
         let colt = View::dense(&col[..k * ncols], k, ncols).t();
         matmul(dw, k, dy_band, colt, true, plan.parallelism);
     }
