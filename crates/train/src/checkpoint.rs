@@ -186,6 +186,51 @@ pub fn list(run: &Path) -> Result<Vec<PathBuf>> {
     Ok(dirs)
 }
 
+/// The folder of a run's newest checkpoint (by `latest`, else the newest complete folder),
+/// without reading it; `None` when the run has none.
+pub fn latest_dir(run: &Path) -> Result<Option<PathBuf>> {
+    let latest = checkpoints_dir(run).join(LATEST_FILE);
+    Ok(match std::fs::read_to_string(&latest) {
+        Ok(name) => Some(checkpoints_dir(run).join(name.trim())),
+        Err(_) => list(run)?.pop(),
+    })
+}
+
+/// Makes `dir`, a checkpoint folder of `run`, the run's latest: every newer checkpoint is
+/// renamed out of the `step-*` namespace (to `set-aside-step-*`, never deleted, so nothing
+/// written is lost) and `latest` names `dir`. Returns one line per folder moved.
+pub fn rewind_to(run: &Path, dir: &Path) -> Result<Vec<String>> {
+    let folder = checkpoints_dir(run);
+    let name = dir
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let mut moved = Vec::new();
+    for newer in list(run)? {
+        let Some(newer_name) = newer.file_name().map(|n| n.to_string_lossy().into_owned()) else {
+            continue;
+        };
+        if newer_name <= name {
+            continue;
+        }
+        let mut aside = folder.join(format!("set-aside-{newer_name}"));
+        let mut n = 1;
+        while aside.exists() {
+            n += 1;
+            aside = folder.join(format!("set-aside-{newer_name}-{n}"));
+        }
+        std::fs::rename(&newer, &aside).map_err(|e| TrainError::io("rename", &newer, e))?;
+        moved.push(format!(
+            "moved {} aside to {} (newer than the checkpoint resumed from)",
+            newer.display(),
+            aside.display()
+        ));
+    }
+    write_atomic(&folder.join(LATEST_FILE), format!("{name}\n").as_bytes())?;
+    sync_dir(&folder)?;
+    Ok(moved)
+}
+
 fn prune(folder: &Path, keep: usize, newest: &str) -> Result<()> {
     let run = folder.parent().expect("checkpoints folder has a parent");
     let dirs = list(run)?;
@@ -275,15 +320,24 @@ impl Checkpoint {
     /// The newest checkpoint of a run (by `latest`, else the newest complete folder), or
     /// `None` when the run has none.
     pub fn latest(run: &Path, with_optimizer: bool) -> Result<Option<Self>> {
-        let latest = checkpoints_dir(run).join(LATEST_FILE);
-        let dir = match std::fs::read_to_string(&latest) {
-            Ok(name) => checkpoints_dir(run).join(name.trim()),
-            Err(_) => match list(run)?.pop() {
-                Some(d) => d,
-                None => return Ok(None),
-            },
-        };
-        Self::read(&dir, with_optimizer).map(Some)
+        match latest_dir(run)? {
+            Some(dir) => Self::read(&dir, with_optimizer).map(Some),
+            None => Ok(None),
+        }
+    }
+
+    /// The newest checkpoint of `run` that reads intact, skipping the folder `except` (the
+    /// damaged latest), or `None`.
+    pub fn newest_intact(run: &Path, except: &Path) -> Result<Option<Self>> {
+        for dir in list(run)?.into_iter().rev() {
+            if dir == except {
+                continue;
+            }
+            if let Ok(c) = Self::read(&dir, true) {
+                return Ok(Some(c));
+            }
+        }
+        Ok(None)
     }
 
     /// Reads a checkpoint named by a run folder (its latest), a checkpoint folder, or a

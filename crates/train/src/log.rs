@@ -70,12 +70,31 @@ pub struct RunLog {
 impl RunLog {
     /// Opens `RUN/log.jsonl` for appending. With `keep_up_to = Some(step)` (a resume), records
     /// after that step, written by the interrupted run after its last checkpoint, are dropped
-    /// first (atomically), so the log matches the state training continues from.
-    pub fn open(run: &Path, keep_up_to: Option<usize>) -> Result<Self> {
+    /// first (atomically), so the log matches the state training continues from. A damaged
+    /// log does not block the resume: its readable prefix is kept, the rest is moved to
+    /// `RUN/log.jsonl.damaged` (never deleted), and the returned line says so.
+    pub fn open(run: &Path, keep_up_to: Option<usize>) -> Result<(Self, Option<String>)> {
         let path = run.join(LOG_FILE);
+        let mut note = None;
         if let Some(step) = keep_up_to {
             if path.is_file() {
-                let kept: Vec<String> = read(&path)?
+                let bytes = std::fs::read(&path).map_err(|e| TrainError::io("read", &path, e))?;
+                let (records, damage) = parse_prefix(&bytes);
+                if let Some(damage) = damage {
+                    let aside = free_name(run, &format!("{LOG_FILE}.damaged"));
+                    write_atomic(&aside, &bytes[damage.offset..])?;
+                    note = Some(format!(
+                        "{}: line {} is not a log record ({}); kept the {} records before it, \
+                         moved the rest ({} bytes) to {}",
+                        path.display(),
+                        damage.line,
+                        damage.reason,
+                        records.len(),
+                        bytes.len() - damage.offset,
+                        aside.display()
+                    ));
+                }
+                let kept: Vec<String> = records
                     .into_iter()
                     .filter(|r| r.step() <= step)
                     .map(|r| serde_json::to_string(&r).expect("serialisable"))
@@ -92,7 +111,7 @@ impl RunLog {
             .append(true)
             .open(&path)
             .map_err(|e| TrainError::io("open", &path, e))?;
-        Ok(Self { path, file })
+        Ok((Self { path, file }, note))
     }
 
     pub fn write(&mut self, record: &Record) -> Result<()> {
@@ -107,6 +126,71 @@ impl RunLog {
     pub fn path(&self) -> &Path {
         &self.path
     }
+}
+
+/// Where a log stops being readable.
+struct Damage {
+    /// 1-based number of the first unreadable line.
+    line: usize,
+    /// Byte offset of that line.
+    offset: usize,
+    reason: String,
+}
+
+/// The records of a log up to its first unreadable line (a torn final line, from a crash
+/// mid-write, is not damage), and where that line is.
+fn parse_prefix(bytes: &[u8]) -> (Vec<Record>, Option<Damage>) {
+    let mut records = Vec::new();
+    let mut offset = 0;
+    let lines: Vec<&[u8]> = bytes.split_inclusive(|&b| b == b'\n').collect();
+    for (i, raw) in lines.iter().enumerate() {
+        let start = offset;
+        offset += raw.len();
+        let text = match std::str::from_utf8(raw) {
+            Ok(t) => t.trim(),
+            Err(e) => {
+                let reason = format!("not UTF-8: {e}");
+                return (
+                    records,
+                    Some(Damage {
+                        line: i + 1,
+                        offset: start,
+                        reason,
+                    }),
+                );
+            }
+        };
+        if text.is_empty() {
+            continue;
+        }
+        match serde_json::from_str::<Record>(text) {
+            Ok(r) => records.push(r),
+            Err(_) if i + 1 == lines.len() && !raw.ends_with(b"\n") => {} // torn final line
+            Err(e) => {
+                let reason = e.to_string();
+                return (
+                    records,
+                    Some(Damage {
+                        line: i + 1,
+                        offset: start,
+                        reason,
+                    }),
+                );
+            }
+        }
+    }
+    (records, None)
+}
+
+/// `dir/name`, or `dir/name-2`, `-3`, ... if taken.
+fn free_name(dir: &Path, name: &str) -> PathBuf {
+    let mut path = dir.join(name);
+    let mut n = 1;
+    while path.exists() {
+        n += 1;
+        path = dir.join(format!("{name}-{n}"));
+    }
+    path
 }
 
 /// Reads a log. A torn last line (a crash mid-write) is skipped; any other bad line is an

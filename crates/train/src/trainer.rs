@@ -132,6 +132,54 @@ impl RunLock {
     }
 }
 
+/// `dir` as a checkpoint folder of `run` (`RUN/checkpoints/step-*`), or an error saying what
+/// it is instead.
+fn checkpoint_of_run(run: &Path, dir: &Path) -> Result<PathBuf> {
+    let folder = checkpoint::checkpoints_dir(run);
+    let canonical = |p: &Path| p.canonicalize().map_err(|e| TrainError::io("find", p, e));
+    let (dir_c, folder_c) = (canonical(dir)?, canonical(&folder)?);
+    let is_step = dir_c
+        .file_name()
+        .is_some_and(|n| n.to_string_lossy().starts_with("step-"));
+    if dir_c.parent() != Some(folder_c.as_path()) || !is_step || !dir_c.is_dir() {
+        return Err(TrainError::checkpoint(
+            dir,
+            format!(
+                "--resume-from takes a checkpoint folder of this run, one of {}/step-*",
+                folder.display()
+            ),
+        ));
+    }
+    Ok(folder.join(dir_c.file_name().expect("checked above")))
+}
+
+/// The error for a latest checkpoint that cannot be read: the damage, and the newest intact
+/// checkpoint with the flag that resumes from it.
+fn damaged_latest(run: &Path, damage: TrainError) -> TrainError {
+    let latest = checkpoint::latest_dir(run)
+        .ok()
+        .flatten()
+        .unwrap_or_default();
+    let intact = Checkpoint::newest_intact(run, &latest).ok().flatten();
+    let advice = match intact {
+        Some(c) => format!(
+            "the newest intact checkpoint is {} (step {}): resume from it with --resume-from {} \
+             (the steps after {} are trained again; newer checkpoints are moved aside, not deleted)",
+            c.dir.display(),
+            c.state.step,
+            c.dir.display(),
+            c.state.step
+        ),
+        None => "no earlier checkpoint of the run is intact either; start a new run in another \
+                 folder"
+            .to_string(),
+    };
+    TrainError::checkpoint(
+        &latest,
+        format!("the latest checkpoint cannot be resumed ({damage}); {advice}"),
+    )
+}
+
 /// Adam with the run's β1, β2 and ε.
 pub fn adam(config: &TrainConfig) -> ModuleOptimizer {
     config.optimizer.init()
@@ -145,6 +193,8 @@ struct Start {
     /// The checkpoint resumed from, if any.
     resumed_from: Option<PathBuf>,
     lock: RunLock,
+    /// Lines for the user about where the run starts.
+    notes: Vec<String>,
 }
 
 /// A training run in a run folder, between steps.
@@ -186,9 +236,9 @@ impl<'a> Run<'a> {
     ) -> Result<Self> {
         std::fs::create_dir_all(run).map_err(|e| TrainError::io("create", run, e))?;
         let lock = RunLock::take(run)?;
-        if let Some(c) = Checkpoint::latest(run, false)? {
+        if let Some(dir) = checkpoint::latest_dir(run)? {
             return Err(TrainError::checkpoint(
-                &c.dir,
+                &dir,
                 "the run folder already holds checkpoints: pass --resume to continue it, or \
                  choose another folder (nothing was changed)",
             ));
@@ -210,15 +260,20 @@ impl<'a> Run<'a> {
             state,
             resumed_from: None,
             lock,
+            notes: Vec::new(),
         };
         Self::open(config.clone(), data, run, eval, device, start)
     }
 
-    /// Continues the run in `run` from its latest checkpoint, with the config saved there
-    /// (only the budget may be extended: a run's model and objective are its own).
+    /// Continues the run in `run` from its latest checkpoint, or from `from` (an earlier
+    /// checkpoint folder of the run, for when the latest is damaged), with the config saved
+    /// there (only the budget may be extended: a run's model and objective are its own).
+    /// A damaged latest checkpoint is an error naming the newest intact one; resuming `from`
+    /// an earlier one moves the newer ones aside and says so.
     pub fn resume(
         data: &Path,
         run: &Path,
+        from: Option<&Path>,
         budget: BudgetExtension,
         eval: Option<&'a EvalSet>,
         device: &Device,
@@ -229,7 +284,26 @@ impl<'a> Run<'a> {
             return Err(no_checkpoint());
         }
         let lock = RunLock::take(run)?;
-        let c = Checkpoint::latest(run, true)?.ok_or_else(no_checkpoint)?;
+        let mut notes = Vec::new();
+        let c = match from {
+            Some(dir) => {
+                let c = Checkpoint::read(&checkpoint_of_run(run, dir)?, true)?;
+                if checkpoint::latest_dir(run)?.as_deref() != Some(c.dir.as_path()) {
+                    notes.push(format!(
+                        "resuming from {} (step {}), not from the run's latest checkpoint",
+                        c.dir.display(),
+                        c.state.step
+                    ));
+                }
+                notes.extend(checkpoint::rewind_to(run, &c.dir)?);
+                c
+            }
+            None => match Checkpoint::latest(run, true) {
+                Ok(Some(c)) => c,
+                Ok(None) => return Err(no_checkpoint()),
+                Err(damage) => return Err(damaged_latest(run, damage)),
+            },
+        };
         let mut config = c.config.clone();
         config.budget.max_steps = budget.max_steps.or(config.budget.max_steps);
         config.budget.max_minutes = budget.max_minutes.or(config.budget.max_minutes);
@@ -240,6 +314,7 @@ impl<'a> Run<'a> {
             state: c.state.clone(),
             resumed_from: Some(c.dir),
             lock,
+            notes,
         };
         Self::open(config, data, run, eval, device, start)
     }
@@ -265,6 +340,7 @@ impl<'a> Run<'a> {
             state,
             resumed_from,
             lock,
+            notes: start_notes,
         } = start;
         write_atomic(
             &run.join(checkpoint::CONFIG_FILE),
@@ -272,7 +348,7 @@ impl<'a> Run<'a> {
         )?;
         let cache = config.system.cache_mib;
         let train_set = Arc::new(SnippetDataset::open(data, "train.txt", cache)?);
-        let mut notes = Vec::new();
+        let mut notes = start_notes;
         let (w, h) = train_set.size();
         let input = &config.model.input;
         let factor = loss_resolution_factor((w as usize, h as usize), (input.width, input.height));
@@ -323,7 +399,8 @@ impl<'a> Run<'a> {
         }
         let budget = &config.budget;
         let total_steps = (budget.epochs * per_epoch).min(budget.max_steps.unwrap_or(usize::MAX));
-        let log = RunLog::open(run, resumed_from.as_ref().map(|_| state.step))?;
+        let (log, log_note) = RunLog::open(run, resumed_from.as_ref().map(|_| state.step))?;
+        notes.extend(log_note);
         let step_threads = config.resolved_step_threads(device);
         let elapsed_before = state.elapsed_seconds;
         Ok(Self {

@@ -105,7 +105,7 @@ fn run_with_nan(
             max_steps: config.budget.max_steps,
             max_minutes: config.budget.max_minutes,
         };
-        Run::resume(&f.prepared, &run, budget, Some(&eval), &device())?
+        Run::resume(&f.prepared, &run, None, budget, Some(&eval), &device())?
     } else {
         Run::new(config, &f.prepared, &run, Some(&eval), &device())?
     };
@@ -292,6 +292,81 @@ fn a_damaged_checkpoint_is_reported_not_loaded() {
 }
 
 #[test]
+fn a_damaged_latest_checkpoint_names_the_intact_one_and_resume_from_it_keeps_everything() {
+    struct Messages(Vec<String>);
+    impl monoba_train::trainer::Observer for Messages {
+        fn on_message(&mut self, text: &str) {
+            self.0.push(text.to_string());
+        }
+    }
+    let f = fixture();
+    // Checkpoints at steps 0, 2 and 4; the latest one's weights damaged on disk.
+    let r = run(&f, "fallback", &for_steps(4), false).unwrap();
+    let latest = Checkpoint::latest(&r, true).unwrap().unwrap().dir;
+    let model = latest.join(MODEL_FILE);
+    let mut bytes = std::fs::read(&model).unwrap();
+    bytes.truncate(bytes.len() / 2);
+    std::fs::write(&model, &bytes).unwrap();
+    // The log's middle damaged too: the resume keeps its readable prefix and says so.
+    let log = r.join("log.jsonl");
+    let text = std::fs::read_to_string(&log).unwrap();
+    let lines: Vec<&str> = text.lines().collect();
+    let damaged = format!(
+        "{}\n{}\n\u{0}garbage\n{}\n",
+        lines[0],
+        lines[1],
+        lines[2..].join("\n")
+    );
+    std::fs::write(&log, damaged).unwrap();
+    let budget = BudgetExtension {
+        max_steps: Some(6),
+        max_minutes: None,
+    };
+    let resume = |from: Option<&Path>| {
+        Run::resume(&f.prepared, &r, from, budget, None, &device()).map(|run| {
+            let mut m = Messages(vec![]);
+            run.train(&mut m).map(|_| m.0)
+        })
+    };
+    let err = resume(None).err().expect("refused").to_string();
+    let intact = r.join("checkpoints").join("step-00000002");
+    assert!(
+        err.contains("step-00000004")
+            && err.contains("damaged")
+            && err.contains(&format!("--resume-from {}", intact.display())),
+        "{err}"
+    );
+    assert!(latest.is_dir(), "nothing was moved by the refusal");
+    // Not a checkpoint of this run: refused, naming what it takes.
+    let err = resume(Some(&f.prepared))
+        .err()
+        .expect("refused")
+        .to_string();
+    assert!(
+        err.contains("--resume-from takes a checkpoint folder"),
+        "{err}"
+    );
+    // From the intact one: the damaged one is set aside, not deleted; the run continues to 6.
+    let messages = resume(Some(&intact)).unwrap().unwrap();
+    let said = messages.join("\n");
+    assert!(
+        said.contains("resuming from") && said.contains("set-aside-step-00000004"),
+        "{said}"
+    );
+    assert!(said.contains("line 3 is not a log record"), "{said}");
+    assert!(r
+        .join("checkpoints/set-aside-step-00000004")
+        .join(MODEL_FILE)
+        .is_file());
+    let aside = std::fs::read(r.join("log.jsonl.damaged")).unwrap();
+    assert!(aside.starts_with(b"\0garbage"), "the damaged tail is kept");
+    let now = Checkpoint::latest(&r, true).unwrap().unwrap();
+    assert_eq!(now.state.step, 6);
+    let steps: Vec<usize> = step_losses(&r).iter().map(|(s, _)| *s).collect();
+    assert_eq!(steps.last(), Some(&6), "{steps:?}");
+}
+
+#[test]
 fn broken_inputs_are_named_before_training() {
     let f = fixture();
     // A missing frame of the snippet list.
@@ -402,7 +477,7 @@ fn a_second_writer_of_a_run_folder_is_refused_naming_the_first() {
         max_steps: Some(2),
         max_minutes: None,
     };
-    let err = Run::resume(&f.prepared, &dir, budget, None, &device())
+    let err = Run::resume(&f.prepared, &dir, None, budget, None, &device())
         .err()
         .expect("refused while locked")
         .to_string();

@@ -258,6 +258,10 @@ pub struct Args {
     /// --max-minutes may extend the budget).
     #[arg(long)]
     resume: bool,
+    /// Continue the run in --run from this checkpoint folder of it (RUN/checkpoints/step-*),
+    /// when its latest is damaged: newer checkpoints are moved aside, not deleted.
+    #[arg(long, value_name = "CHECKPOINT")]
+    resume_from: Option<PathBuf>,
     #[command(flatten)]
     train: TrainFlags,
     #[command(flatten)]
@@ -373,9 +377,11 @@ fn eval_flags(args: &Args) -> Result<EvalFlags> {
             .with_context(|| format!("writing {}", path.display()))?;
         return Ok(args.eval.clone());
     }
-    if args.resume && path.is_file() {
-        let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&path)?)
-            .with_context(|| format!("{}: corrupt", path.display()))?;
+    if (args.resume || args.resume_from.is_some()) && path.is_file() {
+        let text = std::fs::read_to_string(&path)
+            .with_context(|| format!("cannot read {}", path.display()))?;
+        let v: serde_json::Value =
+            serde_json::from_str(&text).with_context(|| format!("{}: corrupt", path.display()))?;
         let p = |k: &str| v.get(k).and_then(|x| x.as_str()).map(PathBuf::from);
         return Ok(EvalFlags {
             eval_kitti_raw: p("kitti_raw"),
@@ -390,7 +396,7 @@ fn eval_flags(args: &Args) -> Result<EvalFlags> {
 pub fn run(args: Args) -> Result<()> {
     let eval = eval_flags(&args)?.open()?;
     let device = device(args.train.device)?.autodiff();
-    let run = if args.resume {
+    let run = if args.resume || args.resume_from.is_some() {
         // The same command again with --resume is fine; a flag that would change the run is
         // refused, not ignored. Without --preset or --config the flags apply to the saved config.
         let saved_file = args.run.join("config.json");
@@ -415,7 +421,8 @@ pub fn run(args: Args) -> Result<()> {
             max_steps: args.train.max_steps,
             max_minutes: args.train.max_minutes,
         };
-        Run::resume(&args.data, &args.run, budget, eval.as_ref(), &device)?
+        let from = args.resume_from.as_deref();
+        Run::resume(&args.data, &args.run, from, budget, eval.as_ref(), &device)?
     } else {
         let config = args.train.config()?;
         Run::new(&config, &args.data, &args.run, eval.as_ref(), &device)?
