@@ -2,7 +2,9 @@
 //! at once, before any long work starts.
 
 use std::collections::BTreeSet;
-use std::path::Path;
+use std::path::{Path, PathBuf};
+
+use rayon::prelude::*;
 
 use monoba_kitti::calib::{CamToCam, ImuToVelo, VeloToCam};
 use monoba_kitti::layout::Drive;
@@ -162,32 +164,68 @@ pub fn check_kitti_tree(root: &Path) -> Result<CheckReport> {
                         .notes
                         .push(format!("{name}/{sensor}: no timestamps.txt")),
                 }
-                if *sensor == "velodyne_points" {
-                    for &f in frames {
-                        let p = drive.velodyne(f);
-                        let len = std::fs::metadata(&p).map(|m| m.len()).unwrap_or(0);
-                        if len == 0 || !len.is_multiple_of(16) {
-                            report.problems.push(format!(
-                                "{}: {len} bytes, not a whole number of 16-byte points",
-                                p.display()
-                            ));
-                        }
-                    }
-                }
-                if let Some(cam) = sensor.strip_prefix("image_") {
-                    let cam: usize = cam.parse().unwrap_or(0);
-                    for &f in frames {
-                        if let Ok(p) = drive.image(cam, f) {
-                            if let Err(e) = image::image_dimensions(&p) {
-                                report
-                                    .problems
-                                    .push(format!("{}: unreadable image: {e}", p.display()));
-                            }
-                        }
-                    }
-                }
+                let dir = drive_dir.join(sensor).join("data");
+                report.problems.extend(frame_file_problems(&dir, sensor));
             }
         }
     }
     Ok(report)
+}
+
+/// What would stop a later command at the frame files in `dir`, a sensor's `data` folder:
+/// links that point nowhere, folders where files belong, scans that do not read as finite
+/// points or hold none, images that do not decode (the whole image, so a truncated file is
+/// found), and oxts packets that do not parse. One line per file, in file order.
+fn frame_file_problems(dir: &Path, sensor: &str) -> Vec<String> {
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return vec![];
+    };
+    let mut paths: Vec<PathBuf> = entries.filter_map(|e| e.ok().map(|e| e.path())).collect();
+    paths.sort();
+    paths
+        .par_iter()
+        .filter_map(|p| frame_file_problem(p, sensor).map(|m| format!("{}: {m}", p.display())))
+        .collect()
+}
+
+fn frame_file_problem(path: &Path, sensor: &str) -> Option<String> {
+    let link = std::fs::symlink_metadata(path).ok()?;
+    let meta = match std::fs::metadata(path) {
+        Ok(m) => m,
+        Err(_) if link.file_type().is_symlink() => {
+            let target = std::fs::read_link(path).unwrap_or_default();
+            return Some(format!(
+                "a link to {} that points nowhere",
+                target.display()
+            ));
+        }
+        Err(e) => return Some(format!("cannot read: {e}")),
+    };
+    if meta.is_dir() {
+        return Some("a folder where a frame file belongs".to_string());
+    }
+    if sensor == "velodyne_points" {
+        return match monoba_kitti::velodyne::read_scan(path) {
+            Ok(points) if points.is_empty() => Some("an empty scan (no points)".to_string()),
+            Ok(_) => None,
+            Err(e) => Some(strip_path(&e.to_string(), path)),
+        };
+    }
+    if sensor == "oxts" {
+        return monoba_kitti::oxts::OxtsPacket::read(path)
+            .err()
+            .map(|e| strip_path(&e.to_string(), path));
+    }
+    if sensor.starts_with("image_") {
+        return image::open(path)
+            .err()
+            .map(|e| format!("an image that does not decode: {e}"));
+    }
+    None
+}
+
+/// A reader's message without its leading `PATH: ` (the report line names the file once).
+fn strip_path(message: &str, path: &Path) -> String {
+    let prefix = format!("{}: ", path.display());
+    message.strip_prefix(&prefix).unwrap_or(message).to_string()
 }

@@ -22,7 +22,7 @@ use monoba_kitti::splits::{StaticFrames, TestScenes};
 use rayon::prelude::*;
 use serde::Serialize;
 
-use crate::sources::Sequence;
+use crate::sources::{Frame, Sequence};
 use crate::{DataError, Result};
 
 /// The file that marks a folder as a `monoba prepare` output.
@@ -150,6 +150,11 @@ impl Snippet {
 /// Reads `train.txt` / `val.txt`.
 pub fn read_snippets(path: &Path) -> Result<Vec<Snippet>> {
     let text = std::fs::read_to_string(path).map_err(|e| DataError::io("read", path, e))?;
+    parse_snippets(path, &text)
+}
+
+/// [`read_snippets`] of `text`, the contents of `path` (named in errors).
+pub fn parse_snippets(path: &Path, text: &str) -> Result<Vec<Snippet>> {
     text.lines()
         .enumerate()
         .filter(|(_, l)| !l.trim().is_empty())
@@ -199,7 +204,32 @@ pub struct PrepareSummary {
     pub static_frames_removed: usize,
     pub train_snippets: usize,
     pub val_snippets: usize,
+    /// Frames missing mid-sequence (`<sequence>: frames 41-44 missing`); no snippet spans one.
+    pub gaps: Vec<String>,
     pub seconds: f64,
+}
+
+/// The runs of consecutive frame ids in `frames` (index ranges), and one line per gap between
+/// them. A frame folder's ids are its names' order, so it has no gaps by construction.
+fn consecutive_runs(name: &str, frames: &[Frame]) -> (Vec<std::ops::Range<usize>>, Vec<String>) {
+    let mut runs = Vec::new();
+    let mut gaps = Vec::new();
+    let mut start = 0;
+    for i in 1..=frames.len() {
+        if i == frames.len() || frames[i].id != frames[i - 1].id + 1 {
+            runs.push(start..i);
+            if i < frames.len() {
+                let (a, b) = (frames[i - 1].id + 1, frames[i].id - 1);
+                gaps.push(if a == b {
+                    format!("{name}: frame {a} missing")
+                } else {
+                    format!("{name}: frames {a}-{b} missing")
+                });
+            }
+            start = i;
+        }
+    }
+    (runs, gaps)
 }
 
 fn check_output(out: &Path, force: bool) -> Result<()> {
@@ -393,23 +423,28 @@ pub fn prepare(
                 summary.static_frames_removed += 1;
             }
         }
-        let ids: Vec<u32> = seq
-            .frames
-            .iter()
-            .zip(&keep)
-            .filter(|(_, k)| **k)
-            .map(|(f, _)| f.id)
-            .collect();
-        for window in ids.windows(config.snippet_frames) {
-            let snippet = Snippet {
-                sequence: seq.name.clone(),
-                frames: window.to_vec(),
-            };
-            let line = snippet.to_line();
-            if fnv1a(line.as_bytes(), config.seed) % 100 < config.val_percent as u64 {
-                val.push(line);
-            } else {
-                train.push(line);
+        // Snippets span removed static frames (the camera stood still) but never a frame
+        // missing from the source, where the motion between neighbours is unknown.
+        let (runs, gaps) = consecutive_runs(&seq.name, &seq.frames);
+        summary.gaps.extend(gaps);
+        for run in runs {
+            let ids: Vec<u32> = seq.frames[run.clone()]
+                .iter()
+                .zip(&keep[run])
+                .filter(|(_, k)| **k)
+                .map(|(f, _)| f.id)
+                .collect();
+            for window in ids.windows(config.snippet_frames) {
+                let snippet = Snippet {
+                    sequence: seq.name.clone(),
+                    frames: window.to_vec(),
+                };
+                let line = snippet.to_line();
+                if fnv1a(line.as_bytes(), config.seed) % 100 < config.val_percent as u64 {
+                    val.push(line);
+                } else {
+                    train.push(line);
+                }
             }
         }
         summary.sequences += 1;

@@ -122,8 +122,102 @@ fn check_passes_a_complete_tree_and_names_every_hole() {
         "{all}"
     );
     assert!(all.contains("0000000002.bin: 20 bytes"), "{all}");
-    assert!(all.contains("0000000003.png: unreadable image"), "{all}");
+    assert!(
+        all.contains("0000000003.png: an image that does not decode"),
+        "{all}"
+    );
     assert!(all.contains("missing key `P_rect_02`"), "{all}");
+}
+
+#[test]
+fn check_finds_what_later_commands_would_trip_on() {
+    let tmp = tempfile::tempdir().unwrap();
+    let world = tmp.path().join("world");
+    tiny_world(&world);
+    let drive = world.join("2011_09_26/2011_09_26_drive_0001_sync");
+    let data = |sensor: &str, name: &str| drive.join(sensor).join("data").join(name);
+    // A truncated image: its header still reads, its pixels do not.
+    let png = data("image_02", "0000000001.png");
+    let bytes = std::fs::read(&png).unwrap();
+    std::fs::write(&png, &bytes[..bytes.len() / 2]).unwrap();
+    // A folder where a frame belongs, and a link that points nowhere.
+    let frame = data("image_03", "0000000002.png");
+    std::fs::remove_file(&frame).unwrap();
+    std::fs::create_dir(&frame).unwrap();
+    let link = data("image_03", "0000000005.png");
+    std::fs::remove_file(&link).unwrap();
+    std::os::unix::fs::symlink(tmp.path().join("gone.png"), &link).unwrap();
+    // A scan with a NaN, and an empty one.
+    let mut points = std::fs::read(data("velodyne_points", "0000000003.bin")).unwrap();
+    points[16 * 7 + 8..16 * 7 + 12].copy_from_slice(&f32::NAN.to_le_bytes());
+    std::fs::write(data("velodyne_points", "0000000003.bin"), points).unwrap();
+    std::fs::write(data("velodyne_points", "0000000006.bin"), []).unwrap();
+    // A non-finite calibration number and a key given twice.
+    let calib = world.join("2011_09_26/calib_velo_to_cam.txt");
+    let text = std::fs::read_to_string(&calib).unwrap();
+    let first = text.lines().find(|l| l.starts_with("R:")).unwrap();
+    let nan = first.replacen(first.split_whitespace().nth(1).unwrap(), "nan", 1);
+    std::fs::write(&calib, text.replace(first, &nan)).unwrap();
+    let cam = world.join("2011_09_26/calib_cam_to_cam.txt");
+    let text = std::fs::read_to_string(&cam).unwrap();
+    let k02 = text
+        .lines()
+        .find(|l| l.starts_with("K_02:"))
+        .unwrap()
+        .to_string();
+    std::fs::write(&cam, format!("{text}{k02}\n")).unwrap();
+
+    let report = check_kitti_tree(&world).unwrap();
+    let all = report.problems.join("\n");
+    let expect = [
+        "0000000001.png: an image that does not decode",
+        "0000000002.png: a folder where a frame file belongs",
+        "0000000005.png: a link to",
+        "that points nowhere",
+        "0000000003.bin: point 7 (byte 112) has z = NaN",
+        "0000000006.bin: an empty scan (no points)",
+        "calib_velo_to_cam.txt:",
+        "key `R`: `nan` is not a finite number",
+        "key `K_02` given again (first on line",
+    ];
+    for e in expect {
+        assert!(all.contains(e), "`{e}` not in:\n{all}");
+    }
+}
+
+#[test]
+fn a_frame_missing_mid_drive_splits_the_snippets_and_is_reported() {
+    let tmp = tempfile::tempdir().unwrap();
+    let world = tmp.path().join("world");
+    tiny_world(&world);
+    let drive = world.join("2011_09_26/2011_09_26_drive_0001_sync");
+    for sensor in ["image_02", "image_03"] {
+        std::fs::remove_file(drive.join(sensor).join("data/0000000004.png")).unwrap();
+    }
+    let sequences: Vec<_> = kitti_sequences(&world)
+        .unwrap()
+        .into_iter()
+        .filter(|s| s.drive.as_deref() == Some("2011_09_26_drive_0001_sync"))
+        .collect();
+    let config = PrepareConfig {
+        width: 64,
+        height: 20,
+        val_percent: 0,
+        ..Default::default()
+    };
+    let out = tmp.path().join("prepared");
+    let summary = prepare(&sequences, &config, &out, &|| {}).unwrap();
+    // Frames 0-3 and 5-7 of each camera: 2 + 1 three-frame windows instead of 6.
+    assert_eq!(summary.train_snippets, 2 * 3, "{summary:?}");
+    assert_eq!(summary.gaps.len(), 2, "{:?}", summary.gaps);
+    assert!(
+        summary.gaps[0].ends_with("frame 4 missing"),
+        "{:?}",
+        summary.gaps
+    );
+    for s in read_snippets(&out.join("train.txt")).unwrap() {
+        assert!(s.frames.windows(2).all(|w| w[1] == w[0] + 1), "{s:?}");
+    }
 }
 
 #[test]

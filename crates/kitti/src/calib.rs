@@ -52,8 +52,18 @@ impl CalibFile {
                     message: format!("expected `KEY: values`, found `{trimmed}`"),
                 });
             };
+            let key = key.trim();
+            // The devkit's readers keep the last of a repeated key, silently; a repeat is
+            // more likely a bad merge than an intent, so it is refused.
+            if let Some(first) = entries.iter().find(|e: &&CalibEntry| e.key == key) {
+                return Err(KittiError::BadLine {
+                    path: path.to_path_buf(),
+                    line: index + 1,
+                    message: format!("key `{key}` given again (first on line {})", first.line),
+                });
+            }
             entries.push(CalibEntry {
-                key: key.trim().to_string(),
+                key: key.to_string(),
                 line: index + 1,
                 raw: raw.trim().to_string(),
             });
@@ -95,13 +105,20 @@ impl CalibFile {
         entry
             .raw
             .split_whitespace()
-            .map(|token| {
-                token.parse::<f64>().map_err(|_| KittiError::BadNumber {
+            .map(|token| match token.parse::<f64>() {
+                Ok(v) if v.is_finite() => Ok(v),
+                Ok(_) => Err(KittiError::NonFinite {
                     path: self.path.clone(),
                     line: entry.line,
                     key: key.to_string(),
                     value: token.to_string(),
-                })
+                }),
+                Err(_) => Err(KittiError::BadNumber {
+                    path: self.path.clone(),
+                    line: entry.line,
+                    key: key.to_string(),
+                    value: token.to_string(),
+                }),
             })
             .collect()
     }

@@ -23,6 +23,25 @@ pub enum KittiError {
         key: String,
         value: String,
     },
+    /// A number that parses but is NaN or infinite.
+    #[error("{}:{line}: key `{key}`: `{value}` is not a finite number", path.display())]
+    NonFinite {
+        path: PathBuf,
+        line: usize,
+        key: String,
+        value: String,
+    },
+    /// A velodyne point with a NaN or infinite coordinate or reflectance.
+    #[error(
+        "{}: point {index} (byte {}) has {field} = {value}: a scan holds finite numbers only",
+        path.display(), index * 16
+    )]
+    NonFinitePoint {
+        path: PathBuf,
+        index: usize,
+        field: &'static str,
+        value: f32,
+    },
     /// A key holds the wrong number of values.
     #[error("{}:{line}: key `{key}` has {found} values, expected {expected}", path.display())]
     WrongCount {

@@ -84,7 +84,7 @@ impl OxtsPacket {
                 expected: 30,
             });
         }
-        let mut values = [0.0; 30];
+        let mut values = [0.0f64; 30];
         for (i, token) in tokens.iter().enumerate() {
             values[i] = token.parse().map_err(|_| KittiError::BadNumber {
                 path: path.to_path_buf(),
@@ -92,6 +92,14 @@ impl OxtsPacket {
                 key: OXTS_FIELDS[i].to_string(),
                 value: token.to_string(),
             })?;
+            if !values[i].is_finite() {
+                return Err(KittiError::NonFinite {
+                    path: path.to_path_buf(),
+                    line: 1,
+                    key: OXTS_FIELDS[i].to_string(),
+                    value: token.to_string(),
+                });
+            }
         }
         Ok(Self { values })
     }
@@ -180,6 +188,11 @@ pub fn world_from_camera(
 /// epoch (UTC, as KITTI writes them), keeping nanosecond digits.
 pub fn read_timestamps(path: &Path) -> Result<Vec<f64>> {
     let text = std::fs::read_to_string(path).map_err(|e| KittiError::io(path, e))?;
+    parse_timestamps(path, &text)
+}
+
+/// Parses `text`, the contents of the `timestamps.txt` at `path` (see [`read_timestamps`]).
+pub fn parse_timestamps(path: &Path, text: &str) -> Result<Vec<f64>> {
     text.lines()
         .enumerate()
         .filter(|(_, l)| !l.trim().is_empty())

@@ -30,7 +30,25 @@ pub fn read_scan(path: &Path) -> Result<Vec<[f32; 4]>> {
             *v = f32::from_bits(u32::from_le(v.to_bits()));
         }
     }
+    check_finite(path, &points)?;
     Ok(points)
+}
+
+/// A NaN or infinite point would reach the depth maps and the metrics as a number, so it is
+/// refused, naming the point.
+fn check_finite(path: &Path, points: &[[f32; 4]]) -> Result<()> {
+    const FIELDS: [&str; 4] = ["x", "y", "z", "reflectance"];
+    for (index, p) in points.iter().enumerate() {
+        if let Some(i) = p.iter().position(|v| !v.is_finite()) {
+            return Err(KittiError::NonFinitePoint {
+                path: path.to_path_buf(),
+                index,
+                field: FIELDS[i],
+                value: p[i],
+            });
+        }
+    }
+    Ok(())
 }
 
 /// Decodes the bytes of a scan read from `path`.
@@ -47,6 +65,7 @@ pub fn parse_scan(path: &Path, bytes: &[u8]) -> Result<Vec<[f32; 4]>> {
         let f = |i: usize| f32::from_le_bytes([p[i], p[i + 1], p[i + 2], p[i + 3]]);
         points.push([f(0), f(4), f(8), f(12)]);
     }
+    check_finite(path, &points)?;
     Ok(points)
 }
 

@@ -77,6 +77,22 @@ pub fn run(args: Args) -> Result<()> {
     bar.finish_and_clear();
     monoba_eval::arrays::write_gt_npz(&args.out, &maps)
         .with_context(|| format!("writing the ground truth of {}", args.split.display()))?;
+    let empty: Vec<String> = maps
+        .iter()
+        .zip(&split.entries)
+        .enumerate()
+        .filter(|(_, (m, _))| m.valid_count() == 0)
+        .map(|(i, (_, e))| format!("line {} ({} {})", i + 1, e.drive, e.frame))
+        .collect();
+    if !empty.is_empty() {
+        println!(
+            "note: {} of {} maps have no valid pixel (an empty scan, or no point in view); \
+             `monoba eval` refuses such a map (an empty mask): {}",
+            empty.len(),
+            maps.len(),
+            empty.join(", ")
+        );
+    }
     let valid: usize = maps.iter().map(|m| m.valid_count()).sum();
     println!(
         "wrote {} ground-truth maps to {} ({} valid pixels, {:.1} per map; {:.2} s)",

@@ -129,5 +129,8 @@ pub fn run(args: Args) -> Result<()> {
         config.snippet_frames,
         summary.seconds
     );
+    for gap in &summary.gaps {
+        println!("gap: {gap}; no snippet spans it");
+    }
     Ok(())
 }
