@@ -61,7 +61,51 @@ fn main() {
         Command::Demo(a) => cmd::demo::run(a),
     };
     if let Err(e) = result {
-        eprintln!("error: {e:#}");
+        eprintln!("error: {}", message(&e));
         std::process::exit(1);
+    }
+}
+
+/// The error and its causes joined by ": ", each cause left out when the text before it
+/// already says it (the libraries' errors quote their source, e.g. the OS error, in their own
+/// message, and anyhow's chain would repeat it).
+fn message(e: &anyhow::Error) -> String {
+    let mut text = String::new();
+    for cause in e.chain() {
+        let part = cause.to_string();
+        if text.contains(&part) {
+            continue;
+        }
+        if !text.is_empty() {
+            text.push_str(": ");
+        }
+        text.push_str(&part);
+    }
+    text
+}
+
+#[cfg(test)]
+mod tests {
+    use super::message;
+
+    #[test]
+    fn an_os_error_quoted_by_its_wrapper_is_printed_once() {
+        let os = std::io::Error::from_raw_os_error(2);
+        let os_text = os.to_string();
+        let wrapped = monoba_data::DataError::Io {
+            action: "read",
+            path: "frames/0001.png".into(),
+            source: os,
+        };
+        let e = anyhow::Error::new(wrapped).context("preparing frames");
+        let text = message(&e);
+        assert_eq!(text.matches(&os_text).count(), 1, "{text}");
+        assert!(
+            text.starts_with("preparing frames: cannot read frames/0001.png"),
+            "{text}"
+        );
+        // A cause the message does not quote is kept.
+        let plain = anyhow::anyhow!("disk full").context("writing gt.npz");
+        assert_eq!(message(&plain), "writing gt.npz: disk full");
     }
 }

@@ -189,20 +189,8 @@ fn frame_file_problems(dir: &Path, sensor: &str) -> Vec<String> {
 }
 
 fn frame_file_problem(path: &Path, sensor: &str) -> Option<String> {
-    let link = std::fs::symlink_metadata(path).ok()?;
-    let meta = match std::fs::metadata(path) {
-        Ok(m) => m,
-        Err(_) if link.file_type().is_symlink() => {
-            let target = std::fs::read_link(path).unwrap_or_default();
-            return Some(format!(
-                "a link to {} that points nowhere",
-                target.display()
-            ));
-        }
-        Err(e) => return Some(format!("cannot read: {e}")),
-    };
-    if meta.is_dir() {
-        return Some("a folder where a frame file belongs".to_string());
+    if let Some(e) = monoba_kitti::KittiError::not_a_file(path) {
+        return Some(strip_path(&e.to_string(), path));
     }
     if sensor == "velodyne_points" {
         return match monoba_kitti::velodyne::read_scan(path) {

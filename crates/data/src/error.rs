@@ -25,6 +25,8 @@ pub enum DataError {
     BadInput { path: PathBuf, message: String },
     #[error("{}: the output folder is not empty; pass --force to replace an earlier `monoba prepare` output", path.display())]
     OutputNotEmpty { path: PathBuf },
+    #[error("{}: the output folder is not empty and holds no prepare.json, so it is not an earlier `monoba prepare` output: --force never clears it; choose another folder", path.display())]
+    NotPrepareOutput { path: PathBuf },
     #[error("no training snippets: {0}")]
     NoSnippets(String),
 }

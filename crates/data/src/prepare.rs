@@ -239,7 +239,12 @@ fn check_output(out: &Path, force: bool) -> Result<()> {
             .next()
             .is_some();
         if non_empty {
-            if !force || !out.join(MARKER_FILE).is_file() {
+            if !out.join(MARKER_FILE).is_file() {
+                return Err(DataError::NotPrepareOutput {
+                    path: out.to_path_buf(),
+                });
+            }
+            if !force {
                 return Err(DataError::OutputNotEmpty {
                     path: out.to_path_buf(),
                 });

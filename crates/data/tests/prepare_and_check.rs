@@ -91,7 +91,10 @@ fn synthetic_world_becomes_snippets_without_its_test_drive() {
     let foreign = tmp.path().join("foreign");
     std::fs::create_dir(&foreign).unwrap();
     std::fs::write(foreign.join("precious.txt"), "keep").unwrap();
-    assert!(prepare(&sequences, &forced, &foreign, &|| {}).is_err());
+    let err = prepare(&sequences, &forced, &foreign, &|| {})
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("--force never clears it"), "{err}");
     assert!(foreign.join("precious.txt").is_file());
 }
 
@@ -171,7 +174,7 @@ fn check_finds_what_later_commands_would_trip_on() {
     let all = report.problems.join("\n");
     let expect = [
         "0000000001.png: an image that does not decode",
-        "0000000002.png: a folder where a frame file belongs",
+        "0000000002.png: a folder where a file belongs",
         "0000000005.png: a link to",
         "that points nowhere",
         "0000000003.bin: point 7 (byte 112) has z = NaN",

@@ -39,6 +39,7 @@ impl CalibFile {
 
     /// Splits `text` (the contents of `path`) into keys; a non-empty line without `:` is an error.
     pub fn parse(path: &Path, text: &str) -> Result<Self> {
+        let text = crate::without_bom(text);
         let mut entries = Vec::new();
         for (index, line) in text.lines().enumerate() {
             let trimmed = line.trim();

@@ -70,6 +70,9 @@ pub enum KittiError {
         path: PathBuf,
         context: Option<String>,
     },
+    /// Something other than a readable file where one belongs: a folder, or a link to nothing.
+    #[error("{}: {message}", path.display())]
+    NotAFile { path: PathBuf, message: String },
     /// An image that cannot be decoded or has the wrong pixel format.
     #[error("{}: {message}", path.display())]
     BadImage { path: PathBuf, message: String },
@@ -78,6 +81,9 @@ pub enum KittiError {
 impl KittiError {
     pub(crate) fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
         let path = path.into();
+        if let Some(e) = Self::not_a_file(&path) {
+            return e;
+        }
         if source.kind() == std::io::ErrorKind::NotFound {
             KittiError::MissingFile {
                 path,
@@ -86,5 +92,23 @@ impl KittiError {
         } else {
             KittiError::Io { path, source }
         }
+    }
+
+    /// The error for `path` when it is a folder or a link that points nowhere, else `None`.
+    pub fn not_a_file(path: &std::path::Path) -> Option<Self> {
+        let link = std::fs::symlink_metadata(path).ok()?;
+        let message = match std::fs::metadata(path) {
+            Ok(m) if m.is_dir() => "a folder where a file belongs".to_string(),
+            Ok(_) => return None,
+            Err(_) if link.file_type().is_symlink() => {
+                let target = std::fs::read_link(path).unwrap_or_default();
+                format!("a link to {} that points nowhere", target.display())
+            }
+            Err(_) => return None,
+        };
+        Some(KittiError::NotAFile {
+            path: path.to_path_buf(),
+            message,
+        })
     }
 }

@@ -51,14 +51,17 @@ impl Drive {
             .join(format!("image_{camera:02}"))
             .join("data")
             .join(format!("{frame:010}"));
-        IMAGE_EXTENSIONS
-            .iter()
-            .map(|ext| base.with_extension(ext))
-            .find(|p| p.is_file())
-            .ok_or_else(|| KittiError::MissingFile {
-                path: base.with_extension("png"),
-                context: Some("nor .jpg".to_string()),
-            })
+        let candidates = IMAGE_EXTENSIONS.iter().map(|ext| base.with_extension(ext));
+        if let Some(p) = candidates.clone().find(|p| p.is_file()) {
+            return Ok(p);
+        }
+        if let Some(e) = candidates.clone().find_map(|p| KittiError::not_a_file(&p)) {
+            return Err(e);
+        }
+        Err(KittiError::MissingFile {
+            path: base.with_extension("png"),
+            context: Some("nor .jpg".to_string()),
+        })
     }
 
     /// The frame's velodyne scan (not checked for existence).

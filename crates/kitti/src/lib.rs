@@ -23,3 +23,9 @@ pub use error::KittiError;
 
 /// Result type of this crate.
 pub type Result<T, E = KittiError> = std::result::Result<T, E>;
+
+/// `text` without a leading UTF-8 byte-order mark, which Windows editors write and which would
+/// otherwise become part of the first key or path.
+pub fn without_bom(text: &str) -> &str {
+    text.strip_prefix('\u{feff}').unwrap_or(text)
+}

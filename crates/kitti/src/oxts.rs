@@ -73,6 +73,7 @@ impl OxtsPacket {
 
     /// Parses the one line of an oxts file read from `path`.
     pub fn parse(path: &Path, text: &str) -> Result<Self> {
+        let text = crate::without_bom(text);
         let line = text.lines().next().unwrap_or("");
         let tokens: Vec<&str> = line.split_whitespace().collect();
         if tokens.len() != 30 {
@@ -193,6 +194,7 @@ pub fn read_timestamps(path: &Path) -> Result<Vec<f64>> {
 
 /// Parses `text`, the contents of the `timestamps.txt` at `path` (see [`read_timestamps`]).
 pub fn parse_timestamps(path: &Path, text: &str) -> Result<Vec<f64>> {
+    let text = crate::without_bom(text);
     text.lines()
         .enumerate()
         .filter(|(_, l)| !l.trim().is_empty())

@@ -84,6 +84,7 @@ impl SplitList {
 
     /// Parses `text`, the contents of `path`.
     pub fn parse(path: &Path, text: &str) -> Result<Self> {
+        let text = crate::without_bom(text);
         let entries = text
             .lines()
             .enumerate()
@@ -216,6 +217,7 @@ impl StaticFrames {
     }
 
     pub fn parse(path: &Path, text: &str) -> Result<Self> {
+        let text = crate::without_bom(text);
         let mut frames = HashSet::new();
         for (i, line) in text.lines().enumerate() {
             let tokens: Vec<&str> = line.split_whitespace().collect();
@@ -267,6 +269,7 @@ impl TestScenes {
     }
 
     pub fn parse(text: &str) -> Self {
+        let text = crate::without_bom(text);
         Self {
             scenes: text
                 .lines()

@@ -14,6 +14,9 @@ pub const POINT_BYTES: usize = 16;
 /// only on a big-endian host.
 pub fn read_scan(path: &Path) -> Result<Vec<[f32; 4]>> {
     use std::io::Read;
+    if let Some(e) = KittiError::not_a_file(path) {
+        return Err(e);
+    }
     let mut file = std::fs::File::open(path).map_err(|e| KittiError::io(path, e))?;
     let len = file.metadata().map_err(|e| KittiError::io(path, e))?.len();
     if !len.is_multiple_of(POINT_BYTES as u64) {

@@ -192,6 +192,20 @@ fn split_lines_in_both_grammars() {
 }
 
 #[test]
+fn a_byte_order_mark_is_not_part_of_the_first_path_or_key() {
+    let list = SplitList::parse(
+        Path::new("split.txt"),
+        "\u{feff}2011_09_26/2011_09_26_drive_0002_sync 0000000069 l\n",
+    )
+    .unwrap();
+    assert_eq!(list.entries[0].date, "2011_09_26");
+    let scenes = TestScenes::parse("\u{feff}2011_09_26_drive_0002\n");
+    assert!(scenes.contains("2011_09_26_drive_0002_sync"), "{scenes:?}");
+    let calib = CalibFile::parse(Path::new("calib.txt"), "\u{feff}R: 1 0 0\n").unwrap();
+    assert!(calib.contains("R"));
+}
+
+#[test]
 fn split_line_with_bad_frame_id_names_the_line() {
     let path = Path::new("test_files.txt");
     for (text, needle) in [

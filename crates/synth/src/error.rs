@@ -13,7 +13,7 @@ pub enum SynthError {
         value: String,
         reason: String,
     },
-    #[error("output directory {} is not empty (set force to overwrite a previous monoba-synth output)", .path.display())]
+    #[error("output directory {} is not empty (pass --force to replace a previous `monoba synth` output)", .path.display())]
     OutputNotEmpty { path: PathBuf },
     #[error("refusing to overwrite {}: {} has no {MARKER_FILE}, so it is not a monoba-synth output", .path.display(), .dir.display())]
     NotSynthOutput { path: PathBuf, dir: PathBuf },

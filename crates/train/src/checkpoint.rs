@@ -343,20 +343,29 @@ impl Checkpoint {
     /// Reads a checkpoint named by a run folder (its latest), a checkpoint folder, or a
     /// `model.bpk` file inside one.
     pub fn resolve(path: &Path, with_optimizer: bool) -> Result<Self> {
+        const TAKES: &str =
+            "expected a run folder with checkpoints/, a checkpoint folder, or its model.bpk";
         if path.is_file() {
             let dir = path.parent().unwrap_or(Path::new("."));
+            if path.file_name().is_none_or(|n| n != MODEL_FILE) || !dir.join(STATE_FILE).is_file() {
+                return Err(TrainError::checkpoint(
+                    path,
+                    format!("a file that is not a checkpoint's {MODEL_FILE}: {TAKES}"),
+                ));
+            }
             return Self::read(dir, with_optimizer);
+        }
+        if !path.exists() {
+            return Err(TrainError::checkpoint(
+                path,
+                format!("does not exist: {TAKES}"),
+            ));
         }
         if path.join(STATE_FILE).is_file() {
             return Self::read(path, with_optimizer);
         }
-        Self::latest(path, with_optimizer)?.ok_or_else(|| {
-            TrainError::checkpoint(
-                path,
-                "no checkpoint here (expected a run folder with checkpoints/, a checkpoint \
-                 folder, or its model.bpk)",
-            )
-        })
+        Self::latest(path, with_optimizer)?
+            .ok_or_else(|| TrainError::checkpoint(path, format!("no checkpoint here ({TAKES})")))
     }
 
     /// The weight file's bytes (burnpack), as verified on reading.

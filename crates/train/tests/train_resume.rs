@@ -289,6 +289,19 @@ fn a_damaged_checkpoint_is_reported_not_loaded() {
         .expect("damage detected")
         .to_string();
     assert!(err.contains("damaged") && err.contains(MODEL_FILE), "{err}");
+    // Something that is not a checkpoint is named as such, not as a missing state.json.
+    let image = f.root.join("photo.png");
+    std::fs::write(&image, b"\x89PNG").unwrap();
+    for (path, says) in [
+        (image.clone(), "a file that is not a checkpoint's model.bpk"),
+        (f.root.join("nowhere"), "does not exist"),
+    ] {
+        let err = Checkpoint::resolve(&path, false)
+            .err()
+            .expect("refused")
+            .to_string();
+        assert!(err.contains(says) && !err.contains("state.json"), "{err}");
+    }
 }
 
 #[test]
