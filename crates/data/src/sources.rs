@@ -123,7 +123,12 @@ pub fn kitti_sequences(root: &Path) -> Result<Vec<Sequence>> {
 /// whitespace), or a KITTI-style `P: ...` 3x4 line (12 numbers).
 pub fn read_intrinsics(path: &Path) -> Result<[f64; 9]> {
     let text = std::fs::read_to_string(path).map_err(|e| DataError::io("read", path, e))?;
-    let numbers: Vec<f64> = text
+    parse_intrinsics(path, &text)
+}
+
+/// [`read_intrinsics`] of `text`, the contents of `path` (named in errors).
+pub fn parse_intrinsics(path: &Path, text: &str) -> Result<[f64; 9]> {
+    let numbers: Vec<f64> = monoba_kitti::without_bom(text)
         .split_whitespace()
         .filter(|t| !t.ends_with(':'))
         .map(|t| {
@@ -147,11 +152,18 @@ pub fn read_intrinsics(path: &Path) -> Result<[f64; 9]> {
             })
         }
     };
-    if !(k[0] > 0.0 && k[4] > 0.0 && k.iter().all(|v| v.is_finite())) {
+    const NAMES: [&str; 9] = ["fx", "k01", "cx", "k10", "fy", "cy", "k20", "k21", "k22"];
+    if let Some(i) = k.iter().position(|v| !v.is_finite()) {
+        return Err(DataError::BadInput {
+            path: path.to_path_buf(),
+            message: format!("{} = {} is not a finite number", NAMES[i], k[i]),
+        });
+    }
+    if !(k[0] > 0.0 && k[4] > 0.0) {
         return Err(DataError::BadInput {
             path: path.to_path_buf(),
             message: format!(
-                "focal lengths must be positive and finite, got fx = {}, fy = {}",
+                "focal lengths must be positive, got fx = {}, fy = {}",
                 k[0], k[4]
             ),
         });
@@ -174,6 +186,12 @@ pub fn folder_sequence(dir: &Path, intrinsics: &Path) -> Result<Sequence> {
         })
         .collect();
     images.sort();
+    if let Some(e) = images
+        .iter()
+        .find_map(|p| monoba_kitti::KittiError::not_a_file(p))
+    {
+        return Err(e.into());
+    }
     let first = images.first().ok_or_else(|| DataError::BadInput {
         path: dir.to_path_buf(),
         message: "no .png or .jpg frames".to_string(),

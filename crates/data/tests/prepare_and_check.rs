@@ -265,13 +265,26 @@ fn bad_inputs_are_named() {
         ("1 2 3", "3 numbers"),
         ("100 100 x 5", "`x`"),
         ("-1 100 5 5", "positive"),
+        ("100 100 NaN 5", "cx = NaN is not a finite number"),
     ] {
         std::fs::write(&k, text).unwrap();
         let msg = read_intrinsics(&k).unwrap_err().to_string();
         assert!(msg.contains("K.txt") && msg.contains(needle), "{msg}");
     }
-    std::fs::write(&k, "1 0 2 0 1 3 0 0 1").unwrap();
+    std::fs::write(&k, "\u{feff}1 0 2 0 1 3 0 0 1").unwrap();
     assert_eq!(read_intrinsics(&k).unwrap()[5], 3.0);
+    // A frame that is a link to nothing is named, not skipped.
+    let frames = tmp.path().join("frames");
+    std::fs::create_dir(&frames).unwrap();
+    image::RgbImage::new(8, 4)
+        .save(frames.join("0001.png"))
+        .unwrap();
+    std::os::unix::fs::symlink(tmp.path().join("gone.png"), frames.join("0002.png")).unwrap();
+    let msg = folder_sequence(&frames, &k).unwrap_err().to_string();
+    assert!(
+        msg.contains("0002.png") && msg.contains("points nowhere"),
+        "{msg}"
+    );
     let empty = tmp.path().join("empty");
     std::fs::create_dir(&empty).unwrap();
     let msg = folder_sequence(&empty, &k).unwrap_err().to_string();
