@@ -159,8 +159,9 @@ impl Drop for VideoFrames {
     }
 }
 
-/// Reads one binary PPM (`P6`, maxval 255) from `r`; `None` at a clean end of stream.
-fn read_ppm(r: &mut impl BufRead) -> std::result::Result<Option<RgbImage>, String> {
+/// Reads one binary PPM (`P6`, maxval 255) from `r`, as `ffmpeg -vcodec ppm` writes them on
+/// a pipe; `None` at a clean end of stream.
+pub fn read_ppm(r: &mut impl BufRead) -> std::result::Result<Option<RgbImage>, String> {
     let io = |what: &str, e: std::io::Error| format!("{what}: {e}");
     if r.fill_buf().map_err(|e| io("read", e))?.is_empty() {
         return Ok(None);
@@ -200,13 +201,32 @@ fn read_ppm(r: &mut impl BufRead) -> std::result::Result<Option<RgbImage>, Strin
     if max != 255 || w == 0 || h == 0 {
         return Err(format!("unsupported PPM frame {w}x{h}, maxval {max}"));
     }
-    let mut data = vec![0u8; w as usize * h as usize * 3];
-    r.read_exact(&mut data)
-        .map_err(|e| io("PPM pixels cut short", e))?;
+    let bytes = u64::from(w) * u64::from(h) * 3;
+    if bytes > MAX_FRAME_BYTES {
+        return Err(format!(
+            "PPM frame {w}x{h} needs {bytes} bytes, more than the {MAX_FRAME_BYTES} an image may take"
+        ));
+    }
+    // Read as the bytes arrive, so a header that lies about its size allocates no more than
+    // the stream holds.
+    let mut data = Vec::with_capacity(bytes.min(1 << 20) as usize);
+    r.take(bytes)
+        .read_to_end(&mut data)
+        .map_err(|e| io("PPM pixels", e))?;
+    if data.len() as u64 != bytes {
+        return Err(format!(
+            "PPM pixels cut short: {} of the {bytes} bytes of a {w}x{h} frame",
+            data.len()
+        ));
+    }
     Ok(Some(
         RgbImage::from_raw(w, h, data).expect("w x h x 3 bytes"),
     ))
 }
+
+/// The largest frame read from the pipe: the image crate's default allocation limit
+/// (`image::Limits::default().max_alloc`, 512 MiB), which every image decode here runs under.
+pub const MAX_FRAME_BYTES: u64 = 512 * 1024 * 1024;
 
 #[cfg(test)]
 mod tests {

@@ -12,7 +12,7 @@
 //! in an `.npz` the array named `data`, `pred`, `disp` or `depth`, or the only array.
 
 use std::fs::File;
-use std::io::{BufWriter, Read};
+use std::io::{BufWriter, Cursor, Read, Seek, SeekFrom};
 use std::path::{Path, PathBuf};
 
 use ndarray::{s, Array2, Array3, ArrayD, IxDyn};
@@ -161,12 +161,14 @@ fn check_declared_size(path: &Path, what: &str, header: &NpyHeader, available: u
     }
 }
 
-/// Checks an `.npy` file's header against its size before any array is allocated.
-fn check_npy_file(path: &Path) -> Result<()> {
-    let mut file = File::open(path).map_err(|e| read_err(path, e))?;
-    let size = file.metadata().map_err(|e| read_err(path, e))?.len();
-    let header = npy_header(&mut file)
-        .map_err(|e| bad(path, format!("not a float32/float64 .npy array: {e}")))?;
+/// Checks the header of the `.npy` in `r` (the contents of `path`) against its size before
+/// any array is allocated; leaves `r` at its start.
+fn check_npy(path: &Path, r: &mut (impl Read + Seek)) -> Result<()> {
+    let size = r.seek(SeekFrom::End(0)).map_err(|e| read_err(path, e))?;
+    r.rewind().map_err(|e| read_err(path, e))?;
+    let header =
+        npy_header(r).map_err(|e| bad(path, format!("not a float32/float64 .npy array: {e}")))?;
+    r.rewind().map_err(|e| read_err(path, e))?;
     check_declared_size(
         path,
         "the array",
@@ -179,12 +181,12 @@ fn check_npy_file(path: &Path) -> Result<()> {
 /// entry's declared size may be.
 const MAX_DEFLATE_RATIO: u64 = 1032;
 
-/// Checks each named entry of an `.npz`: its declared size against its compressed size, and its
-/// array header against its declared size, before any array is allocated.
-fn check_npz_entries(path: &Path, names: &[&str]) -> Result<()> {
-    let file = File::open(path).map_err(|e| read_err(path, e))?;
+/// Checks each named entry of the `.npz` in `r` (the contents of `path`): its declared size
+/// against its compressed size, and its array header against its declared size, before any
+/// array is allocated.
+fn check_npz_entries(path: &Path, r: &mut (impl Read + Seek), names: &[&str]) -> Result<()> {
     let mut zip =
-        zip::ZipArchive::new(file).map_err(|e| bad(path, format!("not an .npz archive: {e}")))?;
+        zip::ZipArchive::new(r).map_err(|e| bad(path, format!("not an .npz archive: {e}")))?;
     for name in names {
         let entry_name = format!("{name}.npy");
         let mut entry = match zip.by_name(&entry_name) {
@@ -218,37 +220,57 @@ fn check_npz_entries(path: &Path, names: &[&str]) -> Result<()> {
     Ok(())
 }
 
-/// A float `.npy` array as `T`, its header checked against the file first: read as `T`, or
-/// else as the other float type `U` and converted.
-fn read_float_npy<T, U>(path: &Path, convert: impl Fn(U) -> T) -> Result<ArrayD<T>>
+/// A float `.npy` array as `T` from `r` (the contents of `path`), its header checked against
+/// the size first: read as `T`, or else as the other float type `U` and converted.
+fn read_float_npy<T, U, R>(path: &Path, mut r: R, convert: impl Fn(U) -> T) -> Result<ArrayD<T>>
 where
     T: ndarray_npy::ReadableElement + Clone,
     U: ndarray_npy::ReadableElement + Clone,
+    R: Read + Seek,
 {
-    check_npy_file(path)?;
-    let open = || File::open(path).map_err(|e| read_err(path, e));
-    match ArrayD::<T>::read_npy(open()?) {
+    check_npy(path, &mut r)?;
+    match ArrayD::<T>::read_npy(&mut r) {
         Ok(a) => Ok(a),
-        Err(first) => match ArrayD::<U>::read_npy(open()?) {
-            Ok(a) => Ok(a.mapv(convert)),
-            Err(_) => Err(bad(
-                path,
-                format!("not a float32/float64 .npy array: {first}"),
-            )),
-        },
+        Err(first) => {
+            r.rewind().map_err(|e| read_err(path, e))?;
+            match ArrayD::<U>::read_npy(&mut r) {
+                Ok(a) => Ok(a.mapv(convert)),
+                Err(_) => Err(bad(
+                    path,
+                    format!("not a float32/float64 .npy array: {first}"),
+                )),
+            }
+        }
     }
 }
 
-fn read_npy_any(path: &Path) -> Result<ArrayD<f32>> {
-    read_float_npy(path, |v: f64| v as f32)
+fn open(path: &Path) -> Result<File> {
+    File::open(path).map_err(|e| read_err(path, e))
+}
+
+fn npy_any(path: &Path, r: impl Read + Seek) -> Result<ArrayD<f32>> {
+    read_float_npy(path, r, |v: f64| v as f32)
 }
 
 /// A float64 or float32 `.npy` array as f64, its header checked against the file first.
 pub fn read_npy_f64(path: &Path) -> Result<ArrayD<f64>> {
-    read_float_npy(path, |v: f32| f64::from(v))
+    parse_npy_f64_from(path, open(path)?)
 }
 
-fn npz_array(path: &Path, npz: &mut NpzReader<File>, name: &str) -> Result<ArrayD<f32>> {
+/// [`read_npy_f64`] of `bytes`, the contents of `path` (named in errors).
+pub fn parse_npy_f64(path: &Path, bytes: &[u8]) -> Result<ArrayD<f64>> {
+    parse_npy_f64_from(path, Cursor::new(bytes))
+}
+
+fn parse_npy_f64_from(path: &Path, r: impl Read + Seek) -> Result<ArrayD<f64>> {
+    read_float_npy(path, r, |v: f32| f64::from(v))
+}
+
+fn npz_array<R: Read + Seek>(
+    path: &Path,
+    npz: &mut NpzReader<R>,
+    name: &str,
+) -> Result<ArrayD<f32>> {
     match npz.by_name::<ndarray::OwnedRepr<f32>, IxDyn>(name) {
         Ok(a) => Ok(a),
         Err(e32) => match npz.by_name::<ndarray::OwnedRepr<f64>, IxDyn>(name) {
@@ -281,71 +303,95 @@ pub fn read_maps(path: &Path) -> Result<Vec<DepthMap>> {
         }
         let mut maps = Vec::new();
         for f in &files {
-            maps.extend(to_maps(f, read_npy_any(f)?)?);
+            maps.extend(to_maps(f, npy_any(f, open(f)?)?)?);
         }
         return Ok(maps);
     }
-    let ext = path.extension().and_then(|e| e.to_str()).unwrap_or("");
-    match ext {
-        "npy" => to_maps(path, read_npy_any(path)?),
-        "npz" => {
-            let file = File::open(path).map_err(|e| read_err(path, e))?;
-            let mut npz =
-                NpzReader::new(file).map_err(|e| bad(path, format!("not an .npz archive: {e}")))?;
-            let names: Vec<String> = npz
-                .names()
-                .map_err(|e| bad(path, e.to_string()))?
-                .into_iter()
-                .map(|n| n.trim_end_matches(".npy").to_string())
-                .collect();
-            let name = ARRAY_NAMES
-                .iter()
-                .find(|n| names.iter().any(|m| m == *n))
-                .map(|n| n.to_string())
-                .or_else(|| (names.len() == 1).then(|| names[0].clone()))
-                .ok_or_else(|| {
-                    bad(
-                        path,
-                        format!("no array named {ARRAY_NAMES:?} and not exactly one array: found {names:?}"),
-                    )
-                })?;
-            check_npz_entries(path, &[&name, "shapes"])?;
-            let mut maps = to_maps(path, npz_array(path, &mut npz, &name)?)?;
-            if names.iter().any(|n| n == "shapes") {
-                let shapes: ArrayD<i32> = npz
-                    .by_name("shapes")
-                    .map_err(|e| bad(path, format!("`shapes` is not int32: {e}")))?;
-                if shapes.shape() != [maps.len(), 2] {
-                    return Err(bad(
-                        path,
-                        format!(
-                            "`shapes` has shape {:?}, expected [{}, 2]",
-                            shapes.shape(),
-                            maps.len()
-                        ),
-                    ));
-                }
-                for (i, map) in maps.iter_mut().enumerate() {
-                    let (h, w) = (shapes[[i, 0]], shapes[[i, 1]]);
-                    if h <= 0 || w <= 0 || h as usize > map.height || w as usize > map.width {
-                        return Err(bad(
-                            path,
-                            format!(
-                                "`shapes[{i}]` = ({h}, {w}) does not fit the {}x{} data",
-                                map.height, map.width
-                            ),
-                        ));
-                    }
-                    *map = crop_top_left(map, h as usize, w as usize);
-                }
-            }
-            Ok(maps)
-        }
+    let format = map_format(path)?;
+    maps_from(path, format, open(path)?)
+}
+
+/// [`read_maps`] of `bytes`, the contents of the `.npy` or `.npz` file `path` (its extension
+/// says which; named in errors).
+pub fn parse_maps(path: &Path, bytes: &[u8]) -> Result<Vec<DepthMap>> {
+    let format = map_format(path)?;
+    maps_from(path, format, Cursor::new(bytes))
+}
+
+#[derive(Debug, Clone, Copy)]
+enum MapFormat {
+    Npy,
+    Npz,
+}
+
+fn map_format(path: &Path) -> Result<MapFormat> {
+    match path.extension().and_then(|e| e.to_str()).unwrap_or("") {
+        "npy" => Ok(MapFormat::Npy),
+        "npz" => Ok(MapFormat::Npz),
         other => Err(bad(
             path,
             format!("expected a .npy or .npz file, found extension `{other}`"),
         )),
     }
+}
+
+fn maps_from<R: Read + Seek>(path: &Path, format: MapFormat, mut r: R) -> Result<Vec<DepthMap>> {
+    if let MapFormat::Npy = format {
+        return to_maps(path, npy_any(path, r)?);
+    }
+    let names: Vec<String> = NpzReader::new(&mut r)
+        .map_err(|e| bad(path, format!("not an .npz archive: {e}")))?
+        .names()
+        .map_err(|e| bad(path, e.to_string()))?
+        .into_iter()
+        .map(|n| n.trim_end_matches(".npy").to_string())
+        .collect();
+    let name = ARRAY_NAMES
+        .iter()
+        .find(|n| names.iter().any(|m| m == *n))
+        .map(|n| n.to_string())
+        .or_else(|| (names.len() == 1).then(|| names[0].clone()))
+        .ok_or_else(|| {
+            bad(
+                path,
+                format!(
+                    "no array named {ARRAY_NAMES:?} and not exactly one array: found {names:?}"
+                ),
+            )
+        })?;
+    check_npz_entries(path, &mut r, &[&name, "shapes"])?;
+    let mut npz =
+        NpzReader::new(&mut r).map_err(|e| bad(path, format!("not an .npz archive: {e}")))?;
+    let mut maps = to_maps(path, npz_array(path, &mut npz, &name)?)?;
+    if names.iter().any(|n| n == "shapes") {
+        let shapes: ArrayD<i32> = npz
+            .by_name("shapes")
+            .map_err(|e| bad(path, format!("`shapes` is not int32: {e}")))?;
+        if shapes.shape() != [maps.len(), 2] {
+            return Err(bad(
+                path,
+                format!(
+                    "`shapes` has shape {:?}, expected [{}, 2]",
+                    shapes.shape(),
+                    maps.len()
+                ),
+            ));
+        }
+        for (i, map) in maps.iter_mut().enumerate() {
+            let (h, w) = (shapes[[i, 0]], shapes[[i, 1]]);
+            if h <= 0 || w <= 0 || h as usize > map.height || w as usize > map.width {
+                return Err(bad(
+                    path,
+                    format!(
+                        "`shapes[{i}]` = ({h}, {w}) does not fit the {}x{} data",
+                        map.height, map.width
+                    ),
+                ));
+            }
+            *map = crop_top_left(map, h as usize, w as usize);
+        }
+    }
+    Ok(maps)
 }
 
 fn crop_top_left(map: &DepthMap, height: usize, width: usize) -> DepthMap {

@@ -27,15 +27,21 @@ pub const MAX_DEPTH: f64 = 70.0;
 
 /// Reads `Position3DGrid[:, :, 3]` of a Make3D `.mat` (v5, compressed or not) as a 55x305 map.
 pub fn read_make3d_depth(path: &Path) -> Result<DepthMap> {
-    let file = std::fs::File::open(path).map_err(|e| EvalError::Read {
+    let bytes = std::fs::read(path).map_err(|e| EvalError::Read {
         path: path.to_path_buf(),
         message: e.to_string(),
     })?;
+    parse_make3d_depth(path, &bytes)
+}
+
+/// [`read_make3d_depth`] of `bytes`, the contents of the `.mat` file `path` (named in errors).
+pub fn parse_make3d_depth(path: &Path, bytes: &[u8]) -> Result<DepthMap> {
     let bad = |message: String| EvalError::BadArray {
         path: path.to_path_buf(),
         message,
     };
-    let mat = matfile::MatFile::parse(file)
+    check_mat_layout(bytes).map_err(|e| bad(format!("damaged MATLAB v5 .mat file: {e}")))?;
+    let mat = matfile::MatFile::parse(bytes)
         .map_err(|e| bad(format!("not a readable MATLAB v5 .mat file: {e}")))?;
     let array = mat
         .find_by_name("Position3DGrid")
@@ -47,10 +53,21 @@ pub fn read_make3d_depth(path: &Path) -> Result<DepthMap> {
         )));
     }
     let (rows, cols) = (size[0], size[1]);
+    // `check_mat_layout` bounds every dimension product by i32::MAX, so these cannot overflow.
     let plane = rows * cols;
+    let depth = 3 * plane..4 * plane;
+    let short = |len: usize| {
+        bad(format!(
+            "`Position3DGrid` of size {size:?} holds only {len} values"
+        ))
+    };
     let values: Vec<f64> = match array.data() {
-        matfile::NumericData::Double { real, .. } => real[3 * plane..4 * plane].to_vec(),
-        matfile::NumericData::Single { real, .. } => real[3 * plane..4 * plane]
+        matfile::NumericData::Double { real, .. } => {
+            real.get(depth).ok_or_else(|| short(real.len()))?.to_vec()
+        }
+        matfile::NumericData::Single { real, .. } => real
+            .get(depth)
+            .ok_or_else(|| short(real.len()))?
             .iter()
             .map(|&v| v as f64)
             .collect(),
@@ -72,6 +89,127 @@ pub fn read_make3d_depth(path: &Path) -> Result<DepthMap> {
         width: cols,
         data,
     })
+}
+
+/// MAT-file element types (MathWorks, "MAT-File Format", Level 5): a matrix, a zlib-compressed
+/// element, and the 32-bit integers of a matrix's dimensions.
+const MI_INT32: u32 = 5;
+const MI_MATRIX: u32 = 14;
+const MI_COMPRESSED: u32 = 15;
+
+/// The most one compressed element may inflate to: a whole 55x305x4 double grid is 537 kB.
+const MAX_MAT_INFLATED: u64 = 64 << 20;
+
+/// Walks the elements of a MATLAB v5 file before `matfile` parses it, refusing what that crate
+/// would panic on or over-allocate for: an element or sub-element declaring more bytes than
+/// follow it, array dimensions that are negative or whose product overflows `i32`, and a
+/// compressed element inflating past [`MAX_MAT_INFLATED`]. What it cannot read as a v5 file
+/// is left to `matfile`'s own errors.
+fn check_mat_layout(bytes: &[u8]) -> std::result::Result<(), String> {
+    let Some(flag) = bytes.get(126..128) else {
+        return Ok(());
+    };
+    let little = match flag {
+        b"IM" => true,
+        b"MI" => false,
+        _ => return Ok(()),
+    };
+    check_elements(&bytes[128..], little, true)
+}
+
+fn u32_at(b: &[u8], little: bool) -> u32 {
+    let a = [b[0], b[1], b[2], b[3]];
+    if little {
+        u32::from_le_bytes(a)
+    } else {
+        u32::from_be_bytes(a)
+    }
+}
+
+/// `(type, payload, rest)` of the element at the start of `b`; `None` at the end or where no
+/// tag can be read (`matfile` reports those).
+type Element<'a> = (u32, &'a [u8], &'a [u8]);
+
+fn element(b: &[u8], little: bool) -> std::result::Result<Option<Element<'_>>, String> {
+    if b.len() < 8 {
+        return Ok(None);
+    }
+    let first = u32_at(b, little);
+    if first & 0xFFFF_0000 != 0 {
+        // The small format: up to 4 bytes of data inside the 8-byte tag.
+        let size = (first >> 16) as usize;
+        return Ok((size <= 4).then(|| (first & 0xFFFF, &b[4..4 + size], &b[8..])));
+    }
+    let size = u32_at(&b[4..], little) as usize;
+    let rest = &b[8..];
+    if size > rest.len() {
+        return Err(format!(
+            "an element of type {first} declares {size} bytes, {} follow it",
+            rest.len()
+        ));
+    }
+    let padded = if first == MI_COMPRESSED {
+        size
+    } else {
+        size.div_ceil(8) * 8
+    };
+    Ok(Some((
+        first,
+        &rest[..size],
+        &rest[padded.min(rest.len())..],
+    )))
+}
+
+fn check_elements(mut b: &[u8], little: bool, top: bool) -> std::result::Result<(), String> {
+    while let Some((kind, payload, rest)) = element(b, little)? {
+        match kind {
+            MI_MATRIX => check_matrix(payload, little)?,
+            MI_COMPRESSED if top => {
+                use std::io::Read;
+                let mut inflated = Vec::new();
+                flate2::read::ZlibDecoder::new(payload)
+                    .take(MAX_MAT_INFLATED + 1)
+                    .read_to_end(&mut inflated)
+                    .map_err(|e| format!("a compressed element is not a zlib stream ({e})"))?;
+                if inflated.len() as u64 > MAX_MAT_INFLATED {
+                    return Err(format!(
+                        "a compressed element inflates past {MAX_MAT_INFLATED} bytes"
+                    ));
+                }
+                check_elements(&inflated, little, false)?;
+            }
+            _ => {}
+        }
+        b = rest;
+    }
+    Ok(())
+}
+
+/// The sub-elements of a matrix: flags, dimensions, name, data; each must fit, and the
+/// dimensions must count elements `matfile` can hold.
+fn check_matrix(mut b: &[u8], little: bool) -> std::result::Result<(), String> {
+    let mut index = 0;
+    while let Some((kind, payload, rest)) = element(b, little)? {
+        if index == 1 && kind == MI_INT32 {
+            let dims: Vec<i32> = payload
+                .chunks_exact(4)
+                .map(|d| u32_at(d, little) as i32)
+                .collect();
+            // `matfile` multiplies them in i32 in file order: every partial product must fit.
+            let count = dims
+                .iter()
+                .try_fold(1i32, |n, &d| (d >= 0).then(|| n.checked_mul(d)).flatten());
+            if count.is_none() {
+                return Err(format!(
+                    "array dimensions {dims:?} are negative or count more than {} elements",
+                    i32::MAX
+                ));
+            }
+        }
+        index += 1;
+        b = rest;
+    }
+    Ok(())
 }
 
 /// The evaluated part of a 55x305 ground-truth grid: rows 17:38.
@@ -113,6 +251,17 @@ pub fn evaluate_image(index: usize, gt: &DepthMap, pred_depth: &DepthMap) -> Res
         .unzip();
     if g.is_empty() {
         return Err(EvalError::EmptyMask { index });
+    }
+    // The published script would turn these into NaN metrics or a division by zero.
+    let broken = p.iter().filter(|v| !(v.is_finite() && **v > 0.0)).count();
+    if broken > 0 {
+        return Err(EvalError::BadPrediction {
+            index,
+            message: format!(
+                "{broken} of {} evaluated pixels have a non-finite or non-positive depth",
+                p.len()
+            ),
+        });
     }
     let ratio = median(&mut g.clone()) / median(&mut p.clone());
     for v in &mut p {

@@ -91,7 +91,11 @@ fn check_poses(poses: &[Matrix4<f64>], what: &str) -> Result<()> {
 /// Reads a KITTI odometry pose file: one row-major 3x4 `[R|t]` per line. A singular or
 /// non-finite pose is an error naming its line.
 pub fn read_kitti_poses(path: &Path) -> Result<Vec<Matrix4<f64>>> {
-    let text = read_text(path)?;
+    parse_kitti_poses(path, &read_text(path)?)
+}
+
+/// [`read_kitti_poses`] of `text`, the contents of `path` (named in errors).
+pub fn parse_kitti_poses(path: &Path, text: &str) -> Result<Vec<Matrix4<f64>>> {
     text.lines()
         .enumerate()
         .filter(|(_, l)| !l.trim().is_empty())
@@ -114,7 +118,15 @@ pub fn read_kitti_poses(path: &Path) -> Result<Vec<Matrix4<f64>>> {
 /// Reads poses from a `[N, 4, 4]` float `.npy` (f64 or f32), each checked as
 /// [`read_kitti_poses`] checks a line (the error names the pose's index).
 pub fn read_pose_npy(path: &Path) -> Result<Vec<Matrix4<f64>>> {
-    let array = crate::arrays::read_npy_f64(path)?;
+    poses_of_array(path, crate::arrays::read_npy_f64(path)?)
+}
+
+/// [`read_pose_npy`] of `bytes`, the contents of `path` (named in errors).
+pub fn parse_pose_npy(path: &Path, bytes: &[u8]) -> Result<Vec<Matrix4<f64>>> {
+    poses_of_array(path, crate::arrays::parse_npy_f64(path, bytes)?)
+}
+
+fn poses_of_array(path: &Path, array: ndarray::ArrayD<f64>) -> Result<Vec<Matrix4<f64>>> {
     if array.ndim() != 3 || array.shape()[1..] != [4, 4] {
         return Err(EvalError::BadArray {
             path: path.to_path_buf(),
@@ -159,7 +171,11 @@ pub struct TumPose {
 
 /// Reads a TUM trajectory (`#` comments allowed).
 pub fn read_tum(path: &Path) -> Result<Vec<TumPose>> {
-    let text = read_text(path)?;
+    parse_tum(path, &read_text(path)?)
+}
+
+/// [`read_tum`] of `text`, the contents of `path` (named in errors).
+pub fn parse_tum(path: &Path, text: &str) -> Result<Vec<TumPose>> {
     text.lines()
         .enumerate()
         .filter(|(_, l)| !l.trim().is_empty() && !l.trim_start().starts_with('#'))

@@ -2,13 +2,20 @@
 
 use std::path::Path;
 
-use monoba_eval::make3d::{evaluate, read_make3d_depth, GRID_SHAPE, GT_ROWS};
+use monoba_eval::make3d::{evaluate, parse_make3d_depth, read_make3d_depth, GRID_SHAPE, GT_ROWS};
 use monoba_eval::DepthMap;
 
 /// Writes a MATLAB v5 file with one uncompressed double array (MAT-File Format, MathWorks,
 /// "Level 5 MAT-File Format": 128-byte header, then a miMATRIX element with array flags,
 /// dimensions, name and real part, each sub-element padded to 8 bytes). `data` is column-major.
 fn write_mat(path: &Path, name: &str, dims: &[usize], data: &[f64]) {
+    let dims: Vec<i32> = dims.iter().map(|&d| d as i32).collect();
+    std::fs::write(path, mat_bytes(name, &dims, data, false)).unwrap();
+}
+
+/// The bytes [`write_mat`] writes, with any `dims` (negative ones too) and the matrix inside
+/// a zlib-compressed element (`miCOMPRESSED`, as MATLAB's `save -v7` writes) if `compressed`.
+fn mat_bytes(name: &str, dims: &[i32], data: &[f64], compressed: bool) -> Vec<u8> {
     fn element(kind: u32, payload: &[u8]) -> Vec<u8> {
         let mut v = Vec::new();
         v.extend_from_slice(&kind.to_le_bytes());
@@ -31,10 +38,7 @@ fn write_mat(path: &Path, name: &str, dims: &[usize], data: &[f64]) {
         .flat_map(|v: &u32| v.to_le_bytes())
         .collect();
     body.extend(element(MI_UINT32, &flags));
-    let d: Vec<u8> = dims
-        .iter()
-        .flat_map(|&v| (v as i32).to_le_bytes())
-        .collect();
+    let d: Vec<u8> = dims.iter().flat_map(|&v| v.to_le_bytes()).collect();
     body.extend(element(MI_INT32, &d));
     body.extend(element(MI_INT8, name.as_bytes()));
     let r: Vec<u8> = data.iter().flat_map(|v| v.to_le_bytes()).collect();
@@ -45,8 +49,23 @@ fn write_mat(path: &Path, name: &str, dims: &[usize], data: &[f64]) {
     file.extend_from_slice(&[0u8; 8]);
     file.extend_from_slice(&0x0100u16.to_le_bytes());
     file.extend_from_slice(b"IM");
-    file.extend(element(MI_MATRIX, &body));
-    std::fs::write(path, file).unwrap();
+    let matrix = element(MI_MATRIX, &body);
+    if compressed {
+        file.extend_from_slice(&15u32.to_le_bytes());
+        let packed = zlib(&matrix);
+        file.extend_from_slice(&(packed.len() as u32).to_le_bytes());
+        file.extend(packed);
+    } else {
+        file.extend(matrix);
+    }
+    file
+}
+
+fn zlib(bytes: &[u8]) -> Vec<u8> {
+    use std::io::Write;
+    let mut z = flate2::write::ZlibEncoder::new(Vec::new(), flate2::Compression::fast());
+    z.write_all(bytes).unwrap();
+    z.finish().unwrap()
 }
 
 /// A 55x305x4 grid whose plane 3 (depth) is `depth(r, c)`, column-major.
@@ -110,7 +129,7 @@ fn exact_prediction_scores_zero_and_constant_scores_its_derived_error() {
         width: 5,
         data: vec![1.0; 25],
     };
-    let m = evaluate(&[gt], &[constant]).unwrap();
+    let m = evaluate(std::slice::from_ref(&gt), &[constant]).unwrap();
     let mut g: Vec<f64> = GT_ROWS
         .flat_map(|r| (0..305).map(move |c| depth_fn(r, c)))
         .filter(|&d| d > 0.0 && d < 70.0)
@@ -135,6 +154,20 @@ fn exact_prediction_scores_zero_and_constant_scores_its_derived_error() {
         m.abs_rel
     );
     assert!((m.rmse_log10 - rmse_log10).abs() < 1e-6);
+    // A non-finite or zero prediction where the mask evaluates is an error, not a NaN metric.
+    for bad in [f32::NAN, f32::INFINITY, 0.0] {
+        let mut data = vec![1.0; 25];
+        data[12] = bad;
+        let pred = DepthMap {
+            height: 5,
+            width: 5,
+            data,
+        };
+        let e = evaluate(std::slice::from_ref(&gt), &[pred])
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("non-finite or non-positive depth"), "{bad}: {e}");
+    }
 }
 
 #[test]
@@ -154,4 +187,73 @@ fn corrupt_or_wrong_mat_files_are_clear_errors() {
         .unwrap_err()
         .to_string();
     assert!(msg.contains("missing.mat"), "{msg}");
+}
+
+/// The error of parsing `bytes` as `fuzz.mat`.
+fn mat_error(bytes: &[u8]) -> String {
+    parse_make3d_depth(Path::new("fuzz.mat"), bytes)
+        .unwrap_err()
+        .to_string()
+}
+
+/// Found by the `eval_make3d` fuzz target: `matfile` multiplies the dimensions in `i32` (a
+/// panic in a debug build; in a release build 65536 x 65536 wraps to 0 and an empty array
+/// passes its check, then the plane slice is out of range), and takes `-1 x -1 x 4` for 4
+/// elements.
+#[test]
+fn dimensions_that_overflow_or_are_negative_are_refused() {
+    let msg = mat_error(&mat_bytes("Position3DGrid", &[65536, 65536, 4], &[], false));
+    assert!(
+        msg.contains("fuzz.mat") && msg.contains("[65536, 65536, 4]"),
+        "{msg}"
+    );
+    // Found second: a last dimension of 0 makes the product 0, but matfile overflows on the
+    // way there.
+    let msg = mat_error(&mat_bytes(
+        "Position3DGrid",
+        &[67108867, 1024, 0],
+        &[],
+        false,
+    ));
+    assert!(msg.contains("[67108867, 1024, 0]"), "{msg}");
+    let msg = mat_error(&mat_bytes("Position3DGrid", &[-1, -1, 4], &[1.0; 4], false));
+    assert!(
+        msg.contains("[-1, -1, 4]") && msg.contains("negative"),
+        "{msg}"
+    );
+    let msg = mat_error(&mat_bytes("Position3DGrid", &[-1, -1, 4], &[1.0; 4], true));
+    assert!(msg.contains("[-1, -1, 4]"), "compressed: {msg}");
+}
+
+#[test]
+fn an_element_longer_than_the_file_and_a_zlib_bomb_are_refused() {
+    let whole = mat_bytes("Position3DGrid", &[3, 4, 4], &[1.0; 48], false);
+    let msg = mat_error(&whole[..whole.len() - 16]);
+    assert!(
+        msg.contains("fuzz.mat") && msg.contains("declares"),
+        "{msg}"
+    );
+    // 65 MiB of zeros in ~64 kB: refused at the bound instead of inflated whole.
+    let mut bomb = whole[..128].to_vec();
+    let packed = zlib(&vec![0u8; 65 << 20]);
+    bomb.extend_from_slice(&15u32.to_le_bytes());
+    bomb.extend_from_slice(&(packed.len() as u32).to_le_bytes());
+    bomb.extend(packed);
+    let msg = mat_error(&bomb);
+    assert!(msg.contains("inflates past"), "{msg}");
+}
+
+#[test]
+fn a_compressed_grid_reads_like_an_uncompressed_one() {
+    let data = grid(depth_fn);
+    let dims = [55, 305, 4];
+    let plain = parse_make3d_depth(
+        Path::new("a.mat"),
+        &mat_bytes("Position3DGrid", &dims, &data, false),
+    );
+    let packed = parse_make3d_depth(
+        Path::new("a.mat"),
+        &mat_bytes("Position3DGrid", &dims, &data, true),
+    );
+    assert_eq!(plain.unwrap(), packed.unwrap());
 }

@@ -275,7 +275,22 @@ pub const BENCHMARK_DEPTH_SCALE: f32 = 256.0;
 /// uint16 / 256).
 pub fn read_benchmark_depth(path: &Path) -> Result<DepthMap> {
     let reader = image::ImageReader::open(path).map_err(|e| KittiError::io(path, e))?;
-    let img = reader.decode().map_err(|e| KittiError::BadImage {
+    benchmark_depth(path, reader.decode())
+}
+
+/// Decodes `bytes`, the contents of the depth-benchmark PNG at `path` (see
+/// [`read_benchmark_depth`]).
+pub fn parse_benchmark_depth(path: &Path, bytes: &[u8]) -> Result<DepthMap> {
+    let reader =
+        image::ImageReader::with_format(std::io::Cursor::new(bytes), image::ImageFormat::Png);
+    benchmark_depth(path, reader.decode())
+}
+
+fn benchmark_depth(
+    path: &Path,
+    decoded: image::ImageResult<image::DynamicImage>,
+) -> Result<DepthMap> {
+    let img = decoded.map_err(|e| KittiError::BadImage {
         path: path.to_path_buf(),
         message: format!("cannot decode: {e}"),
     })?;

@@ -211,7 +211,8 @@ pub fn parse_timestamps(path: &Path, text: &str) -> Result<Vec<f64>> {
         .collect()
 }
 
-/// Parses `YYYY-MM-DD hh:mm:ss[.fraction]` into seconds since 1970-01-01 00:00:00.
+/// Parses `YYYY-MM-DD hh:mm:ss[.fraction]` into seconds since 1970-01-01 00:00:00; a year
+/// outside 0..=9999 (four digits) or a negative field is `None`.
 pub fn parse_timestamp(text: &str) -> Option<f64> {
     let (date, time) = text.split_once(' ')?;
     let mut d = date.split('-').map(|s| s.parse::<i64>().ok());
@@ -220,10 +221,12 @@ pub fn parse_timestamp(text: &str) -> Option<f64> {
     let h: i64 = t.next()?.parse().ok()?;
     let mi: i64 = t.next()?.parse().ok()?;
     let s: f64 = t.next()?.parse().ok()?;
-    if !(1..=12).contains(&mo)
+    // The year bound also keeps `days_from_civil` far from i64 overflow.
+    if !(0..=9999).contains(&y)
+        || !(1..=12).contains(&mo)
         || !(1..=31).contains(&da)
-        || h > 23
-        || mi > 59
+        || !(0..=23).contains(&h)
+        || !(0..=59).contains(&mi)
         || !(0.0..61.0).contains(&s)
     {
         return None;

@@ -36,7 +36,11 @@ pub fn f32_2d_bytes(height: usize, width: usize, data: &[f32]) -> Vec<u8> {
 /// Reads a 2-D `<f4` C-order `.npy` written by [`f32_2d_bytes`] (or numpy):
 /// returns `(height, width, data)`.
 pub fn read_f32_2d(path: &Path) -> std::io::Result<(usize, usize, Vec<f32>)> {
-    let bytes = std::fs::read(path)?;
+    parse_f32_2d(path, &std::fs::read(path)?)
+}
+
+/// [`read_f32_2d`] of `bytes`, the contents of `path` (named in errors).
+pub fn parse_f32_2d(path: &Path, bytes: &[u8]) -> std::io::Result<(usize, usize, Vec<f32>)> {
     let bad = |why: &str| {
         std::io::Error::new(
             std::io::ErrorKind::InvalidData,
@@ -71,8 +75,19 @@ pub fn read_f32_2d(path: &Path) -> std::io::Result<(usize, usize, Vec<f32>)> {
         return Err(bad("expected a 2-D array"));
     };
     let body = &bytes[10 + header_len..];
-    if body.len() != h * w * 4 {
-        return Err(bad("data length does not match shape"));
+    let expected = h
+        .checked_mul(w)
+        .and_then(|n| n.checked_mul(4))
+        .ok_or_else(|| {
+            bad(&format!(
+                "shape ({h}, {w}) holds more bytes than can be counted"
+            ))
+        })?;
+    if body.len() != expected {
+        return Err(bad(&format!(
+            "data length {} does not match shape ({h}, {w}), {expected} bytes",
+            body.len()
+        )));
     }
     let data = body
         .chunks_exact(4)
