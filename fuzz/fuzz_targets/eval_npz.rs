@@ -1,0 +1,12 @@
+//! Fuzzes `.npz` ground truth and predictions (`data`, `shapes`): any bytes give `Ok` or a typed error, never a panic,
+//! an abort, an unbounded allocation or a hang.
+
+#![no_main]
+
+use libfuzzer_sys::fuzz_target;
+
+use std::path::Path;
+
+fuzz_target!(|data: &[u8]| {
+    let _ = monoba_eval::arrays::parse_maps(Path::new("gt.npz"), data);
+});

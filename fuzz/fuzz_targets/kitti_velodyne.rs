@@ -1,0 +1,12 @@
+//! Fuzzes velodyne `.bin` scans: any bytes give `Ok` or a typed error, never a panic,
+//! an abort, an unbounded allocation or a hang.
+
+#![no_main]
+
+use libfuzzer_sys::fuzz_target;
+
+use std::path::Path;
+
+fuzz_target!(|data: &[u8]| {
+    let _ = monoba_kitti::velodyne::parse_scan(Path::new("0000000000.bin"), data);
+});
