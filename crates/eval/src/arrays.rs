@@ -12,7 +12,7 @@
 //! in an `.npz` the array named `data`, `pred`, `disp` or `depth`, or the only array.
 
 use std::fs::File;
-use std::io::{BufWriter, Cursor, Read, Seek, SeekFrom};
+use std::io::{BufWriter, Cursor, Read, Seek, SeekFrom, Write};
 use std::path::{Path, PathBuf};
 
 use ndarray::{s, Array2, Array3, ArrayD, IxDyn};
@@ -456,17 +456,31 @@ pub fn write_gt_npz(path: &Path, maps: &[DepthMap]) -> Result<()> {
     let ragged = maps
         .iter()
         .any(|m| m.height != data.dim().1 || m.width != data.dim().2);
+    // Compressed in memory first: a zip writer that fails on the file (a full disk) prints
+    // its own raw error when dropped; the file write below reports the OS error instead.
+    let compressed = npz_bytes(&data, ragged.then_some(&shapes)).map_err(|e| EvalError::Write {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    })?;
     write_atomically(path, |tmp| {
-        let file = File::create(tmp).map_err(|e| e.to_string())?;
-        let mut npz = NpzWriter::new_compressed(BufWriter::new(file));
-        npz.add_array("data", &data).map_err(|e| e.to_string())?;
-        if ragged {
-            npz.add_array("shapes", &shapes)
-                .map_err(|e| e.to_string())?;
-        }
-        npz.finish().map_err(|e| e.to_string())?;
-        Ok(())
+        let mut file = BufWriter::new(File::create(tmp).map_err(|e| e.to_string())?);
+        file.write_all(&compressed)
+            .and_then(|()| file.flush())
+            .map_err(|e| e.to_string())
     })
+}
+
+/// A compressed `.npz` of `data` (and `shapes`), in memory.
+fn npz_bytes(
+    data: &Array3<f32>,
+    shapes: Option<&Array2<i32>>,
+) -> std::result::Result<Vec<u8>, ndarray_npy::WriteNpzError> {
+    let mut npz = NpzWriter::new_compressed(Cursor::new(Vec::new()));
+    npz.add_array("data", data)?;
+    if let Some(shapes) = shapes {
+        npz.add_array("shapes", shapes)?;
+    }
+    Ok(npz.finish()?.into_inner())
 }
 
 /// Writes maps of one size as a float32 `[N, H, W]` `.npy`, atomically.

@@ -96,7 +96,8 @@ pub fn read_kitti_poses(path: &Path) -> Result<Vec<Matrix4<f64>>> {
 
 /// [`read_kitti_poses`] of `text`, the contents of `path` (named in errors).
 pub fn parse_kitti_poses(path: &Path, text: &str) -> Result<Vec<Matrix4<f64>>> {
-    text.lines()
+    monoba_kitti::without_bom(text)
+        .lines()
         .enumerate()
         .filter(|(_, l)| !l.trim().is_empty())
         .map(|(i, l)| {
@@ -176,7 +177,8 @@ pub fn read_tum(path: &Path) -> Result<Vec<TumPose>> {
 
 /// [`read_tum`] of `text`, the contents of `path` (named in errors).
 pub fn parse_tum(path: &Path, text: &str) -> Result<Vec<TumPose>> {
-    text.lines()
+    monoba_kitti::without_bom(text)
+        .lines()
         .enumerate()
         .filter(|(_, l)| !l.trim().is_empty() && !l.trim_start().starts_with('#'))
         .map(|(i, l)| {

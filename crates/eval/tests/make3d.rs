@@ -187,6 +187,15 @@ fn corrupt_or_wrong_mat_files_are_clear_errors() {
         .unwrap_err()
         .to_string();
     assert!(msg.contains("missing.mat"), "{msg}");
+    // A real grid cut short is damage, not a file without the array.
+    write_mat(&path, "Position3DGrid", &[55, 305, 4], &grid(depth_fn));
+    let bytes = std::fs::read(&path).unwrap();
+    std::fs::write(&path, &bytes[..bytes.len() / 2]).unwrap();
+    let msg = read_make3d_depth(&path).unwrap_err().to_string();
+    assert!(
+        msg.contains("broken.mat") && msg.contains("damaged") && !msg.contains("no array named"),
+        "{msg}"
+    );
 }
 
 /// The error of parsing `bytes` as `fuzz.mat`.

@@ -107,3 +107,12 @@ proptest! {
         prop_assert_eq!(back, expected);
     }
 }
+
+#[test]
+fn a_byte_order_mark_does_not_spoil_the_first_pose() {
+    let line = "1 0 0 0 0 1 0 0 0 0 1 0";
+    let poses = parse_kitti_poses(Path::new("00.txt"), &format!("\u{feff}{line}\n")).unwrap();
+    assert_eq!(poses, vec![Matrix4::identity()]);
+    let tum = parse_tum(Path::new("t.txt"), "\u{feff}0.5 1 2 3 0 0 0 1\n").unwrap();
+    assert_eq!(tum.len(), 1);
+}

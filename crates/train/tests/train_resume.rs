@@ -341,7 +341,7 @@ fn a_damaged_latest_checkpoint_names_the_intact_one_and_resume_from_it_keeps_eve
             run.train(&mut m).map(|_| m.0)
         })
     };
-    let err = resume(None).err().expect("refused").to_string();
+    let err = resume(None).expect_err("refused").to_string();
     let intact = r.join("checkpoints").join("step-00000002");
     assert!(
         err.contains("step-00000004")
@@ -351,10 +351,7 @@ fn a_damaged_latest_checkpoint_names_the_intact_one_and_resume_from_it_keeps_eve
     );
     assert!(latest.is_dir(), "nothing was moved by the refusal");
     // Not a checkpoint of this run: refused, naming what it takes.
-    let err = resume(Some(&f.prepared))
-        .err()
-        .expect("refused")
-        .to_string();
+    let err = resume(Some(&f.prepared)).expect_err("refused").to_string();
     assert!(
         err.contains("--resume-from takes a checkpoint folder"),
         "{err}"
