@@ -68,10 +68,17 @@ pub fn prepared_shape(root: &Path) -> Result<PreparedShape> {
             .and_then(|x| x.as_u64())
             .ok_or_else(|| TrainError::bad_input(&path, format!("has no `{name}`")))
     };
+    let size = |name: &str| {
+        let v = field(name)?;
+        u32::try_from(v)
+            .ok()
+            .filter(|&v| v > 0)
+            .ok_or_else(|| TrainError::bad_input(&path, format!("`{name}` = {v} is not a size")))
+    };
     Ok(PreparedShape {
-        width: field("width")? as u32,
-        height: field("height")? as u32,
-        snippet_frames: field("snippet_frames")? as usize,
+        width: size("width")?,
+        height: size("height")?,
+        snippet_frames: size("snippet_frames")? as usize,
     })
 }
 

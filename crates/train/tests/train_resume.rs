@@ -397,6 +397,17 @@ fn broken_inputs_are_named_before_training() {
         .to_string();
     assert!(e.contains("missing"), "{e}");
     std::fs::write(&frame, kept).unwrap();
+    // A size in prepare.json that does not fit is named, not truncated.
+    let marker = f.prepared.join("prepare.json");
+    let kept = std::fs::read_to_string(&marker).unwrap();
+    let mut v: serde_json::Value = serde_json::from_str(&kept).unwrap();
+    v["width"] = serde_json::json!(1u64 << 33);
+    std::fs::write(&marker, v.to_string()).unwrap();
+    let e = run(&f, "huge-width", &tiny_config(), false)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("`width` = 8589934592 is not a size"), "{e}");
+    std::fs::write(&marker, kept).unwrap();
     // A folder that is not a `monoba prepare` output.
     std::fs::remove_file(f.prepared.join("prepare.json")).unwrap();
     let e = run(&f, "no-marker", &tiny_config(), false)
