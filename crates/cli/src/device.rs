@@ -5,18 +5,67 @@ use burn::tensor::Device;
 
 #[derive(Clone, Copy, clap::ValueEnum, Debug, PartialEq, Eq)]
 pub enum DeviceArg {
-    /// burn's Flex backend (pure Rust, CPU): always available.
+    /// The GPU this binary was built for when one answers, else the CPU.
+    Auto,
+    /// burn's Flex backend (pure Rust, CPU, monoba's own kernels): always available.
     Cpu,
+    /// The default GPU through Vulkan (build with `--features vulkan`).
+    Vulkan,
+    /// The default GPU through wgpu's choice of graphics API (build with `--features wgpu`).
+    Wgpu,
     /// CUDA GPU 0 (build with `--features cuda`).
     Cuda,
     /// LibTorch on the CPU (build with `--features tch`).
     Tch,
 }
 
-/// The device, without autodiff.
+/// GPU backends of this build, in the order `auto` tries them.
+fn built_gpus() -> Vec<DeviceArg> {
+    #[allow(unused_mut)]
+    let mut gpus = Vec::new();
+    #[cfg(feature = "cuda")]
+    gpus.push(DeviceArg::Cuda);
+    #[cfg(feature = "vulkan")]
+    gpus.push(DeviceArg::Vulkan);
+    #[cfg(feature = "wgpu")]
+    gpus.push(DeviceArg::Wgpu);
+    gpus
+}
+
+/// The device, without autodiff, checked to run (a GPU backend without a GPU, driver or
+/// Vulkan loader is an error here, not a panic in the first step).
 pub fn device(arg: DeviceArg) -> Result<Device> {
+    if arg == DeviceArg::Auto {
+        for gpu in built_gpus() {
+            if let Ok(d) = device(gpu) {
+                return Ok(d);
+            }
+        }
+        return Ok(Device::flex());
+    }
+    let d = construct(arg)?;
+    if arg != DeviceArg::Cpu {
+        if let Err(why) = answers(&d) {
+            bail!(
+                "--device {}: no usable device ({why}); use --device cpu",
+                name(arg)
+            );
+        }
+    }
+    Ok(d)
+}
+
+fn name(arg: DeviceArg) -> String {
+    format!("{arg:?}").to_lowercase()
+}
+
+fn construct(arg: DeviceArg) -> Result<Device> {
     match arg {
-        DeviceArg::Cpu => Ok(Device::flex()),
+        DeviceArg::Cpu | DeviceArg::Auto => Ok(Device::flex()),
+        #[cfg(feature = "vulkan")]
+        DeviceArg::Vulkan => Ok(Device::vulkan(burn::tensor::DeviceKind::DefaultDevice)),
+        #[cfg(feature = "wgpu")]
+        DeviceArg::Wgpu => Ok(Device::wgpu(burn::tensor::DeviceKind::DefaultDevice)),
         #[cfg(feature = "cuda")]
         DeviceArg::Cuda => Ok(Device::cuda(0)),
         // burn 0.22 marks burn-tch deprecated (kept optional here); `Device::cpu` is CubeCL's.
@@ -25,9 +74,73 @@ pub fn device(arg: DeviceArg) -> Result<Device> {
         DeviceArg::Tch => Ok(Device::libtorch()),
         #[allow(unreachable_patterns)]
         other => bail!(
-            "--device {other:?}: this binary was built without that backend (rebuild with \
+            "--device {}: this binary was built without that backend (rebuild with \
              `cargo build --release -p monoba-cli --features {}`)",
-            format!("{other:?}").to_lowercase()
+            name(other),
+            name(other)
         ),
+    }
+}
+
+/// Runs one small op on `device`. burn's GPU runtimes panic when no adapter or driver is
+/// found; the panic is caught (its message kept) so the caller can say so and go on.
+fn answers(device: &Device) -> std::result::Result<(), String> {
+    let hook = std::panic::take_hook();
+    std::panic::set_hook(Box::new(|_| {}));
+    let result = std::panic::catch_unwind(|| {
+        let t = burn::tensor::Tensor::<1>::from_floats([1.0f32, 2.0], device);
+        (t.clone() + t).into_data().try_to_vec::<f32>().ok()
+    });
+    std::panic::set_hook(hook);
+    match result {
+        Ok(Some(v)) if v == [2.0, 4.0] => Ok(()),
+        Ok(other) => Err(format!("a test addition gave {other:?}")),
+        Err(panic) => Err(panic
+            .downcast_ref::<String>()
+            .cloned()
+            .or_else(|| panic.downcast_ref::<&str>().map(|s| s.to_string()))
+            .unwrap_or_else(|| "the backend failed to start".to_string())),
+    }
+}
+
+/// One line naming the device and backend, for the start of `train` and `predict`.
+pub fn describe(device: &Device) -> String {
+    let plain = device.clone().without_autodiff();
+    if plain == Device::flex() {
+        let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+        format!(
+            "device: cpu (burn Flex with monoba's convolution kernels, {}, {threads} threads)",
+            monoba_core::kernels::simd_level()
+        )
+    } else {
+        format!("device: {plain:?}")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_backend_left_out_of_the_build_is_a_clear_error_and_auto_falls_back_to_the_cpu() {
+        for arg in [
+            DeviceArg::Vulkan,
+            DeviceArg::Wgpu,
+            DeviceArg::Cuda,
+            DeviceArg::Tch,
+        ] {
+            if built_gpus().contains(&arg) || (arg == DeviceArg::Tch && cfg!(feature = "tch")) {
+                continue;
+            }
+            let e = device(arg).unwrap_err().to_string();
+            assert!(
+                e.contains("built without that backend") && e.contains(&name(arg)),
+                "{e}"
+            );
+        }
+        if built_gpus().is_empty() {
+            assert_eq!(device(DeviceArg::Auto).unwrap(), Device::flex());
+        }
+        assert!(describe(&Device::flex().autodiff()).starts_with("device: cpu"));
     }
 }

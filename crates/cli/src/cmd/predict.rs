@@ -10,7 +10,7 @@ use monoba_train::infer::{depth_at, DepthPredictor};
 use monoba_train::visual::{colorize_inverse_depth, write_ply};
 use ndarray::Array3;
 
-use crate::device::{device, DeviceArg};
+use crate::device::{describe, device, DeviceArg};
 use monoba_data::video;
 
 /// One input frame: its output name, where it came from (for messages) and its pixels.
@@ -114,7 +114,7 @@ pub struct Args {
     /// Depth scale: monocular depth is relative (mean inverse depth 1); multiply by this.
     #[arg(long, default_value_t = 1.0)]
     pub scale: f32,
-    #[arg(long, value_enum, default_value = "cpu")]
+    #[arg(long, value_enum, default_value = "auto")]
     pub device: DeviceArg,
 }
 
@@ -182,6 +182,7 @@ pub fn run(args: Args) -> Result<()> {
         );
     }
     let device = device(args.device)?;
+    println!("{}", describe(&device));
     let checkpoint = Checkpoint::resolve(&args.checkpoint, false)?;
     let predictor = DepthPredictor::from_checkpoint(&checkpoint, &device)?;
     let k = args

@@ -7,7 +7,7 @@ use monoba_train::trainer::{BudgetExtension, Observer, Run, StartInfo};
 use monoba_train::validation::EvalSet;
 use monoba_train::TrainConfig;
 
-use crate::device::{device, DeviceArg};
+use crate::device::{describe, device, DeviceArg};
 
 #[derive(Clone, Copy, clap::ValueEnum, Debug)]
 pub enum Preset {
@@ -124,7 +124,7 @@ pub struct TrainFlags {
     /// the CPU backend, 1 on the others).
     #[arg(long, help_heading = "Run")]
     pub step_threads: Option<usize>,
-    #[arg(long, value_enum, default_value = "cpu", help_heading = "Run")]
+    #[arg(long, value_enum, default_value = "auto", help_heading = "Run")]
     pub device: DeviceArg,
 }
 
@@ -396,6 +396,7 @@ fn eval_flags(args: &Args) -> Result<EvalFlags> {
 pub fn run(args: Args) -> Result<()> {
     let eval = eval_flags(&args)?.open()?;
     let device = device(args.train.device)?.autodiff();
+    println!("{}", describe(&device));
     let run = if args.resume || args.resume_from.is_some() {
         // The same command again with --resume is fine; a flag that would change the run is
         // refused, not ignored. Without --preset or --config the flags apply to the saved config.
