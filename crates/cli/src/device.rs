@@ -21,15 +21,14 @@ pub enum DeviceArg {
 
 /// GPU backends of this build, in the order `auto` tries them.
 fn built_gpus() -> Vec<DeviceArg> {
-    #[allow(unused_mut)]
-    let mut gpus = Vec::new();
-    #[cfg(feature = "cuda")]
-    gpus.push(DeviceArg::Cuda);
-    #[cfg(feature = "vulkan")]
-    gpus.push(DeviceArg::Vulkan);
-    #[cfg(feature = "wgpu")]
-    gpus.push(DeviceArg::Wgpu);
-    gpus
+    [
+        (DeviceArg::Cuda, cfg!(feature = "cuda")),
+        (DeviceArg::Vulkan, cfg!(feature = "vulkan")),
+        (DeviceArg::Wgpu, cfg!(feature = "wgpu")),
+    ]
+    .into_iter()
+    .filter_map(|(gpu, built)| built.then_some(gpu))
+    .collect()
 }
 
 /// The device, without autodiff, checked to run (a GPU backend without a GPU, driver or
