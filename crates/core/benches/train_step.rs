@@ -21,7 +21,7 @@ use std::time::Instant;
 
 use burn::optim::{AdamConfig, GradientsParams};
 use burn::tensor::{Device, Tensor, TensorData};
-use monoba_core::kernels::{conv_path, set_conv_path, simd_level, ConvPath};
+use monoba_core::kernels::{conv_path, set_conv_path, simd_level, KernelPath};
 use monoba_core::{
     automatic_step_threads, objective, objective_gradients, Batch, ModelConfig, MonobaModel,
     ObjectiveConfig,
@@ -128,7 +128,7 @@ fn main() {
     };
 
     // One timed run of `steps` steps (after a warm-up step) on the convolution path `path`.
-    let mut timed = |mut model: MonobaModel, path: ConvPath| {
+    let mut timed = |mut model: MonobaModel, path: KernelPath| {
         set_conv_path(path);
         let (m, loss0, _) = step(model); // warm-up
         model = m;
@@ -153,8 +153,8 @@ fn main() {
              loss {loss0:.4} -> {loss:.4}",
             std::env::var("MONOBA_BENCH_DEVICE").unwrap_or_else(|_| "flex".into()),
             match path {
-                ConvPath::Own => "monoba's",
-                ConvPath::Burn => "burn's",
+                KernelPath::Own => "monoba's",
+                KernelPath::Burn => "burn's",
             },
             parts[0],
             parts[1],
@@ -167,7 +167,7 @@ fn main() {
     let main_path = conv_path();
     // burn's convolutions first, from the same initial weights, when asked for.
     let baseline = if std::env::var("MONOBA_BENCH_BASELINE").as_deref() == Ok("1") {
-        let (_, mean, min) = timed(model.clone(), ConvPath::Burn);
+        let (_, mean, min) = timed(model.clone(), KernelPath::Burn);
         Some((mean, min))
     } else {
         None

@@ -81,7 +81,25 @@ pub fn ssim_dissimilarity(x: Tensor<4>, y: Tensor<4>) -> Tensor<4> {
 /// Photometric cost per pixel `[B,1,H,W]` of a reconstruction against its target
 /// (both `[B,C,H,W]`): `α (1 − SSIM)/2 + (1 − α) |x − y|`, each averaged over channels
 /// (monodepth2 `compute_reprojection_loss`; α = `ssim_weight`, the paper's 0.85).
+///
+/// On Flex one pass of monoba's kernel (`kernels::photometric`), one autodiff node; elsewhere
+/// [`photometric_cost_reference`], burn's ops, which the kernel equals in value and gradients.
 pub fn photometric_cost(
+    reconstruction: Tensor<4>,
+    target: Tensor<4>,
+    ssim_weight: f64,
+) -> Tensor<4> {
+    crate::kernels::loss_ops::photometric_cost(
+        reconstruction,
+        target,
+        ssim_weight,
+        photometric_cost_reference,
+    )
+}
+
+/// [`photometric_cost`] as burn's ops: [`ssim_dissimilarity`] and the L1 difference, each
+/// averaged over channels.
+pub fn photometric_cost_reference(
     reconstruction: Tensor<4>,
     target: Tensor<4>,
     ssim_weight: f64,

@@ -1,9 +1,10 @@
-//! The training step on monoba's convolution kernels against the same step on burn's ops
-//! (the path before monoba had its own): 20 steps of the cpu-demo network and objective
-//! from the same weights and batch, every loss term within 1e-4 relative at every step.
+//! The training step on monoba's kernels (the convolutions, and the loss ops: sampling, the
+//! warp's coordinates, the photometric cost) against the same step on burn's ops (the path
+//! before monoba had its own): 20 steps of the cpu-demo network and objective from the same
+//! weights and batch, every loss term within 1e-4 relative at every step.
 
 use burn::tensor::{Device, Tensor, TensorData};
-use monoba_core::kernels::{set_conv_path, ConvPath};
+use monoba_core::kernels::{set_conv_path, set_loss_path, KernelPath};
 use monoba_core::{objective_gradients, Batch, LossBreakdown, MonobaModel};
 use monoba_testkit::SplitMix64;
 use monoba_train::config::TrainConfig;
@@ -75,8 +76,9 @@ fn twenty_cpu_demo_steps_on_monobas_kernels_match_burns_ops() {
     let threads = config.resolved_step_threads(&device);
     let start = MonobaModel::new(&config.model, &device);
     let batch = batch(&config, &device);
-    let run = |path: ConvPath| -> Vec<LossBreakdown> {
+    let run = |path: KernelPath| -> Vec<LossBreakdown> {
         set_conv_path(path);
+        set_loss_path(path);
         let mut model = start.clone();
         let mut optim = adam(&config);
         let mut out = Vec::new();
@@ -87,9 +89,10 @@ fn twenty_cpu_demo_steps_on_monobas_kernels_match_burns_ops() {
         }
         out
     };
-    let reference = run(ConvPath::Burn);
-    let ours = run(ConvPath::Own);
-    set_conv_path(ConvPath::Own);
+    let reference = run(KernelPath::Burn);
+    let ours = run(KernelPath::Own);
+    set_conv_path(KernelPath::Own);
+    set_loss_path(KernelPath::Own);
     assert!(
         (reference[19].total - reference[0].total).abs() > 1e-6,
         "the steps do not change the model: {:?}",

@@ -38,7 +38,9 @@ pub use rigid::{
     rigid_transform, transform_points,
 };
 pub use sampling::{grid_sample_options, sample_bilinear, sample_bilinear_reference};
-pub use warp::{inverse_warp, source_coordinates, SourceCoordinates, Warp};
+pub use warp::{
+    inverse_warp, source_coordinates, source_coordinates_reference, SourceCoordinates, Warp,
+};
 
 /// Smallest depth treated as "in front of the camera" when projecting (same units as depth).
 /// Points with `z <= MIN_PROJECTION_DEPTH` are invalid and their division is clamped.

@@ -1,19 +1,29 @@
-//! monoba's own CPU kernels, behind two functions the networks call: [`conv2d`] and
-//! [`conv_transpose2d`].
+//! monoba's own CPU kernels: the convolutions the networks call ([`conv2d`],
+//! [`conv_transpose2d`]) and the objective's two hot ops ([`loss_ops::sample_bilinear`],
+//! [`loss_ops::photometric_cost`], reached through `geometry::sample_bilinear` and
+//! `losses::photometric_cost`).
 //!
-//! On the Flex device (plain or autodiff) they run [`conv`]'s kernels: band-wise im2col +
-//! GEMM (the `gemm` crate) for the forward pass and both gradients, with the autodiff
-//! backward written here (burn's generic backward computes the weight gradient as a
+//! On the Flex device (plain or autodiff) they run monoba's kernels: band-wise im2col +
+//! GEMM (the `gemm` crate) for the convolutions' forward pass and both gradients, with the
+//! autodiff backward written here (burn's generic backward computes the weight gradient as a
 //! convolution with the output gradient as its kernel, which on Flex is one skinny GEMM per
-//! input channel). On every other device, and for grouped or dilated convolutions, they are
-//! burn's `conv2d` / `conv_transpose2d`, which also serve as the reference in the tests.
+//! input channel); one pass per plane for sampling and the SSIM + L1 cost, each a single
+//! autodiff node instead of a chain of tracked ops. On every other device, and for grouped or
+//! dilated convolutions, they are burn's ops, which also serve as the reference in the tests.
 //!
-//! The routing is burn's backend-extension mechanism: [`ConvKernels`] is implemented for
-//! `Flex` (the kernels) and for `Autodiff<B>` (forward on `B`, backward through `B`'s gradient
-//! kernels); `#[backend_extension]` generates the `Dispatch` glue that picks between them at
-//! run time.
+//! The routing is burn's backend-extension mechanism: [`ConvKernels`] and [`LossKernels`]
+//! are implemented for `Flex` (the kernels) and for `Autodiff<B>` (forward on `B`, backward
+//! through `B`'s gradient kernels); `#[backend_extension]` generates the `Dispatch` glue that
+//! picks between them at run time. `MONOBA_CONV=burn` and `MONOBA_LOSS_KERNELS=burn` (or
+//! [`set_conv_path`], [`set_loss_path`]) select burn's ops instead, for comparisons.
 
+pub mod bilinear;
 pub mod conv;
+pub mod loss_ops;
+pub mod photometric;
+pub mod warp;
+
+pub use loss_ops::LossKernels;
 
 use std::borrow::Cow;
 use std::sync::atomic::{AtomicU8, Ordering};
@@ -97,43 +107,78 @@ pub fn simd_level() -> &'static str {
     "baseline"
 }
 
-/// Which convolutions run on the Flex device.
+/// Which implementation of an op family runs on the Flex device.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum ConvPath {
+pub enum KernelPath {
     /// monoba's kernels (the default).
     Own,
     /// burn's ops, as before monoba had its own: for benchmarks and comparisons.
     Burn,
 }
 
-static CONV_PATH: AtomicU8 = AtomicU8::new(UNSET);
+/// One process-wide [`KernelPath`] setting, read from `env` on first use.
+struct PathSetting {
+    state: AtomicU8,
+    env: &'static str,
+}
+
 const UNSET: u8 = 0;
 const OWN: u8 = 1;
 const BURN: u8 = 2;
 
+impl PathSetting {
+    const fn new(env: &'static str) -> Self {
+        PathSetting {
+            state: AtomicU8::new(UNSET),
+            env,
+        }
+    }
+
+    fn set(&self, path: KernelPath) {
+        let v = if path == KernelPath::Burn { BURN } else { OWN };
+        self.state.store(v, Ordering::Relaxed);
+    }
+
+    fn get(&self) -> KernelPath {
+        match self.state.load(Ordering::Relaxed) {
+            OWN => KernelPath::Own,
+            BURN => KernelPath::Burn,
+            _ => {
+                let path = match std::env::var(self.env).as_deref() {
+                    Ok("burn") => KernelPath::Burn,
+                    _ => KernelPath::Own,
+                };
+                self.set(path);
+                path
+            }
+        }
+    }
+}
+
+static CONV_PATH: PathSetting = PathSetting::new("MONOBA_CONV");
+static LOSS_PATH: PathSetting = PathSetting::new("MONOBA_LOSS_KERNELS");
+
 /// Sets the convolution path for the whole process (benchmarks compare the two).
-pub fn set_conv_path(path: ConvPath) {
-    CONV_PATH.store(
-        if path == ConvPath::Burn { BURN } else { OWN },
-        Ordering::Relaxed,
-    );
+pub fn set_conv_path(path: KernelPath) {
+    CONV_PATH.set(path);
 }
 
 /// The convolution path: as set by [`set_conv_path`], else `MONOBA_CONV=burn` in the
 /// environment selects burn's ops, else monoba's.
-pub fn conv_path() -> ConvPath {
-    match CONV_PATH.load(Ordering::Relaxed) {
-        OWN => ConvPath::Own,
-        BURN => ConvPath::Burn,
-        _ => {
-            let path = match std::env::var("MONOBA_CONV").as_deref() {
-                Ok("burn") => ConvPath::Burn,
-                _ => ConvPath::Own,
-            };
-            set_conv_path(path);
-            path
-        }
-    }
+pub fn conv_path() -> KernelPath {
+    CONV_PATH.get()
+}
+
+/// Sets the path of the loss ops (bilinear sampling, the photometric cost) for the whole
+/// process.
+pub fn set_loss_path(path: KernelPath) {
+    LOSS_PATH.set(path);
+}
+
+/// The loss ops' path: as set by [`set_loss_path`], else `MONOBA_LOSS_KERNELS=burn` selects
+/// burn's ops, else monoba's.
+pub fn loss_path() -> KernelPath {
+    LOSS_PATH.get()
 }
 
 /// Whether a convolution on `device` runs monoba's kernels: the Flex device, groups 1,
@@ -142,7 +187,7 @@ fn runs_own_kernels(device: &Device, dilation: [usize; 2], groups: usize) -> boo
     device.clone().without_autodiff() == Device::flex()
         && dilation == [1, 1]
         && groups == 1
-        && conv_path() == ConvPath::Own
+        && conv_path() == KernelPath::Own
 }
 
 /// The convolutions monoba computes itself, with burn's ops as the default body.

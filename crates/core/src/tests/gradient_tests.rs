@@ -214,7 +214,7 @@ fn sample_bilinear_matches_burn_grid_sample_in_value_and_both_gradients() {
         "pixel gradients differ: {}",
         max_diff(&ours.2, &burns.2)
     );
-    // Without autodiff it is burn's kernel itself.
+    // Without autodiff: the same values.
     let d = Device::flex();
     let g = grid_of(t64(px2.clone(), shape, &d));
     let plain = to_f64_vec(sample_bilinear(t64(img.clone(), [B, 3, HH, WW], &d), g));
