@@ -19,8 +19,8 @@
 
 //!
 //! Modules: [`camera`] (pixel grid, back-projection, projection, validity, intrinsics),
-//! [`rigid`] (axis-angle, rigid transforms, chaining), [`sampling`] (bilinear sampling; its
-//! host kernel in `sampling/host_kernel.rs`) and [`warp`] (the inverse warp every loss uses).
+//! [`rigid`] (axis-angle, rigid transforms, chaining), [`sampling`] (bilinear sampling) and
+//! [`warp`] (the inverse warp every loss uses); on Flex the last two run `crate::kernels`.
 
 use burn::tensor::{DType, Device, Tensor, TensorData};
 

@@ -67,32 +67,15 @@ fn box_valid<T: Element>(src: &[T], rows: usize, cols: usize) -> Vec<T> {
 }
 
 /// The transpose of [`box_valid`]: `[rows, cols]` → `[rows + 2, cols + 2]`, each output the
-/// sum of the inputs whose 3x3 window covers it.
+/// sum of the inputs whose 3x3 window covers it (the input zero-padded by 2, then summed over
+/// the windows that fit).
 fn box_full<T: Element>(src: &[T], rows: usize, cols: usize) -> Vec<T> {
-    let (oh, ow) = (rows + 2, cols + 2);
-    let zero = T::zero();
-    let at = |row: &[T], j: isize| -> T {
-        if j < 0 || j as usize >= cols {
-            zero
-        } else {
-            row[j as usize]
-        }
-    };
-    let mut horizontal = Vec::with_capacity(rows * ow);
-    for r in 0..rows {
-        let row = &src[r * cols..][..cols];
-        horizontal.extend((0..ow as isize).map(|b| at(row, b - 2) + at(row, b - 1) + at(row, b)));
+    let (ph, pw) = (rows + 4, cols + 4);
+    let mut padded = vec![T::zero(); ph * pw];
+    for (r, row) in src.chunks_exact(cols).enumerate() {
+        padded[(r + 2) * pw + 2..][..cols].copy_from_slice(row);
     }
-    let mut out = vec![zero; oh * ow];
-    for (r, row) in horizontal.chunks_exact(ow).enumerate() {
-        for da in 0..3 {
-            let dst = &mut out[(r + da) * ow..][..ow];
-            for (d, s) in dst.iter_mut().zip(row) {
-                *d = *d + *s;
-            }
-        }
-    }
-    out
+    box_valid(&padded, ph, pw)
 }
 
 /// One plane's SSIM statistics over its 3x3 windows (means of `x`, `y`, `x²`, `y²`, `xy`),

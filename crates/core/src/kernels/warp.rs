@@ -233,51 +233,78 @@ pub fn grad<T: Element>(
     let (scale, _) = input.grid_scale();
     let zero = T::zero();
     let mut out = vec![zero; if transform { input.b * 16 } else { input.b * n }];
+    let to64 = |t: T| t.to_f64().unwrap_or(f64::NAN);
+    // One loop per (output, input) pair, each with only the arithmetic it needs, so the
+    // compiler keeps the loops branch-free.
     for bi in 0..input.b {
         let item = input.item(bi);
         let (k, m) = (&item.k, &item.m);
         let depth = &input.depth[bi * n..][..n];
         let mut acc = [0.0f64; 12];
-        for (p, d) in depth.iter().enumerate() {
-            let px = item.pixel(input.grid_point(n, p), *d);
-            let dq = match output {
-                WarpOutput::Grid => {
-                    let o = (bi * n + p) * 2;
-                    let du = output_grad[o] * scale[0];
-                    let dv = output_grad[o + 1] * scale[1];
+        match (output, transform) {
+            (WarpOutput::Grid, _) => {
+                let grads = &output_grad[bi * n * 2..][..n * 2];
+                for (p, (d, g)) in depth.iter().zip(grads.chunks_exact(2)).enumerate() {
+                    let px = item.pixel(input.grid_point(n, p), *d);
+                    let du = g[0] * scale[0];
+                    let dv = g[1] * scale[1];
                     let da = du / px.den;
                     let db = dv / px.den;
                     let dc = if px.abc[2] >= item.eps {
-                        -(du * px.abc[0] + dv * px.abc[1]) / (px.den * px.den)
+                        -(da * px.abc[0] + db * px.abc[1]) / px.den
                     } else {
                         zero
                     };
                     // ∂/∂Q = Kᵀ (∂a, ∂b, ∂c).
-                    [
+                    let dq = [
                         k[0] * da + k[3] * db + k[6] * dc,
                         k[1] * da + k[4] * db + k[7] * dc,
                         k[2] * da + k[5] * db + k[8] * dc,
-                    ]
-                }
-                WarpOutput::Z => [zero, zero, output_grad[bi * n + p]],
-            };
-            if transform {
-                // ∂/∂[R | t] = ∂/∂Q · [P; 1]ᵀ.
-                for i in 0..3 {
-                    let g = dq[i].to_f64().unwrap_or(f64::NAN);
-                    for j in 0..3 {
-                        acc[i * 4 + j] += g * px.p[j].to_f64().unwrap_or(f64::NAN);
+                    ];
+                    if transform {
+                        // ∂/∂[R | t] = ∂/∂Q · [P; 1]ᵀ.
+                        for i in 0..3 {
+                            let g = to64(dq[i]);
+                            for j in 0..3 {
+                                acc[i * 4 + j] += g * to64(px.p[j]);
+                            }
+                            acc[i * 4 + 3] += g;
+                        }
+                    } else {
+                        // ∂/∂P = Rᵀ ∂/∂Q; ∂/∂d = ∂/∂P · K⁻¹ g_p.
+                        let dp = [
+                            m[0] * dq[0] + m[4] * dq[1] + m[8] * dq[2],
+                            m[1] * dq[0] + m[5] * dq[1] + m[9] * dq[2],
+                            m[2] * dq[0] + m[6] * dq[1] + m[10] * dq[2],
+                        ];
+                        out[bi * n + p] = dp[0] * px.ray[0] + dp[1] * px.ray[1] + dp[2] * px.ray[2];
                     }
-                    acc[i * 4 + 3] += g;
                 }
-            } else {
-                // ∂/∂P = Rᵀ ∂/∂Q; ∂/∂d = ∂/∂P · K⁻¹ g_p.
-                let dp = [
-                    m[0] * dq[0] + m[4] * dq[1] + m[8] * dq[2],
-                    m[1] * dq[0] + m[5] * dq[1] + m[9] * dq[2],
-                    m[2] * dq[0] + m[6] * dq[1] + m[10] * dq[2],
-                ];
-                out[bi * n + p] = dp[0] * px.ray[0] + dp[1] * px.ray[1] + dp[2] * px.ray[2];
+            }
+            // z = Q_z: ∂/∂Q = (0, 0, ∂z).
+            (WarpOutput::Z, true) => {
+                let grads = &output_grad[bi * n..][..n];
+                for (p, (d, g)) in depth.iter().zip(grads).enumerate() {
+                    let px = item.pixel(input.grid_point(n, p), *d);
+                    let g = to64(*g);
+                    for j in 0..3 {
+                        acc[8 + j] += g * to64(px.p[j]);
+                    }
+                    acc[11] += g;
+                }
+            }
+            (WarpOutput::Z, false) => {
+                let grads = &output_grad[bi * n..][..n];
+                let ki = &item.k_inv;
+                for (p, g) in grads.iter().enumerate() {
+                    let gp = input.grid_point(n, p);
+                    let ray = [
+                        ki[0] * gp[0] + ki[1] * gp[1] + ki[2] * gp[2],
+                        ki[3] * gp[0] + ki[4] * gp[1] + ki[5] * gp[2],
+                        ki[6] * gp[0] + ki[7] * gp[1] + ki[8] * gp[2],
+                    ];
+                    out[bi * n + p] = *g * (m[8] * ray[0] + m[9] * ray[1] + m[10] * ray[2]);
+                }
             }
         }
         if transform {
