@@ -102,13 +102,23 @@ fn answers(device: &Device) -> std::result::Result<(), String> {
     }
 }
 
+fn whose(path: monoba_core::kernels::KernelPath) -> &'static str {
+    match path {
+        monoba_core::kernels::KernelPath::Own => "monoba's kernels",
+        monoba_core::kernels::KernelPath::Burn => "burn's ops",
+    }
+}
+
 /// One line naming the device and backend, for the start of `train` and `predict`.
 pub fn describe(device: &Device) -> String {
     let plain = device.clone().without_autodiff();
     if plain == Device::flex() {
         let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
         format!(
-            "device: cpu (burn Flex with monoba's convolution kernels, {}, {threads} threads)",
+            "device: cpu (burn Flex; convolutions: {}, loss ops: {}; {} GEMMs; {threads} \
+             threads)",
+            whose(monoba_core::kernels::conv_path()),
+            whose(monoba_core::kernels::loss_path()),
             monoba_core::kernels::simd_level()
         )
     } else {

@@ -8,8 +8,9 @@
 //! `cargo bench -p monoba-core --bench train_step` (env: `MONOBA_BENCH_STEPS`, default 3;
 //! `MONOBA_BENCH_BATCH`, `MONOBA_BENCH_HEIGHT`, `MONOBA_BENCH_WIDTH`, `MONOBA_BENCH_DIVISOR`
 //! (network channels divided by it) to shrink it;
-//! `MONOBA_CONV=burn` times burn's convolutions instead of monoba's;
-//! `MONOBA_BENCH_BASELINE=1` first times the same steps with burn's convolutions (the path
+//! `MONOBA_CONV=burn` times burn's convolutions instead of monoba's, `MONOBA_LOSS_KERNELS=burn`
+//! burn's loss ops (sampling, the warp's coordinates, the photometric cost);
+//! `MONOBA_BENCH_BASELINE=1` first times the same steps on burn's ops throughout (the code
 //! before monoba had its own kernels) and prints the speed-up;
 //! `MONOBA_BENCH_PROFILE=1` adds a split of the step: networks alone, one warp, SSIM,
 //! `avg_pool2d`, monoba's sampler and burn's `grid_sample_2d`).
@@ -21,7 +22,9 @@ use std::time::Instant;
 
 use burn::optim::{AdamConfig, GradientsParams};
 use burn::tensor::{Device, Tensor, TensorData};
-use monoba_core::kernels::{conv_path, set_conv_path, simd_level, KernelPath};
+use monoba_core::kernels::{
+    conv_path, loss_path, set_conv_path, set_loss_path, simd_level, KernelPath,
+};
 use monoba_core::{
     automatic_step_threads, objective, objective_gradients, Batch, ModelConfig, MonobaModel,
     ObjectiveConfig,
@@ -44,6 +47,13 @@ fn bench_device() -> Device {
         #[allow(deprecated)]
         Ok("tch") => Device::libtorch(),
         Ok(other) => panic!("MONOBA_BENCH_DEVICE={other}: flex, or tch with --features tch"),
+    }
+}
+
+fn whose(path: KernelPath) -> &'static str {
+    match path {
+        KernelPath::Own => "monoba's",
+        KernelPath::Burn => "burn's",
     }
 }
 
@@ -127,9 +137,11 @@ fn main() {
         )
     };
 
-    // One timed run of `steps` steps (after a warm-up step) on the convolution path `path`.
-    let mut timed = |mut model: MonobaModel, path: KernelPath| {
-        set_conv_path(path);
+    // One timed run of `steps` steps (after a warm-up step) with the convolutions on `paths.0`
+    // and the loss ops on `paths.1`.
+    let mut timed = |mut model: MonobaModel, paths: (KernelPath, KernelPath)| {
+        set_conv_path(paths.0);
+        set_loss_path(paths.1);
         let (m, loss0, _) = step(model); // warm-up
         model = m;
         let start = Instant::now();
@@ -148,36 +160,35 @@ fn main() {
         }
         let burn_s = start.elapsed().as_secs_f64() / steps as f64;
         println!(
-            "burn 0.22.1 {} ({threads} step threads, {} convolutions): {burn_s:.3} s/step, min \
-             {burn_min:.3} (forward {:.3}, backward {:.3}, adam {:.3}); B={b} N={n} {h}x{w}; \
-             loss {loss0:.4} -> {loss:.4}",
+            "burn 0.22.1 {} ({threads} step threads, {} convolutions, {} loss ops): {burn_s:.3} \
+             s/step, min {burn_min:.3} (forward {:.3}, backward {:.3}, adam {:.3}); B={b} N={n} \
+             {h}x{w}; loss {loss0:.4} -> {loss:.4}",
             std::env::var("MONOBA_BENCH_DEVICE").unwrap_or_else(|_| "flex".into()),
-            match path {
-                KernelPath::Own => "monoba's",
-                KernelPath::Burn => "burn's",
-            },
+            whose(paths.0),
+            whose(paths.1),
             parts[0],
             parts[1],
             parts[2]
         );
         (model, burn_s, burn_min)
     };
-    // The path `MONOBA_CONV` names (monoba's unless `MONOBA_CONV=burn`), read before the
-    // baseline sets its own.
-    let main_path = conv_path();
-    // burn's convolutions first, from the same initial weights, when asked for.
+    // The paths `MONOBA_CONV` and `MONOBA_LOSS_KERNELS` name (monoba's unless `=burn`), read
+    // before the baseline sets its own.
+    let main_paths = (conv_path(), loss_path());
+    // burn's ops throughout first (the code before monoba's kernels), from the same initial
+    // weights, when asked for.
     let baseline = if std::env::var("MONOBA_BENCH_BASELINE").as_deref() == Ok("1") {
-        let (_, mean, min) = timed(model.clone(), KernelPath::Burn);
+        let (_, mean, min) = timed(model.clone(), (KernelPath::Burn, KernelPath::Burn));
         Some((mean, min))
     } else {
         None
     };
     println!("SIMD level of the GEMM kernels: {}", simd_level());
-    let (m, burn_s, burn_min) = timed(model, main_path);
+    let (m, burn_s, burn_min) = timed(model, main_paths);
     model = m;
     if let Some((mean, min)) = baseline {
         println!(
-            "monoba's convolutions against burn's: {:.2}x faster (means), {:.2}x (fastest steps)",
+            "this step against burn's ops throughout: {:.2}x faster (means), {:.2}x (fastest steps)",
             mean / burn_s,
             min / burn_min
         );

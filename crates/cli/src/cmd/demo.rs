@@ -17,10 +17,11 @@ pub struct Args {
     /// levels off (experiments/, the demo's learning curve).
     #[arg(long, default_value_t = 2600)]
     steps: usize,
-    /// Training budget in minutes, whichever of it and --steps comes first (the other steps
-    /// of the demo take well under a minute more).
-    #[arg(long, default_value_t = 12.0)]
-    minutes: f64,
+    /// A time limit on training, in minutes, whichever of it and --steps comes first. Without
+    /// it the steps alone decide, so the result does not depend on the machine's speed (the
+    /// run prints its expected length after its first steps).
+    #[arg(long)]
+    minutes: Option<f64>,
     /// Training input width and height (the cpu-demo preset's network at this size).
     #[arg(long, default_value_t = 104)]
     width: usize,
@@ -79,7 +80,7 @@ pub fn run(args: Args) -> Result<()> {
     let mut planned = monoba_train::TrainConfig::cpu_demo();
     planned.model = planned.model.at_size(args.height, args.width);
     planned.budget.max_steps = Some(args.steps);
-    planned.budget.max_minutes = Some(args.minutes);
+    planned.budget.max_minutes = args.minutes;
     planned
         .validate()
         .context("demo: bad --steps, --minutes, --width or --height")?;
@@ -143,7 +144,11 @@ pub fn run(args: Args) -> Result<()> {
         std::fs::remove_dir_all(&run_dir)
             .with_context(|| format!("clearing the previous demo run {}", run_dir.display()))?;
     }
-    let minutes = args.minutes.to_string();
+    // Without --minutes the preset's own time limit is lifted: the steps decide.
+    let time_limit = match args.minutes {
+        Some(m) => ["--max-minutes".to_string(), m.to_string()],
+        None => ["--set".to_string(), "budget.max_minutes=null".to_string()],
+    };
     let steps = args.steps.to_string();
     step::<super::train::Args>(
         "4. training (cpu-demo preset: the paper's objective with auto-masking, a forward start and α = 0.1, narrow network)",
@@ -161,8 +166,8 @@ pub fn run(args: Args) -> Result<()> {
             &h,
             "--max-steps",
             &steps,
-            "--max-minutes",
-            &minutes,
+            &time_limit[0],
+            &time_limit[1],
             "--seed",
             &seed,
             "--eval-kitti-raw",

@@ -273,6 +273,34 @@ pub struct Progress {
     bar: indicatif::ProgressBar,
     started: Instant,
     first_step: usize,
+    total_steps: usize,
+    max_minutes: Option<f64>,
+}
+
+/// Steps timed before the run's expected length is printed (the first includes warm-up).
+const STEPS_BEFORE_ESTIMATE: usize = 20;
+
+/// The line saying how long the rest of a run takes at the speed of its first steps: `done`
+/// steps in `seconds`, `remaining` to go, and the time budget if any (of which `seconds` is
+/// already spent).
+pub fn expected_time(done: usize, seconds: f64, remaining: usize, max_minutes: Option<f64>) -> String {
+    let per_step = seconds / done.max(1) as f64;
+    let minutes = per_step * remaining as f64 / 60.0;
+    let mut line = format!(
+        "expected: {remaining} more steps take about {minutes:.1} minutes at {per_step:.2} s/step"
+    );
+    if let Some(cap) = max_minutes {
+        let left = cap - seconds / 60.0;
+        if minutes > left {
+            let reached = done + (left.max(0.0) * 60.0 / per_step) as usize;
+            line += &format!(
+                "; the {cap}-minute budget ends the run near step {reached} of {} (a longer \
+                 budget lets it finish)",
+                done + remaining
+            );
+        }
+    }
+    line
 }
 
 impl Progress {
@@ -290,6 +318,8 @@ impl Progress {
             bar: indicatif::ProgressBar::hidden(),
             started: Instant::now(),
             first_step: 0,
+            total_steps: 0,
+            max_minutes: None,
         }
     }
 }
@@ -321,6 +351,8 @@ impl Observer for Progress {
         self.bar.set_prefix("train");
         self.bar.set_position(info.first_step as u64);
         self.first_step = info.first_step;
+        self.total_steps = info.total_steps;
+        self.max_minutes = info.max_minutes;
         self.started = Instant::now();
         let from = match &info.resumed_from {
             Some(d) => format!(", resumed from {}", d.display()),
@@ -345,6 +377,14 @@ impl Observer for Progress {
             r.data_wait_s * 1e3,
             r.epoch
         ));
+        if r.step - self.first_step == STEPS_BEFORE_ESTIMATE && r.step < self.total_steps {
+            self.say(expected_time(
+                STEPS_BEFORE_ESTIMATE,
+                self.started.elapsed().as_secs_f64(),
+                self.total_steps - r.step,
+                self.max_minutes,
+            ));
+        }
     }
     fn on_validation(&mut self, v: &ValidationRecord) {
         self.say(print_validation(v));
@@ -448,6 +488,18 @@ pub fn run(args: Args) -> Result<()> {
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn the_expected_time_names_the_step_a_short_budget_stops_at() {
+        // 20 steps in 10 s: 0.5 s a step, 2580 more take 21.5 minutes.
+        let fits = expected_time(20, 10.0, 2580, Some(60.0));
+        assert!(fits.contains("about 21.5 minutes at 0.50 s/step"), "{fits}");
+        assert!(!fits.contains("budget"), "{fits}");
+        let cut = expected_time(20, 10.0, 2580, Some(12.0));
+        // (12 min − 10 s) / 0.5 s = 1420 more steps.
+        assert!(cut.contains("near step 1440 of 2600"), "{cut}");
+        assert!(expected_time(20, 10.0, 100, None).contains("about 0.8 minutes"));
+    }
+
     use super::*;
     use clap::Parser;
 
