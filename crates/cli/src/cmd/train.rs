@@ -283,7 +283,12 @@ const STEPS_BEFORE_ESTIMATE: usize = 20;
 /// The line saying how long the rest of a run takes at the speed of its first steps: `done`
 /// steps in `seconds`, `remaining` to go, and the time budget if any (of which `seconds` is
 /// already spent).
-pub fn expected_time(done: usize, seconds: f64, remaining: usize, max_minutes: Option<f64>) -> String {
+pub fn expected_time(
+    done: usize,
+    seconds: f64,
+    remaining: usize,
+    max_minutes: Option<f64>,
+) -> String {
     let per_step = seconds / done.max(1) as f64;
     let minutes = per_step * remaining as f64 / 60.0;
     let mut line = format!(
