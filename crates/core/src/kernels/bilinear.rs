@@ -124,12 +124,14 @@ fn floor<T: Element>(t: T) -> Option<isize> {
     })
 }
 
+#[inline(always)]
 fn check<T>(image: &[T], grid: &[T], s: BilinearShape) {
     assert_eq!(image.len(), s.b * s.c * s.h * s.w, "bilinear: image size");
     assert_eq!(grid.len(), s.b * s.n * 2, "bilinear: grid size");
 }
 
 /// The sampled values `[B,C,N]`.
+#[inline(always)]
 pub fn sample<T: Element>(image: &[T], grid: &[T], s: BilinearShape) -> Vec<T> {
     check(image, grid, s);
     let plane = s.h * s.w;
@@ -153,6 +155,7 @@ pub fn sample<T: Element>(image: &[T], grid: &[T], s: BilinearShape) -> Vec<T> {
 
 /// The gradient in the image `[B,C,H,W]` of `Σ output_grad · sample(image, grid)`: each
 /// output's gradient scattered to its four neighbours with their weights.
+#[inline(always)]
 pub fn image_grad<T: Element>(
     image_len: usize,
     grid: &[T],
@@ -187,6 +190,7 @@ pub fn image_grad<T: Element>(
 
 /// The gradient in the grid `[B,N,2]` of `Σ output_grad · sample(image, grid)`: per position,
 /// `Σ_c output_grad · ∂value/∂x` and the same in `y`, with `∂u/∂x = W / 2`, `∂v/∂y = H / 2`.
+#[inline(always)]
 pub fn grid_grad<T: Element>(
     image: &[T],
     grid: &[T],

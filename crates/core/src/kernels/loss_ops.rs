@@ -271,7 +271,8 @@ fn flex_sample<E: Element + burn::tensor::Element + bytemuck::Pod>(
 ) -> FlexTensor {
     let s = bilinear_shape(&image, &grid);
     let [_, ho, wo, _] = dims4(&grid);
-    let out = bilinear::sample(&values::<E>(&image), &values::<E>(&grid), s);
+    let (img, g) = (values::<E>(&image), values::<E>(&grid));
+    let out = with_wide_simd!(bilinear::sample(&img, &g, s));
     flex_tensor(out, vec![s.b, s.c, ho, wo])
 }
 
@@ -282,7 +283,8 @@ fn flex_sample_image_grad<E: Element + burn::tensor::Element + bytemuck::Pod>(
 ) -> FlexTensor {
     let s = bilinear_shape(&image, &grid);
     let len = s.b * s.c * s.h * s.w;
-    let g = bilinear::image_grad(len, &values::<E>(&grid), &values::<E>(&output_grad), s);
+    let (grid, og) = (values::<E>(&grid), values::<E>(&output_grad));
+    let g = with_wide_simd!(bilinear::image_grad(len, &grid, &og, s));
     flex_tensor(g, dims4(&image).to_vec())
 }
 
@@ -292,12 +294,12 @@ fn flex_sample_grid_grad<E: Element + burn::tensor::Element + bytemuck::Pod>(
     output_grad: FlexTensor,
 ) -> FlexTensor {
     let s = bilinear_shape(&image, &grid);
-    let g = bilinear::grid_grad(
-        &values::<E>(&image),
-        &values::<E>(&grid),
-        &values::<E>(&output_grad),
-        s,
+    let (img, g, og) = (
+        values::<E>(&image),
+        values::<E>(&grid),
+        values::<E>(&output_grad),
     );
+    let g = with_wide_simd!(bilinear::grid_grad(&img, &g, &og, s));
     flex_tensor(g, dims4(&grid).to_vec())
 }
 
@@ -307,7 +309,8 @@ fn flex_photometric<E: Element + burn::tensor::Element + bytemuck::Pod>(
     ssim_weight: f64,
 ) -> FlexTensor {
     let s = plane_shape(&x);
-    let cost = photometric::cost(&values::<E>(&x), &values::<E>(&y), s, ssim_weight);
+    let (xv, yv) = (values::<E>(&x), values::<E>(&y));
+    let cost = with_wide_simd!(photometric::cost(&xv, &yv, s, ssim_weight));
     flex_tensor(cost, vec![s.b, 1, s.h, s.w])
 }
 
@@ -318,13 +321,8 @@ fn flex_photometric_grad<E: Element + burn::tensor::Element + bytemuck::Pod>(
     ssim_weight: f64,
 ) -> FlexTensor {
     let s = plane_shape(&x);
-    let g = photometric::x_grad(
-        &values::<E>(&x),
-        &values::<E>(&y),
-        &values::<E>(&output_grad),
-        s,
-        ssim_weight,
-    );
+    let (xv, yv, og) = (values::<E>(&x), values::<E>(&y), values::<E>(&output_grad));
+    let g = with_wide_simd!(photometric::x_grad(&xv, &yv, &og, s, ssim_weight));
     flex_tensor(g, dims4(&x).to_vec())
 }
 

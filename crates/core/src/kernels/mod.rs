@@ -17,6 +17,34 @@
 //! picks between them at run time. `MONOBA_CONV=burn` and `MONOBA_LOSS_KERNELS=burn` (or
 //! [`set_conv_path`], [`set_loss_path`]) select burn's ops instead, for comparisons.
 
+/// Evaluates `$e` compiled for AVX2 + FMA when the CPU has them (chosen at run time, as the
+/// GEMMs are), else for baseline x86-64; the kernels it calls are `#[inline(always)]` so they
+/// are compiled into it. Their per-pixel loops are independent, so the wider vectors change no
+/// result: no sum is reordered and no multiply-add is fused.
+macro_rules! with_wide_simd {
+    ($e:expr) => {{
+        #[cfg(target_arch = "x86_64")]
+        {
+            #[target_feature(enable = "avx2,fma")]
+            unsafe fn wide<R>(f: impl FnOnce() -> R) -> R {
+                f()
+            }
+            if std::arch::is_x86_feature_detected!("avx2")
+                && std::arch::is_x86_feature_detected!("fma")
+            {
+                // SAFETY: the CPU has AVX2 and FMA (checked just above).
+                unsafe { wide(|| $e) }
+            } else {
+                $e
+            }
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        {
+            $e
+        }
+    }};
+}
+
 pub mod bilinear;
 pub mod conv;
 pub mod loss_ops;

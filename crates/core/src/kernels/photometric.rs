@@ -34,6 +34,7 @@ fn reflect(i: isize, n: usize) -> usize {
 }
 
 /// `plane [h, w]` padded by one pixel on each side by reflection: `[h + 2, w + 2]`.
+#[inline(always)]
 fn pad_reflect<T: Element>(plane: &[T], h: usize, w: usize) -> Vec<T> {
     let (ph, pw) = (h + 2, w + 2);
     let mut out = Vec::with_capacity(ph * pw);
@@ -47,6 +48,7 @@ fn pad_reflect<T: Element>(plane: &[T], h: usize, w: usize) -> Vec<T> {
 }
 
 /// 3x3 box sums over the windows that fit: `[rows, cols]` → `[rows − 2, cols − 2]`.
+#[inline(always)]
 fn box_valid<T: Element>(src: &[T], rows: usize, cols: usize) -> Vec<T> {
     let (oh, ow) = (rows - 2, cols - 2);
     let mut horizontal = Vec::with_capacity(rows * ow);
@@ -69,6 +71,7 @@ fn box_valid<T: Element>(src: &[T], rows: usize, cols: usize) -> Vec<T> {
 /// The transpose of [`box_valid`]: `[rows, cols]` → `[rows + 2, cols + 2]`, each output the
 /// sum of the inputs whose 3x3 window covers it (the input zero-padded by 2, then summed over
 /// the windows that fit).
+#[inline(always)]
 fn box_full<T: Element>(src: &[T], rows: usize, cols: usize) -> Vec<T> {
     let (ph, pw) = (rows + 4, cols + 4);
     let mut padded = vec![T::zero(); ph * pw];
@@ -90,6 +93,7 @@ struct Moments<T> {
     exy: Vec<T>,
 }
 
+#[inline(always)]
 fn moments<T: Element>(x: &[T], y: &[T], h: usize, w: usize) -> Moments<T> {
     let xp = pad_reflect(x, h, w);
     let yp = pad_reflect(y, h, w);
@@ -126,6 +130,7 @@ fn factors<T: Element>(mx: T, my: T, exx: T, eyy: T, exy: T) -> [T; 4] {
     [a, b, c, d]
 }
 
+#[inline(always)]
 fn check<T>(x: &[T], y: &[T], s: PlaneShape) {
     assert!(
         s.h >= 2 && s.w >= 2,
@@ -138,6 +143,7 @@ fn check<T>(x: &[T], y: &[T], s: PlaneShape) {
 }
 
 /// The photometric cost `[B,1,H,W]` of `x` against `y` with SSIM weight `alpha`.
+#[inline(always)]
 pub fn cost<T: Element>(x: &[T], y: &[T], s: PlaneShape, alpha: f64) -> Vec<T> {
     check(x, y, s);
     let plane = s.h * s.w;
@@ -166,6 +172,7 @@ pub fn cost<T: Element>(x: &[T], y: &[T], s: PlaneShape, alpha: f64) -> Vec<T> {
 /// The gradient in `x` `[B,C,H,W]` of `Σ output_grad · cost(x, y)` (`output_grad [B,1,H,W]`).
 /// The cost is symmetric in its two images, so the gradient in `y` is this with `x` and `y`
 /// exchanged.
+#[inline(always)]
 pub fn x_grad<T: Element>(
     x: &[T],
     y: &[T],

@@ -159,16 +159,21 @@ fn epsilon<T: Element>() -> T {
 /// The sampling grid `[B, H·W, 2]` (`x`, `y` per pixel).
 pub fn grid<T: Element>(input: WarpInputs<'_, T>) -> Vec<T> {
     input.check();
+    with_wide_simd!(grid_impl(input))
+}
+
+#[inline(always)]
+fn grid_impl<T: Element>(input: WarpInputs<'_, T>) -> Vec<T> {
     let n = input.n();
     let (scale, offset) = input.grid_scale();
-    let mut out = Vec::with_capacity(input.b * n * 2);
-    for bi in 0..input.b {
+    let mut out = vec![T::zero(); input.b * n * 2];
+    for (bi, out) in out.chunks_exact_mut(n * 2).enumerate() {
         let item = input.item(bi);
         let depth = &input.depth[bi * n..][..n];
-        for (p, d) in depth.iter().enumerate() {
+        for (p, (d, o)) in depth.iter().zip(out.chunks_exact_mut(2)).enumerate() {
             let px = item.pixel(input.grid_point(n, p), *d);
-            out.push(px.abc[0] / px.den * scale[0] + offset[0]);
-            out.push(px.abc[1] / px.den * scale[1] + offset[1]);
+            o[0] = px.abc[0] / px.den * scale[0] + offset[0];
+            o[1] = px.abc[1] / px.den * scale[1] + offset[1];
         }
     }
     out
@@ -177,13 +182,18 @@ pub fn grid<T: Element>(input: WarpInputs<'_, T>) -> Vec<T> {
 /// The target points' depth in the source frame `[B, H·W]`.
 pub fn z<T: Element>(input: WarpInputs<'_, T>) -> Vec<T> {
     input.check();
+    with_wide_simd!(z_impl(input))
+}
+
+#[inline(always)]
+fn z_impl<T: Element>(input: WarpInputs<'_, T>) -> Vec<T> {
     let n = input.n();
-    let mut out = Vec::with_capacity(input.b * n);
-    for bi in 0..input.b {
+    let mut out = vec![T::zero(); input.b * n];
+    for (bi, out) in out.chunks_exact_mut(n).enumerate() {
         let item = input.item(bi);
         let depth = &input.depth[bi * n..][..n];
-        for (p, d) in depth.iter().enumerate() {
-            out.push(item.pixel(input.grid_point(n, p), *d).q[2]);
+        for (p, (d, o)) in depth.iter().zip(out.iter_mut()).enumerate() {
+            *o = item.pixel(input.grid_point(n, p), *d).q[2];
         }
     }
     out
@@ -192,6 +202,11 @@ pub fn z<T: Element>(input: WarpInputs<'_, T>) -> Vec<T> {
 /// The validity mask `[B, H·W]` (1 valid, 0 not).
 pub fn valid<T: Element>(input: WarpInputs<'_, T>) -> Vec<T> {
     input.check();
+    with_wide_simd!(valid_impl(input))
+}
+
+#[inline(always)]
+fn valid_impl<T: Element>(input: WarpInputs<'_, T>) -> Vec<T> {
     let n = input.n();
     let [hs, ws] = input.source;
     let (umax, vmax) = (
@@ -199,15 +214,15 @@ pub fn valid<T: Element>(input: WarpInputs<'_, T>) -> Vec<T> {
         T::from(hs - 1).expect("height"),
     );
     let zero = T::zero();
-    let mut out = Vec::with_capacity(input.b * n);
-    for bi in 0..input.b {
+    let mut out = vec![zero; input.b * n];
+    for (bi, out) in out.chunks_exact_mut(n).enumerate() {
         let item = input.item(bi);
         let depth = &input.depth[bi * n..][..n];
-        for (p, d) in depth.iter().enumerate() {
+        for (p, (d, o)) in depth.iter().zip(out.iter_mut()).enumerate() {
             let px = item.pixel(input.grid_point(n, p), *d);
             let (u, v) = (px.abc[0] / px.den, px.abc[1] / px.den);
             let ok = px.q[2] > item.eps && u >= zero && u <= umax && v >= zero && v <= vmax;
-            out.push(if ok { T::one() } else { zero });
+            *o = if ok { T::one() } else { zero };
         }
     }
     out
@@ -230,6 +245,17 @@ pub fn grad<T: Element>(
         input.b * n * per_pixel,
         "warp: gradient size"
     );
+    with_wide_simd!(grad_impl(input, output, output_grad, transform))
+}
+
+#[inline(always)]
+fn grad_impl<T: Element>(
+    input: WarpInputs<'_, T>,
+    output: WarpOutput,
+    output_grad: &[T],
+    transform: bool,
+) -> Vec<T> {
+    let n = input.n();
     let (scale, _) = input.grid_scale();
     let zero = T::zero();
     let mut out = vec![zero; if transform { input.b * 16 } else { input.b * n }];
