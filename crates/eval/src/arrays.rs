@@ -188,10 +188,18 @@ fn check_npz_entries(path: &Path, r: &mut (impl Read + Seek), names: &[&str]) ->
     let mut zip =
         zip::ZipArchive::new(r).map_err(|e| bad(path, format!("not an .npz archive: {e}")))?;
     for name in names {
-        let entry_name = format!("{name}.npy");
+        // The entry the array reader opens: `name.npy`, or else `name` itself. One that is
+        // absent is the reader's to report; one present but unopenable here must not reach it.
+        let with_suffix = format!("{name}.npy");
+        let entry_name = if zip.index_for_name(&with_suffix).is_some() {
+            with_suffix
+        } else {
+            name.to_string()
+        };
         let mut entry = match zip.by_name(&entry_name) {
             Ok(e) => e,
-            Err(_) => continue,
+            Err(zip::result::ZipError::FileNotFound) => continue,
+            Err(e) => return Err(bad(path, format!("entry `{entry_name}`: {e}"))),
         };
         let (size, packed) = (entry.size(), entry.compressed_size());
         let bound = match entry.compression() {
