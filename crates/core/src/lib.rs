@@ -38,6 +38,7 @@
 
 pub mod batch;
 pub mod config;
+pub mod device;
 pub mod error;
 pub mod geometry;
 pub mod kernels;

@@ -14,26 +14,6 @@ fn gpu() -> Device {
     return Device::wgpu(DeviceKind::DefaultDevice);
 }
 
-/// Whether `device` runs one addition (burn's GPU runtimes panic without an adapter).
-fn answers(device: &Device) -> Result<(), String> {
-    let hook = std::panic::take_hook();
-    std::panic::set_hook(Box::new(|_| {}));
-    let result = std::panic::catch_unwind(|| {
-        let t = Tensor::<1>::from_floats([1.0f32, 2.0], device);
-        (t.clone() + t).into_data().try_to_vec::<f32>().ok()
-    });
-    std::panic::set_hook(hook);
-    match result {
-        Ok(Some(v)) if v == [2.0, 4.0] => Ok(()),
-        Ok(other) => Err(format!("a test addition gave {other:?}")),
-        Err(p) => Err(p
-            .downcast_ref::<String>()
-            .cloned()
-            .or_else(|| p.downcast_ref::<&str>().map(|s| s.to_string()))
-            .unwrap_or_default()),
-    }
-}
-
 /// A deterministic snippet batch (2 snippets of 3 frames at 32x96), and its frames as a leaf
 /// whose gradient passes through both networks and every loss.
 fn batch(device: &Device) -> (Batch, Tensor<5>) {
@@ -53,7 +33,7 @@ fn batch(device: &Device) -> (Batch, Tensor<5>) {
 #[test]
 fn the_objective_and_its_gradients_on_the_gpu_equal_the_cpus() {
     let gpu = gpu();
-    if let Err(why) = answers(&gpu) {
+    if let Err(why) = monoba_core::device::answers(&gpu) {
         println!("skipped: no GPU answers on this machine ({why})");
         return;
     }
