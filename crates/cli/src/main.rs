@@ -44,9 +44,23 @@ enum Command {
     Train(Box<cmd::train::Args>),
     /// Depth for images, a folder or a split: colour-mapped PNG, .npy, PLY point clouds.
     Predict(cmd::predict::Args),
+    /// Camera trajectory of a video, a folder of frames or a split: the pose network's motions
+    /// chained, written in KITTI odometry, TUM and SfMLearner snippet formats.
+    Odometry(cmd::odometry::Args),
+}
+
+/// Rust ignores SIGPIPE, so printing into a closed pipe (`monoba eval-pose … | head -1`)
+/// panics; the default action ends the process quietly, as it ends any Unix tool.
+fn quiet_on_closed_pipe() {
+    #[cfg(unix)]
+    // SAFETY: resetting a signal's disposition to its default, before any thread starts.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
 }
 
 fn main() {
+    quiet_on_closed_pipe();
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Synth(a) => cmd::synth::run(a),
@@ -58,6 +72,7 @@ fn main() {
         Command::EvalPose(a) => cmd::eval_pose::run(a),
         Command::Train(a) => cmd::train::run(*a),
         Command::Predict(a) => cmd::predict::run(a),
+        Command::Odometry(a) => cmd::odometry::run(a),
         Command::Demo(a) => cmd::demo::run(a),
     };
     if let Err(e) = result {

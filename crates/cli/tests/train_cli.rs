@@ -91,6 +91,28 @@ fn predict_input(run: &Path, input: &Path, out: &Path, extra: &[&str]) -> Comman
     c
 }
 
+/// Whether the `ffmpeg` program runs here (the video tests skip, saying so, without it).
+fn has_ffmpeg() -> bool {
+    Command::new("ffmpeg")
+        .arg("-version")
+        .stdout(Stdio::null())
+        .status()
+        .is_ok_and(|s| s.success())
+}
+
+/// `frames/%010d.png` at 10 frames/s as a lossless (FFV1, RGB) video `video`, through the
+/// ffmpeg video filter `filter`.
+fn lossless_video(frames: &Path, filter: &str, video: &Path) {
+    let status = Command::new("ffmpeg")
+        .args(["-y", "-v", "error", "-framerate", "10", "-i"])
+        .arg(frames.join("%010d.png"))
+        .args(["-vf", filter, "-c:v", "ffv1", "-pix_fmt", "bgr0"])
+        .arg(video)
+        .status()
+        .unwrap();
+    assert!(status.success());
+}
+
 fn latest_step(run: &Path) -> usize {
     std::fs::read_to_string(run.join("checkpoints/latest"))
         .ok()
@@ -260,6 +282,66 @@ fn predict_writes_colour_maps_depth_point_clouds_and_an_evaluable_stack() {
         &["--ply", "--intrinsics", s(&k)],
     ));
     assert!(out.contains(&format!("{} points", 128 * 40)), "{out}");
+    // Metric depth from the camera height: scaled depths and their scales, or, when the
+    // barely trained network sees no road, an error naming the frame.
+    let metric = tmp.path().join("metric");
+    let out = predict_input(
+        &run,
+        &image,
+        &metric,
+        &["--camera-height", "1.65", "--intrinsics", s(&k)],
+    )
+    .output()
+    .unwrap();
+    if out.status.success() {
+        let scales = std::fs::read_to_string(metric.join("scales.txt")).unwrap();
+        let scale: f64 = scales
+            .lines()
+            .nth(1)
+            .unwrap()
+            .split(' ')
+            .nth(1)
+            .unwrap()
+            .parse()
+            .unwrap();
+        assert!(scale.is_finite() && scale > 0.0, "{scales}");
+        let depths: ndarray::Array3<f32> =
+            ndarray_npy::read_npy(metric.join("depths.npy")).unwrap();
+        assert_eq!(depths.dim().0, 1);
+    } else {
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(
+            err.contains("camera height") && err.contains(".png"),
+            "{err}"
+        );
+    }
+    for (extra, expected) in [
+        (
+            vec!["--camera-height", "0", "--intrinsics", s(&k)],
+            "--camera-height 0",
+        ),
+        (vec!["--camera-height", "1.65"], "--intrinsics"),
+        (
+            vec![
+                "--camera-height",
+                "1.65",
+                "--intrinsics",
+                s(&k),
+                "--scale",
+                "2",
+            ],
+            "--scale",
+        ),
+    ] {
+        let out = predict_input(&run, &image, &metric, &extra)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(
+            !out.status.success() && err.contains(expected),
+            "{extra:?}: {err}"
+        );
+    }
     let bad = predict_input(&run, &tmp.path().join("nope.png"), &cloud, &[])
         .output()
         .unwrap();
@@ -283,12 +365,7 @@ fn predict_reads_a_video_frame_by_frame_like_its_extracted_frames() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success());
     assert!(err.contains("drive.mkv") && err.contains("ffmpeg"), "{err}");
-    let has_ffmpeg = Command::new("ffmpeg")
-        .arg("-version")
-        .stdout(Stdio::null())
-        .status()
-        .is_ok_and(|s| s.success());
-    if !has_ffmpeg {
+    if !has_ffmpeg() {
         println!("SKIP video decoding: no `ffmpeg` on PATH (.ci/run installs it)");
         return;
     }
@@ -297,14 +374,7 @@ fn predict_reads_a_video_frame_by_frame_like_its_extracted_frames() {
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("could not decode"));
     // The drive's frames as a lossless video (FFV1, RGB): its predictions equal the frames'.
-    let status = Command::new("ffmpeg")
-        .args(["-y", "-v", "error", "-framerate", "10", "-i"])
-        .arg(frames.join("%010d.png"))
-        .args(["-c:v", "ffv1", "-pix_fmt", "bgr0"])
-        .arg(&video)
-        .status()
-        .unwrap();
-    assert!(status.success());
+    lossless_video(&frames, "null", &video);
     let n = std::fs::read_dir(&frames).unwrap().count();
     let from_video = tmp.path().join("from_video");
     let from_frames = tmp.path().join("from_frames");
@@ -321,6 +391,62 @@ fn predict_reads_a_video_frame_by_frame_like_its_extracted_frames() {
         ndarray_npy::read_npy(from_frames.join("disparities.npy")).unwrap();
     assert_eq!(a.dim().0, n);
     assert_eq!(a, b, "video frames decode to the same pixels as the PNGs");
+    // The depth video: every frame beside its depth, at the input's size and rate.
+    assert!(
+        said.contains(&format!("a depth video of {n} frames")),
+        "{said}"
+    );
+    let written = from_video.join("drive_depth.mp4");
+    let mut depth_video = monoba_data::video::VideoFrames::open(&written).unwrap();
+    let first_input = image::open(frames.join("0000000000.png"))
+        .unwrap()
+        .to_rgb8();
+    let mut count = 0;
+    while let Some(frame) = depth_video.next_frame().unwrap() {
+        assert_eq!(frame.dimensions(), (256, 40));
+        if count == 0 {
+            // H.264 is lossy: the left half is the input frame up to its coding error.
+            let diff: f64 = first_input
+                .pixels()
+                .zip(
+                    image::imageops::crop_imm(&frame, 0, 0, 128, 40)
+                        .to_image()
+                        .pixels(),
+                )
+                .map(|(a, b)| {
+                    (0..3)
+                        .map(|c| (a.0[c] as f64 - b.0[c] as f64).abs())
+                        .sum::<f64>()
+                })
+                .sum::<f64>()
+                / (128.0 * 40.0 * 3.0);
+            assert!(
+                diff < 12.0,
+                "the left half differs from the input by {diff}"
+            );
+        }
+        count += 1;
+    }
+    assert_eq!(count, n);
+    assert_eq!(
+        monoba_data::video::frame_rate(&written).unwrap(),
+        "10/1",
+        "the input's rate"
+    );
+    let leftovers: Vec<_> = std::fs::read_dir(&from_video)
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .filter(|e| e.file_name().to_string_lossy().ends_with(".partial"))
+        .collect();
+    assert!(leftovers.is_empty(), "{leftovers:?}");
+    let off = tmp.path().join("no_video");
+    ok(predict_input(
+        &run,
+        &video,
+        &off,
+        &["--depth-video", "false"],
+    ));
+    assert!(!off.join("drive_depth.mp4").exists());
 }
 
 #[test]
@@ -452,4 +578,422 @@ fn bad_flags_are_refused_before_any_work_naming_the_flag() {
         "the demo synthesised before refusing"
     );
     assert!(!run.join("checkpoints").exists());
+}
+
+#[test]
+fn odometry_writes_a_trajectory_that_every_pose_protocol_reads() {
+    use monoba_eval::pose::{
+        chain_pairwise, format_tum, read_kitti_poses, read_pose_npy, read_tum, snippet_files,
+    };
+    let tmp = tempfile::tempdir().unwrap();
+    let (world, run) = trained_run(tmp.path(), "1");
+    let drive = "2011_09_26_drive_0001_sync";
+    let frames = world.join("2011_09_26").join(drive).join("image_02/data");
+    let truth = world.join("truth").join(drive).join("poses_cam2.txt");
+    let out = tmp.path().join("odo");
+    let (traj, tum, pairwise, snippets) = (
+        out.join("traj.txt"),
+        out.join("traj_tum.txt"),
+        out.join("pairwise.npy"),
+        out.join("snippets"),
+    );
+    let said = ok(monoba(&[
+        "odometry",
+        "--checkpoint",
+        s(&run),
+        "--input",
+        s(&frames),
+        "--out",
+        s(&traj),
+        "--tum",
+        s(&tum),
+        "--pairwise",
+        s(&pairwise),
+        "--snippets",
+        s(&snippets),
+        "--batch",
+        "3",
+    ]));
+    assert!(said.contains("odometry of 8 frames"), "{said}");
+    // One pose per frame, the first camera the world; the pairwise motions chain into it.
+    let poses = read_kitti_poses(&traj).unwrap();
+    assert_eq!(poses.len(), 8);
+    assert!((poses[0] - nalgebra::Matrix4::identity()).abs().max() < 1e-12);
+    let motions = read_pose_npy(&pairwise).unwrap();
+    assert_eq!(motions.len(), 7);
+    for (a, b) in chain_pairwise(&motions).unwrap().iter().zip(&poses) {
+        assert!((a - b).abs().max() < 1e-9, "{a} against {b}");
+    }
+    // Batches of 3 pairs give the motions of batches of 1 (the last frame carries over).
+    let one = tmp.path().join("one.txt");
+    ok(monoba(&[
+        "odometry",
+        "--checkpoint",
+        s(&run),
+        "--input",
+        s(&frames),
+        "--out",
+        s(&one),
+        "--batch",
+        "1",
+    ]));
+    for (a, b) in read_kitti_poses(&one).unwrap().iter().zip(&poses) {
+        assert!((a - b).abs().max() < 1e-4, "{a} against {b}");
+    }
+    let tum_poses = read_tum(&tum).unwrap();
+    assert_eq!(tum_poses.len(), 8);
+    assert!((tum_poses[7].timestamp - 0.7).abs() < 1e-9);
+    let snippet_names: Vec<_> = std::fs::read_dir(&snippets).unwrap().collect();
+    assert_eq!(snippet_names.len(), 4, "8 frames: 4 windows of 5");
+    // Every protocol of eval-pose reads what odometry wrote.
+    for (pred, protocol) in [(&traj, "sfmlearner"), (&pairwise, "monodepth2")] {
+        let said = ok(monoba(&[
+            "eval-pose",
+            "--gt",
+            s(&truth),
+            "--pred",
+            s(pred),
+            "--protocol",
+            protocol,
+        ]));
+        assert!(said.contains("ATE"), "{said}");
+    }
+    let gt_snippets = tmp.path().join("gt_snippets");
+    std::fs::create_dir_all(&gt_snippets).unwrap();
+    let truth_poses = read_kitti_poses(&truth).unwrap();
+    let times: Vec<f64> = (0..8).map(|i| i as f64 / 10.0).collect();
+    for (first, p) in snippet_files(&truth_poses, &times).unwrap() {
+        std::fs::write(gt_snippets.join(format!("{first:06}.txt")), format_tum(&p)).unwrap();
+    }
+    let said = ok(monoba(&[
+        "eval-pose",
+        "--gt",
+        s(&gt_snippets),
+        "--pred",
+        s(&snippets),
+        "--snippets",
+    ]));
+    assert!(said.contains("over 4 snippets"), "{said}");
+    // Output into a pipe already closed (`| head -0`) ends the process quietly, not a panic.
+    let mut child = monoba(&["eval-pose", "--gt", s(&truth), "--pred", s(&traj)])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    drop(child.stdout.take());
+    let closed = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&closed.stderr);
+    assert!(!err.contains("panicked"), "{err}");
+
+    // A split with a gap is refused, naming the line; so are a bad rate and a short times file.
+    let split = tmp.path().join("gap.txt");
+    std::fs::write(
+        &split,
+        format!("2011_09_26/{drive} 0000000000 l\n2011_09_26/{drive} 0000000001 l\n2011_09_26/{drive} 0000000003 l\n"),
+    )
+    .unwrap();
+    let times_file = tmp.path().join("times.txt");
+    std::fs::write(&times_file, "0.0\n0.1\n").unwrap();
+    let garbled = tmp.path().join("garbled_times.txt");
+    std::fs::write(&garbled, "0.0\n0.1\nsoon\n").unwrap();
+    let backwards = tmp.path().join("backwards_times.txt");
+    std::fs::write(&backwards, "0.0\n0.2\n0.1\n").unwrap();
+    for (extra, expected) in [
+        (
+            vec!["--split", s(&split), "--kitti-raw", s(&world)],
+            "line 3",
+        ),
+        (vec!["--input", s(&frames), "--fps", "0"], "--fps 0"),
+        (
+            vec!["--input", s(&frames), "--times", s(&times_file)],
+            "2 times for 8 frames",
+        ),
+        (
+            vec!["--input", s(&frames), "--times", s(&garbled)],
+            "garbled_times.txt: line 3: \"soon\"",
+        ),
+        (
+            vec!["--input", s(&frames), "--times", s(&backwards)],
+            "backwards_times.txt: line 3: time 0.1 does not come after 0.2",
+        ),
+    ] {
+        let mut c = monoba(&["odometry", "--checkpoint", s(&run), "--out", s(&one)]);
+        c.args(&extra);
+        let out = c.output().unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{extra:?} was accepted");
+        assert!(err.contains(expected), "{extra:?}: {err}");
+    }
+}
+
+#[test]
+fn the_ground_plane_of_the_worlds_true_depth_gives_its_camera_height() {
+    use monoba_eval::ground::{fit_ground, GroundOptions, KITTI_CAMERA_HEIGHT};
+    use monoba_eval::map::{Depth, Map};
+    let tmp = tempfile::tempdir().unwrap();
+    let (world, _) = world(tmp.path());
+    let calib =
+        monoba_kitti::calib::CalibFile::read(&world.join("2011_09_26/calib_cam_to_cam.txt"))
+            .unwrap();
+    let p = calib.matrix3x4("P_rect_02").unwrap();
+    let k = [p[(0, 0)], p[(1, 1)], p[(0, 2)], p[(1, 2)]];
+    let depth_dir = world.join("truth/2011_09_26_drive_0001_sync/depth");
+    let mut heights = Vec::new();
+    for entry in std::fs::read_dir(&depth_dir).unwrap() {
+        let arr: ndarray::Array2<f32> = ndarray_npy::read_npy(entry.unwrap().path()).unwrap();
+        let (h, w) = arr.dim();
+        let depth = Map::<Depth>::new(h, w, arr.into_raw_vec_and_offset().0);
+        // The world's camera rides 1.65 m above the road, as KITTI's does.
+        for scale in [1.0f32, 0.1] {
+            let scaled = Map::<Depth>::new(h, w, depth.data.iter().map(|d| d * scale).collect());
+            let fit = fit_ground(&scaled, k, &GroundOptions::default()).unwrap();
+            heights.push(fit.height / scale as f64);
+        }
+    }
+    assert!(heights.len() >= 8);
+    for h in &heights {
+        assert!(
+            (h / KITTI_CAMERA_HEIGHT - 1.0).abs() < 0.04,
+            "fitted camera heights {heights:?}"
+        );
+    }
+}
+
+#[test]
+fn a_video_prepares_into_the_snippets_of_its_frame_folder() {
+    if !has_ffmpeg() {
+        println!("SKIP video preparation: no `ffmpeg` on PATH (.ci/run installs it)");
+        return;
+    }
+    let tmp = tempfile::tempdir().unwrap();
+    let (world, _) = world(tmp.path());
+    let frames = world.join("2011_09_26/2011_09_26_drive_0001_sync/image_02/data");
+    let k = tmp.path().join("k.txt");
+    std::fs::write(&k, "60 60 63.5 19.5\n").unwrap();
+    let encode = |name: &str, filter: &str| {
+        let video = tmp.path().join(name);
+        lossless_video(&frames, filter, &video);
+        video
+    };
+    // Lossless, so the video's frames are the folder's pixels.
+    let video = encode("drive.mkv", "null");
+    let prepare = |input: &[&str], out: &Path, extra: &[&str]| {
+        let mut c = monoba(&[
+            "prepare",
+            "--out",
+            s(out),
+            "--width",
+            "48",
+            "--height",
+            "16",
+        ]);
+        c.args(input).args(["--val-percent", "0"]).args(extra);
+        c
+    };
+    let from_frames = tmp.path().join("from_frames");
+    let from_video = tmp.path().join("from_video");
+    ok(prepare(
+        &["--frames", s(&frames), "--intrinsics", s(&k)],
+        &from_frames,
+        &[],
+    ));
+    let said = ok(prepare(
+        &["--video", s(&video), "--intrinsics", s(&k)],
+        &from_video,
+        &[],
+    ));
+    assert!(
+        said.contains("8 frames decoded; frame step 1 (from the motion)"),
+        "{said}"
+    );
+    let snippets = |dir: &Path| std::fs::read_to_string(dir.join("train.txt")).unwrap();
+    let (a, b) = (snippets(&from_frames), snippets(&from_video));
+    assert_eq!(a.lines().count(), b.lines().count(), "{a}\n{b}");
+    assert!(!a.is_empty());
+    let read_k = |dir: &Path, seq: &str| {
+        std::fs::read_to_string(dir.join(seq).join("intrinsics.txt")).unwrap()
+    };
+    assert_eq!(read_k(&from_frames, "data"), read_k(&from_video, "drive"));
+    for i in 0..8 {
+        let name = format!("{i:010}.png");
+        let x = image::open(from_frames.join("data").join(&name))
+            .unwrap()
+            .to_rgb8();
+        let y = image::open(from_video.join("drive").join(&name))
+            .unwrap()
+            .to_rgb8();
+        assert_eq!(x, y, "frame {i}");
+    }
+    assert!(
+        !tmp.path().join(".from_video.video-frames").exists(),
+        "staging removed"
+    );
+    // Each frame three times (a 30 fps video of a 10 Hz drive): a larger step is chosen;
+    // --frame-step overrides it.
+    let slow = encode("slow.mkv", "fps=30");
+    let out = tmp.path().join("slow");
+    let said = ok(prepare(
+        &["--video", s(&slow), "--intrinsics", s(&k)],
+        &out,
+        &[],
+    ));
+    let step: usize = said
+        .split("frame step ")
+        .nth(1)
+        .and_then(|r| r.split(' ').next())
+        .and_then(|n| n.parse().ok())
+        .unwrap();
+    assert!(step > 1, "{said}");
+    let said = ok(prepare(
+        &["--video", s(&slow), "--intrinsics", s(&k)],
+        &out,
+        &["--frame-step", "3", "--force"],
+    ));
+    assert!(said.contains("frame step 3 (--frame-step)"), "{said}");
+    // An approximate camera is said to be one; bad flags are refused before decoding.
+    let said = ok(prepare(
+        &["--video", s(&video), "--horizontal-fov", "90"],
+        &out,
+        &["--force"],
+    ));
+    assert!(said.contains("warning: intrinsics approximated"), "{said}");
+    for (extra, expected) in [
+        (
+            vec![
+                "--video",
+                s(&video),
+                "--intrinsics",
+                s(&k),
+                "--frame-step",
+                "0",
+            ],
+            "--frame-step 0",
+        ),
+        (
+            vec!["--video", s(&video), "--horizontal-fov", "200"],
+            "--horizontal-fov 200",
+        ),
+    ] {
+        let out = prepare(&extra, &tmp.path().join("bad"), &[])
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(
+            !out.status.success() && err.contains(expected),
+            "{extra:?}: {err}"
+        );
+    }
+}
+
+#[test]
+fn cityscapes_prepares_as_sfmlearner_does_frames_two_apart_and_the_bonnet_cut_off() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (world, _) = world(tmp.path());
+    let frames = world.join("2011_09_26/2011_09_26_drive_0001_sync/image_02/data");
+    // A Cityscapes-layout tree of one city and sequence, from the world's frames.
+    let root = tmp.path().join("cityscapes");
+    let images = root.join("leftImg8bit_sequence/train/aachen");
+    let cameras = root.join("camera/train/aachen");
+    std::fs::create_dir_all(&images).unwrap();
+    std::fs::create_dir_all(&cameras).unwrap();
+    for i in 0..8 {
+        std::fs::copy(
+            frames.join(format!("{i:010}.png")),
+            images.join(format!("aachen_000001_{i:06}_leftImg8bit.png")),
+        )
+        .unwrap();
+    }
+    let camera = cameras.join("aachen_000001_000019_camera.json");
+    std::fs::write(
+        &camera,
+        r#"{"extrinsic": {"baseline": 0.21}, "intrinsic": {"fx": 100.0, "fy": 90.0, "u0": 63.5, "v0": 19.5}}"#,
+    )
+    .unwrap();
+    let out = tmp.path().join("cs_prepared");
+    let prepare = |out: &Path| {
+        monoba(&[
+            "prepare",
+            "--cityscapes",
+            s(&root),
+            "--out",
+            s(out),
+            "--width",
+            "48",
+            "--height",
+            "16",
+            "--val-percent",
+            "0",
+        ])
+    };
+    let said = ok(prepare(&out));
+    assert!(said.contains("prepared 2 sequences"), "{said}");
+    // Frames two apart: even and odd frames are one sequence each, 4 frames, 2 snippets each.
+    assert_eq!(
+        std::fs::read_to_string(out.join("train.txt"))
+            .unwrap()
+            .lines()
+            .count(),
+        4
+    );
+    let even = out.join("aachen_000001_0");
+    // Resized to 48 x round(16 / 0.75) = 21 rows, the top 16 kept: the intrinsics of the
+    // resized frame (pixel centres at integers), the crop changing none of them.
+    let k: Vec<f64> = std::fs::read_to_string(even.join("intrinsics.txt"))
+        .unwrap()
+        .split_whitespace()
+        .map(|v| v.parse().unwrap())
+        .collect();
+    let (sx, sy) = (48.0 / 128.0, 21.0 / 40.0);
+    let expected = [
+        100.0 * sx,
+        0.0,
+        sx * 64.0 - 0.5,
+        0.0,
+        90.0 * sy,
+        sy * 20.0 - 0.5,
+        0.0,
+        0.0,
+        1.0,
+    ];
+    for (a, b) in k.iter().zip(expected) {
+        assert!((a - b).abs() < 1e-6, "{k:?} against {expected:?}");
+    }
+    let frame = image::open(even.join("0000000001.png")).unwrap().to_rgb8();
+    let source = image::open(frames.join("0000000002.png"))
+        .unwrap()
+        .to_rgb8();
+    let resized = image::imageops::resize(&source, 48, 21, image::imageops::FilterType::Triangle);
+    assert_eq!(
+        frame,
+        image::imageops::crop_imm(&resized, 0, 0, 48, 16).to_image()
+    );
+    // A sequence without its camera file, or a stray name, is an error naming it.
+    std::fs::remove_file(&camera).unwrap();
+    let out = prepare(&tmp.path().join("no_camera")).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !out.status.success() && err.contains("aachen_000001_*_camera.json"),
+        "{err}"
+    );
+    std::fs::write(&camera, r#"{"intrinsic": {"fx": 100.0}}"#).unwrap();
+    let out = prepare(&tmp.path().join("bad_camera")).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !out.status.success() && err.contains("intrinsic.fy"),
+        "{err}"
+    );
+    // A file in a city folder that is not a Cityscapes frame name is named, not skipped.
+    std::fs::write(
+        &camera,
+        r#"{"intrinsic": {"fx": 100.0, "fy": 90.0, "u0": 63.5, "v0": 19.5}}"#,
+    )
+    .unwrap();
+    let stray = images.join("aachen_01_leftImg8bit.png");
+    std::fs::copy(frames.join("0000000000.png"), &stray).unwrap();
+    let out = prepare(&tmp.path().join("stray")).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !out.status.success() && err.contains("aachen_01_leftImg8bit.png"),
+        "{err}"
+    );
 }

@@ -8,6 +8,8 @@
 //! `cargo bench -p monoba-core --bench conv_layers` (env: `MONOBA_PYTHON`, default `python3`;
 //! `MONOBA_BENCH_REPEATS`, default 3 (fastest of); `MONOBA_BENCH_BURN=0` skips burn's column;
 //! `MONOBA_BENCH_LAYERS=cnv1b,icnv2` times only the layers whose names end so;
+//! `MONOBA_BENCH_IMAGES=1` gives every layer that batch (batch-1 inference's layers);
+//! `MONOBA_BENCH_ROUNDS` (default 3) interleaved rounds of the inference timings;
 //! `MONOBA_BENCH_PEAK_GFLOPS` the peak to print against, else cores × 2 FMA units × 16 f32
 //! lanes × 2 flops × the clock read from /proc/cpuinfo).
 
@@ -127,8 +129,13 @@ fn upconv(name: String, batch: usize, cin: usize, cout: usize, hw: [usize; 2]) -
 
 /// The layers of `nets.rs` at `h x w`, in the order the forward pass runs them.
 fn layers(h: usize, w: usize) -> Vec<Layer> {
-    let images = 12;
-    let pairs = 8;
+    // The training step's batch (4 snippets of 3 frames, 2 pairs each), or
+    // `MONOBA_BENCH_IMAGES` images and pairs (1: the layers as batch-1 inference runs them).
+    let fixed = std::env::var("MONOBA_BENCH_IMAGES")
+        .ok()
+        .and_then(|v| v.parse::<usize>().ok());
+    let images = fixed.unwrap_or(12);
+    let pairs = fixed.unwrap_or(8);
     let half = |s: [usize; 2]| [s[0].div_ceil(2), s[1].div_ceil(2)];
     let mut out = Vec::new();
     let mut sizes = vec![[h, w]];
@@ -446,7 +453,9 @@ fn main() {
         peak
     );
 
-    // Inference: DispNet + SR, the whole network, batch 1 and 8.
+    // Inference: DispNet + SR, the whole network, batch 1 and 8, in interleaved rounds (one
+    // PyTorch run, then monoba's, per round): this machine's speed drifts by more than the
+    // difference being measured, so only a ratio within one round means anything.
     let device = Device::flex();
     let model = MonobaModel::new(&ModelConfig::paper_128x416(), &device);
     // Over every layer of the network, whatever MONOBA_BENCH_LAYERS kept for the table.
@@ -455,44 +464,105 @@ fn main() {
         .filter(|l| l.name.starts_with("disp"))
         .map(|l| l.flops() / l.batch as f64)
         .sum();
-    for batch in [1, 8] {
-        let images = Tensor::<4>::from_data(
-            TensorData::new(
-                random(batch * 3 * h * w, 4)
-                    .iter()
-                    .map(|v| v + 0.5)
-                    .collect::<Vec<f32>>(),
-                [batch, 3, h, w],
-            ),
-            &device,
-        );
-        let mut run = || {
-            let out = model.depth.forward(images.clone());
-            std::hint::black_box(out.disparities[0].clone().into_data());
+    let rounds = std::env::var("MONOBA_BENCH_ROUNDS")
+        .ok()
+        .and_then(|v| v.parse::<usize>().ok())
+        .unwrap_or(3)
+        .max(1);
+    let batches = [1usize, 8];
+    let mut ratios: Vec<Vec<f64>> = vec![Vec::new(); batches.len()];
+    let mut best = [[f64::INFINITY; 2]; 2];
+    println!();
+    for round in 0..rounds {
+        // Round 0 reuses the PyTorch run that timed the layers.
+        let torch = if round == 0 {
+            torch_text.clone()
+        } else {
+            torch_inference(&python, script, repeats, h, w)
         };
-        let ours = fastest(repeats, &mut run);
-        let torch = torch_text
-            .lines()
-            .find(|l| l.starts_with(&format!("inference{batch}\t")))
-            .and_then(|l| l.split('\t').nth(1))
-            .and_then(|v| v.parse::<f64>().ok());
-        let gflops = disp_flops * batch as f64 / 1e9;
-        match torch {
-            Some(t) => println!(
-                "inference DispNet+SR batch {batch} at {h}x{w}: monoba {:.1} ms ({:.1} GFLOP/s, \
-                 {:.0}% of peak), PyTorch {:.1} ms ({:.1} GFLOP/s); ratio {:.2}x",
-                ours * 1e3,
-                gflops / ours,
-                100.0 * gflops / ours / peak,
-                t * 1e3,
-                gflops / t,
-                ours / t
-            ),
-            None => println!(
-                "inference DispNet+SR batch {batch} at {h}x{w}: monoba {:.1} ms ({:.1} GFLOP/s)",
-                ours * 1e3,
-                gflops / ours
-            ),
+        for (bi, &batch) in batches.iter().enumerate() {
+            let images = Tensor::<4>::from_data(
+                TensorData::new(
+                    random(batch * 3 * h * w, 4)
+                        .iter()
+                        .map(|v| v + 0.5)
+                        .collect::<Vec<f32>>(),
+                    [batch, 3, h, w],
+                ),
+                &device,
+            );
+            let mut run = || {
+                let out = model.depth.forward(images.clone());
+                std::hint::black_box(out.disparities[0].clone().into_data());
+            };
+            let ours = fastest(repeats, &mut run);
+            let t = torch
+                .lines()
+                .find(|l| l.starts_with(&format!("inference{batch}\t")))
+                .and_then(|l| l.split('\t').nth(1))
+                .and_then(|v| v.parse::<f64>().ok());
+            best[bi][0] = best[bi][0].min(ours);
+            let gflops = disp_flops * batch as f64 / 1e9;
+            match t {
+                Some(t) => {
+                    best[bi][1] = best[bi][1].min(t);
+                    ratios[bi].push(ours / t);
+                    println!(
+                        "round {} inference DispNet+SR batch {batch} at {h}x{w}: monoba {:.1} ms \
+                         ({:.1} GFLOP/s, {:.0}% of peak), PyTorch {:.1} ms ({:.1} GFLOP/s); \
+                         ratio {:.2}x",
+                        round + 1,
+                        ours * 1e3,
+                        gflops / ours,
+                        100.0 * gflops / ours / peak,
+                        t * 1e3,
+                        gflops / t,
+                        ours / t
+                    )
+                }
+                None => println!(
+                    "round {} inference DispNet+SR batch {batch} at {h}x{w}: monoba {:.1} ms \
+                     ({:.1} GFLOP/s)",
+                    round + 1,
+                    ours * 1e3,
+                    gflops / ours
+                ),
+            }
         }
+    }
+    for (bi, &batch) in batches.iter().enumerate() {
+        let mut r = ratios[bi].clone();
+        if r.is_empty() {
+            continue;
+        }
+        r.sort_by(f64::total_cmp);
+        println!(
+            "inference batch {batch}: median ratio of {} rounds {:.2}x (rounds {:.2}x..{:.2}x); \
+             fastest monoba {:.1} ms, fastest PyTorch {:.1} ms",
+            r.len(),
+            r[r.len() / 2],
+            r[0],
+            r[r.len() - 1],
+            best[bi][0] * 1e3,
+            best[bi][1] * 1e3
+        );
+    }
+}
+
+/// One PyTorch run of the inference timings alone (an empty layer list).
+fn torch_inference(python: &str, script: &str, repeats: usize, h: usize, w: usize) -> String {
+    let spec = std::env::temp_dir().join(format!("monoba-inference-{}.json", std::process::id()));
+    if std::fs::write(&spec, "[]").is_err() {
+        return String::new();
+    }
+    let out = Command::new(python)
+        .args([script, "--layers", spec.to_str().unwrap_or_default()])
+        .args(["--repeats", &repeats.to_string()])
+        .args(["--height", &h.to_string(), "--width", &w.to_string()])
+        .output();
+    let _ = std::fs::remove_file(&spec);
+    match out {
+        Ok(o) if o.status.success() => String::from_utf8_lossy(&o.stdout).to_string(),
+        _ => String::new(),
     }
 }

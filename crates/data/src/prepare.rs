@@ -37,10 +37,18 @@ pub struct StaticRule {
     /// our choice: below walking pace the camera baseline between 10 Hz frames is < 5 cm.
     pub min_speed_mps: f64,
     /// With neither: a frame is static when the mean absolute grey-level change (0..1) from the
-    /// previous kept frame, at 1/8 size, is below this. Default 0.01, our choice (sensor noise
-    /// and compression stay below it; a car moving 1 m per frame in a street is far above).
+    /// previous kept frame, measured on 1/8 thumbnails of the frame at
+    /// [`crate::sources::CHANGE_ANALYSIS_SIZE`] whatever the training size, is below this.
+    /// Default [`DEFAULT_MIN_IMAGE_CHANGE`].
     pub min_image_change: f64,
 }
+
+/// The default static-frame threshold of the image-change rule, our choice: a third of KITTI's
+/// median change from one frame to the next at the analysis size
+/// ([`crate::sources::KITTI_FRAME_CHANGE`]), so a moving car stays above it, while a still
+/// camera's frames (sensor noise averaged over the thumbnails' 8x8 blocks) fall below it
+/// (experiments/2026-12-18-video-prepare.md).
+pub const DEFAULT_MIN_IMAGE_CHANGE: f64 = 0.003;
 
 /// Options of [`prepare`]. Defaults: 416x128 (the paper's), 3-frame snippets, 10 % val.
 #[derive(Debug, Clone)]
@@ -72,7 +80,7 @@ impl Default for PrepareConfig {
             static_rule: StaticRule {
                 list: None,
                 min_speed_mps: 0.5,
-                min_image_change: 0.01,
+                min_image_change: DEFAULT_MIN_IMAGE_CHANGE,
             },
             test_scenes: None,
             excluded_drives: HashSet::new(),
@@ -266,7 +274,17 @@ fn fnv1a(bytes: &[u8], seed: u64) -> u64 {
 }
 
 /// Grey thumbnail at 1/8 size (for the image-change static rule).
-fn thumbnail(img: &image::RgbImage) -> Vec<f32> {
+/// Rows a frame is resized to before the top `h` are kept, for a sequence keeping the top
+/// `keep_top` of each frame (SfMLearner's Cityscapes: 128 / 0.75 → 171).
+fn full_height(h: u32, keep_top: f64) -> u32 {
+    if keep_top >= 1.0 {
+        h
+    } else {
+        (h as f64 / keep_top).round() as u32
+    }
+}
+
+pub(crate) fn thumbnail(img: &image::RgbImage) -> Vec<f32> {
     let small = image::imageops::resize(
         img,
         (img.width() / 8).max(1),
@@ -323,7 +341,12 @@ pub fn prepare(
     for seq in kept {
         let dir = out.join(&seq.name);
         std::fs::create_dir_all(&dir).map_err(|e| DataError::io("create", &dir, e))?;
-        let k = scale_intrinsics(&seq.intrinsics, (seq.width, seq.height), (w, h));
+        // Cut from the bottom, so the resized frame's intrinsics hold for the crop.
+        let k = scale_intrinsics(
+            &seq.intrinsics,
+            (seq.width, seq.height),
+            (w, full_height(h, seq.keep_top)),
+        );
         let k_text: Vec<String> = k.iter().map(|v| format!("{v:.9e}")).collect();
         let k_path = dir.join("intrinsics.txt");
         std::fs::write(&k_path, k_text.join(" ") + "\n")
@@ -361,10 +384,16 @@ pub fn prepare(
                         ),
                     });
                 }
-                let resized = if (img.width(), img.height()) == (w, h) {
+                let full_h = full_height(h, seq.keep_top);
+                let resized = if (img.width(), img.height()) == (w, full_h) {
                     img
                 } else {
-                    image::imageops::resize(&img, w, h, FilterType::Triangle)
+                    image::imageops::resize(&img, w, full_h, FilterType::Triangle)
+                };
+                let resized = if full_h == h {
+                    resized
+                } else {
+                    image::imageops::crop_imm(&resized, 0, 0, w, h).to_image()
                 };
                 let path = dir.join(format!("{:010}.{ext}", f.id));
                 let saved = if config.jpeg {
@@ -384,7 +413,15 @@ pub fn prepare(
                 })?;
                 on_frame();
                 Ok(Written {
-                    thumb: keep_thumbnails.then(|| thumbnail(&resized)),
+                    thumb: keep_thumbnails.then(|| {
+                        let (aw, ah) = crate::sources::CHANGE_ANALYSIS_SIZE;
+                        thumbnail(&image::imageops::resize(
+                            &resized,
+                            aw,
+                            ah,
+                            FilterType::Triangle,
+                        ))
+                    }),
                     path,
                 })
             })

@@ -31,6 +31,11 @@ pub struct Sequence {
     pub intrinsics: [f64; 9],
     pub width: u32,
     pub height: u32,
+    /// The top share of each frame that training sees (1: all of it). Below 1 the frame is
+    /// resized to the training width and `height / keep_top` rows, then cut to the training
+    /// height from the top (Cityscapes: 0.75 drops the car's bonnet). The crop leaves the
+    /// intrinsics of the resized frame unchanged.
+    pub keep_top: f64,
     pub frames: Vec<Frame>,
 }
 
@@ -96,6 +101,7 @@ pub fn kitti_sequences(root: &Path) -> Result<Vec<Sequence>> {
                     });
                 }
                 sequences.push(Sequence {
+                    keep_top: 1.0,
                     name: format!("{drive_name}_{camera:02}"),
                     drive: Some(drive_name.clone()),
                     intrinsics: [
@@ -174,16 +180,49 @@ pub fn parse_intrinsics(path: &Path, text: &str) -> Result<[f64; 9]> {
 /// Image extensions of a custom frame folder.
 const FRAME_EXTENSIONS: [&str; 3] = ["png", "jpg", "jpeg"];
 
+/// Whether `p` names a frame image (PNG or JPEG, by its extension).
+pub fn is_frame_image(p: &Path) -> bool {
+    p.extension()
+        .and_then(|e| e.to_str())
+        .is_some_and(|e| FRAME_EXTENSIONS.contains(&e.to_ascii_lowercase().as_str()))
+}
+
+/// What is known of a custom source's camera.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Camera {
+    /// Row-major 3x3 intrinsics at the source's own frame size.
+    Intrinsics([f64; 9]),
+    /// Only the horizontal field of view, degrees: an approximation (see [`Camera::at`]).
+    HorizontalFov(f64),
+}
+
+impl Camera {
+    /// The intrinsics at `width x height`, the source's frame size. From a field of view:
+    /// square pixels, `fx = fy = (W / 2) / tan(fov / 2)`, the principal point at the centre
+    /// (pixel centres at integers: `(W − 1) / 2`).
+    pub fn at(&self, width: u32, height: u32) -> [f64; 9] {
+        match *self {
+            Camera::Intrinsics(k) => k,
+            Camera::HorizontalFov(fov) => {
+                let f = (width as f64 / 2.0) / (fov.to_radians() / 2.0).tan();
+                let (cx, cy) = ((width as f64 - 1.0) / 2.0, (height as f64 - 1.0) / 2.0);
+                [f, 0.0, cx, 0.0, f, cy, 0.0, 0.0, 1.0]
+            }
+        }
+    }
+}
+
 /// A custom folder of video frames (PNG or JPEG, taken in name order) with its intrinsics.
 pub fn folder_sequence(dir: &Path, intrinsics: &Path) -> Result<Sequence> {
+    folder_sequence_with(dir, &Camera::Intrinsics(read_intrinsics(intrinsics)?))
+}
+
+/// [`folder_sequence`] with the camera given.
+pub fn folder_sequence_with(dir: &Path, camera: &Camera) -> Result<Sequence> {
     let mut images: Vec<PathBuf> = std::fs::read_dir(dir)
         .map_err(|e| DataError::io("read", dir, e))?
         .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| {
-            p.extension()
-                .and_then(|e| e.to_str())
-                .is_some_and(|e| FRAME_EXTENSIONS.contains(&e.to_ascii_lowercase().as_str()))
-        })
+        .filter(|p| is_frame_image(p))
         .collect();
     images.sort();
     if let Some(e) = images
@@ -201,13 +240,14 @@ pub fn folder_sequence(dir: &Path, intrinsics: &Path) -> Result<Sequence> {
         message: e.to_string(),
     })?;
     Ok(Sequence {
+        keep_top: 1.0,
         name: dir
             .file_name()
             .unwrap_or_default()
             .to_string_lossy()
             .to_string(),
         drive: None,
-        intrinsics: read_intrinsics(intrinsics)?,
+        intrinsics: camera.at(width, height),
         width,
         height,
         frames: images
@@ -220,4 +260,336 @@ pub fn folder_sequence(dir: &Path, intrinsics: &Path) -> Result<Sequence> {
             })
             .collect(),
     })
+}
+
+/// How `prepare --video` picks which decoded frames become the sequence.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum FrameStep {
+    /// Every `n`-th frame.
+    Every(usize),
+    /// The step whose median image change between kept frames is nearest (by ratio) to
+    /// KITTI's median change from one frame to the next, up to [`MAX_FRAME_STEP`].
+    FromMotion,
+}
+
+/// The largest frame step [`FrameStep::FromMotion`] picks (a 60 fps video against KITTI's 10
+/// is a step of 6; beyond 10 the motion between kept frames is rarely the camera's).
+pub const MAX_FRAME_STEP: usize = 10;
+
+/// The size frames are compared at for [`FrameStep::FromMotion`], whatever the training
+/// size (the change measure grows with resolution): the cpu-demo's input.
+pub const CHANGE_ANALYSIS_SIZE: (u32, u32) = (104, 32);
+
+/// KITTI's median image change between consecutive frames (mean grey-level change of the
+/// 1/8 thumbnails, `prepare`'s static-frame measure) at [`CHANGE_ANALYSIS_SIZE`], measured on
+/// the 20 real frames of `../shared/data`, a city drive at 10 Hz
+/// (experiments/2026-12-18-video-prepare.md).
+pub const KITTI_FRAME_CHANGE: f64 = 0.010;
+
+/// What [`video_sequence`] decoded and chose.
+#[derive(Debug, Clone, PartialEq)]
+pub struct VideoReport {
+    pub decoded: usize,
+    pub step: usize,
+    /// Median image change between frames `lag` apart, for `lag` in `1..=MAX_FRAME_STEP`
+    /// (`None` where the video is too short for that lag).
+    pub change_by_step: Vec<Option<f64>>,
+    pub kept: usize,
+}
+
+/// A video as a [`Sequence`]: its frames decoded by `ffmpeg` one at a time, each resized to
+/// `size` (the training size) and written as PNG into `staging` (created; the caller removes
+/// it), then every `step`-th kept. Memory holds one frame and a few thumbnails, never the
+/// video. `camera` describes the video's own frames; its intrinsics are scaled to `size`.
+pub fn video_sequence(
+    video: &Path,
+    camera: &Camera,
+    staging: &Path,
+    size: (u32, u32),
+    step: FrameStep,
+) -> Result<(Sequence, VideoReport)> {
+    if let FrameStep::Every(0) = step {
+        return Err(DataError::BadInput {
+            path: video.to_path_buf(),
+            message: "frame step 0: at least 1".to_string(),
+        });
+    }
+    std::fs::create_dir_all(staging).map_err(|e| DataError::io("create", staging, e))?;
+    let mut frames = crate::video::VideoFrames::open(video)?;
+    let mut source_size = None;
+    let mut paths: Vec<PathBuf> = Vec::new();
+    // The last MAX_FRAME_STEP thumbnails, and the changes at every lag.
+    let mut recent: std::collections::VecDeque<Vec<f32>> = std::collections::VecDeque::new();
+    let mut changes: Vec<Vec<f64>> = vec![Vec::new(); MAX_FRAME_STEP];
+    while let Some(frame) = frames.next_frame()? {
+        let dims = frame.dimensions();
+        match source_size {
+            None => source_size = Some(dims),
+            Some(first) if first != dims => {
+                return Err(DataError::BadInput {
+                    path: video.to_path_buf(),
+                    message: format!(
+                        "frame {} is {}x{}, the first {}x{}: one size per video",
+                        paths.len(),
+                        dims.0,
+                        dims.1,
+                        first.0,
+                        first.1
+                    ),
+                })
+            }
+            _ => {}
+        }
+        let resized = image::imageops::resize(
+            &frame,
+            size.0,
+            size.1,
+            image::imageops::FilterType::Triangle,
+        );
+        let thumb = crate::prepare::thumbnail(&image::imageops::resize(
+            &frame,
+            CHANGE_ANALYSIS_SIZE.0,
+            CHANGE_ANALYSIS_SIZE.1,
+            image::imageops::FilterType::Triangle,
+        ));
+        for (lag, earlier) in recent.iter().rev().enumerate() {
+            let change = thumb
+                .iter()
+                .zip(earlier)
+                .map(|(a, b)| (a - b).abs())
+                .sum::<f32>()
+                / thumb.len().max(1) as f32;
+            changes[lag].push(change as f64);
+        }
+        recent.push_back(thumb);
+        if recent.len() > MAX_FRAME_STEP {
+            recent.pop_front();
+        }
+        let path = staging.join(format!("{:010}.png", paths.len()));
+        resized.save(&path).map_err(|e| DataError::Image {
+            path: path.clone(),
+            message: format!("cannot write: {e}"),
+        })?;
+        paths.push(path);
+    }
+    let (width, height) = source_size.expect("next_frame errs on a video without frames");
+    let change_by_step: Vec<Option<f64>> = changes
+        .into_iter()
+        .map(|mut c| {
+            (!c.is_empty()).then(|| {
+                c.sort_by(f64::total_cmp);
+                c[c.len() / 2]
+            })
+        })
+        .collect();
+    let step = match step {
+        FrameStep::Every(n) => n,
+        FrameStep::FromMotion => {
+            // Distance in log ratio; a step with no change at all is as far as can be.
+            let distance = |c: f64| {
+                if c > 0.0 {
+                    (c / KITTI_FRAME_CHANGE).ln().abs()
+                } else {
+                    f64::INFINITY
+                }
+            };
+            change_by_step
+                .iter()
+                .enumerate()
+                .filter_map(|(lag, c)| c.map(|c| (lag + 1, distance(c))))
+                .min_by(|a, b| a.1.total_cmp(&b.1))
+                .map_or(1, |(step, _)| step)
+        }
+    };
+    let decoded = paths.len();
+    let mut kept = Vec::new();
+    for (i, path) in paths.into_iter().enumerate() {
+        if i % step == 0 {
+            kept.push(Frame {
+                id: (i / step) as u32,
+                image: path,
+                speed_mps: None,
+            });
+        } else {
+            std::fs::remove_file(&path).map_err(|e| DataError::io("remove", &path, e))?;
+        }
+    }
+    let report = VideoReport {
+        decoded,
+        step,
+        change_by_step,
+        kept: kept.len(),
+    };
+    let k = crate::prepare::scale_intrinsics(&camera.at(width, height), (width, height), size);
+    Ok((
+        Sequence {
+            keep_top: 1.0,
+            name: video
+                .file_stem()
+                .unwrap_or_default()
+                .to_string_lossy()
+                .to_string(),
+            drive: None,
+            intrinsics: k,
+            width: size.0,
+            height: size.1,
+            frames: kept,
+        },
+        report,
+    ))
+}
+
+/// SfMLearner's Cityscapes preparation (`data/cityscapes/cityscapes_loader.py`): frames two
+/// apart, to match KITTI's motion per frame at 10 Hz (Cityscapes records at 17 Hz).
+pub const CITYSCAPES_FRAME_GAP: u32 = 2;
+
+/// The share of a Cityscapes frame kept above the ego car's bonnet (SfMLearner crops the
+/// bottom 25 %: its 171-row resize cut to 128 rows).
+pub const CITYSCAPES_KEEP_TOP: f64 = 0.75;
+
+/// The frame sequences of a Cityscapes `leftImg8bit_sequence` split: every
+/// `<split>/<city>/<city>_<seq>_<frame>_leftImg8bit.png`, grouped by city and sequence and
+/// taken [`CITYSCAPES_FRAME_GAP`] apart (one sequence per offset, so no frame is wasted), with
+/// the intrinsics (`fx fy u0 v0`) of `camera/<split>/<city>/<city>_<seq>_*_camera.json`.
+pub fn cityscapes_sequences(root: &Path, split: &str) -> Result<Vec<Sequence>> {
+    let images = root.join("leftImg8bit_sequence").join(split);
+    let bad = |path: &Path, message: String| DataError::BadInput {
+        path: path.to_path_buf(),
+        message,
+    };
+    let mut cities: Vec<PathBuf> = std::fs::read_dir(&images)
+        .map_err(|e| DataError::io("read", &images, e))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.is_dir())
+        .collect();
+    cities.sort();
+    let mut sequences = Vec::new();
+    for city_dir in cities {
+        let city = city_dir
+            .file_name()
+            .unwrap_or_default()
+            .to_string_lossy()
+            .to_string();
+        // (sequence, frame) → file.
+        let mut frames: std::collections::BTreeMap<(String, u32), PathBuf> = Default::default();
+        for entry in
+            std::fs::read_dir(&city_dir).map_err(|e| DataError::io("read", &city_dir, e))?
+        {
+            let path = entry
+                .map_err(|e| DataError::io("read", &city_dir, e))?
+                .path();
+            let name = path
+                .file_name()
+                .unwrap_or_default()
+                .to_string_lossy()
+                .to_string();
+            let Some(stem) = name.strip_suffix("_leftImg8bit.png") else {
+                continue;
+            };
+            let parts: Vec<&str> = stem.split('_').collect();
+            let parsed = match parts.as_slice() {
+                [c, seq, frame] if *c == city && seq.len() == 6 && frame.len() == 6 => {
+                    frame.parse::<u32>().ok().map(|f| (seq.to_string(), f))
+                }
+                _ => None,
+            };
+            let key = parsed.ok_or_else(|| {
+                bad(
+                    &path,
+                    format!(
+                        "not a Cityscapes frame name ({city}_<seq:6>_<frame:6>_leftImg8bit.png)"
+                    ),
+                )
+            })?;
+            if let Some(e) = monoba_kitti::KittiError::not_a_file(&path) {
+                return Err(e.into());
+            }
+            frames.insert(key, path);
+        }
+        let mut by_sequence: std::collections::BTreeMap<String, Vec<(u32, PathBuf)>> =
+            Default::default();
+        for ((seq, frame), path) in frames {
+            by_sequence.entry(seq).or_default().push((frame, path));
+        }
+        for (seq, files) in by_sequence {
+            let camera = cityscapes_camera(root, split, &city, &seq)?;
+            let first = &files[0].1;
+            let (width, height) = image::image_dimensions(first).map_err(|e| DataError::Image {
+                path: first.clone(),
+                message: e.to_string(),
+            })?;
+            for offset in 0..CITYSCAPES_FRAME_GAP {
+                let chosen: Vec<Frame> = files
+                    .iter()
+                    .filter(|(f, _)| f % CITYSCAPES_FRAME_GAP == offset)
+                    .map(|(f, path)| Frame {
+                        // Consecutive ids for frames a gap apart, so a missing one shows as a gap.
+                        id: f / CITYSCAPES_FRAME_GAP,
+                        image: path.clone(),
+                        speed_mps: None,
+                    })
+                    .collect();
+                if chosen.is_empty() {
+                    continue;
+                }
+                sequences.push(Sequence {
+                    name: format!("{city}_{seq}_{offset}"),
+                    drive: None,
+                    intrinsics: camera,
+                    width,
+                    height,
+                    keep_top: CITYSCAPES_KEEP_TOP,
+                    frames: chosen,
+                });
+            }
+        }
+    }
+    if sequences.is_empty() {
+        return Err(bad(
+            &images,
+            "no Cityscapes frames (<city>/<city>_<seq>_<frame>_leftImg8bit.png)".into(),
+        ));
+    }
+    Ok(sequences)
+}
+
+/// The intrinsics of a Cityscapes sequence from its first `camera/<split>/<city>/<city>_<seq>_*_camera.json`.
+fn cityscapes_camera(root: &Path, split: &str, city: &str, seq: &str) -> Result<[f64; 9]> {
+    let dir = root.join("camera").join(split).join(city);
+    let prefix = format!("{city}_{seq}_");
+    let mut files: Vec<PathBuf> = std::fs::read_dir(&dir)
+        .map_err(|e| DataError::io("read", &dir, e))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| {
+            let n = p.file_name().unwrap_or_default().to_string_lossy();
+            n.starts_with(&prefix) && n.ends_with("_camera.json")
+        })
+        .collect();
+    files.sort();
+    let file = files.first().ok_or_else(|| DataError::BadInput {
+        path: dir.clone(),
+        message: format!("no {prefix}*_camera.json for sequence {seq} of {city}"),
+    })?;
+    let text = std::fs::read_to_string(file).map_err(|e| DataError::io("read", file, e))?;
+    let json: serde_json::Value = serde_json::from_str(&text).map_err(|e| DataError::BadInput {
+        path: file.clone(),
+        message: format!("not JSON: {e}"),
+    })?;
+    let get = |key: &str| -> Result<f64> {
+        let v = json["intrinsic"][key]
+            .as_f64()
+            .ok_or_else(|| DataError::BadInput {
+                path: file.clone(),
+                message: format!("no number at intrinsic.{key}"),
+            })?;
+        if !v.is_finite() || ((key == "fx" || key == "fy") && v <= 0.0) {
+            return Err(DataError::BadInput {
+                path: file.clone(),
+                message: format!("intrinsic.{key} = {v}: not a camera"),
+            });
+        }
+        Ok(v)
+    };
+    let (fx, fy, u0, v0) = (get("fx")?, get("fy")?, get("u0")?, get("v0")?);
+    Ok([fx, 0.0, u0, 0.0, fy, v0, 0.0, 0.0, 1.0])
 }

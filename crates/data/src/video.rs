@@ -1,14 +1,14 @@
-//! Video input (`monoba predict` today, `prepare` later): frames decoded by the `ffmpeg`
-//! program, streamed as PPM.
+//! Video input and output through the `ffmpeg` program: frames decoded and streamed as PPM
+//! (`monoba predict`), and frames encoded from raw RGB on a pipe (`predict`'s depth video).
 //!
 //! Why a subprocess rather than linking libav*: the binary keeps building and running without
 //! FFmpeg's development libraries; a user who has `ffmpeg` on `PATH` (every distribution
 //! packages it) gets video input, anyone else a clear error. Frames are read one at a time
 //! from the pipe (`-f image2pipe -vcodec ppm`), so memory does not grow with the video.
 
-use std::io::{BufRead, BufReader, Read};
+use std::io::{BufRead, BufReader, Read, Write};
 use std::path::{Path, PathBuf};
-use std::process::{Child, ChildStdout, Command, Stdio};
+use std::process::{Child, ChildStdin, ChildStdout, Command, Stdio};
 use std::thread::JoinHandle;
 
 use image::RgbImage;
@@ -45,6 +45,15 @@ pub struct VideoFrames {
 
 /// How much of ffmpeg's last words an error keeps.
 const STDERR_TAIL: usize = 4096;
+
+/// What `ffmpeg` said on stderr (the drained tail, trimmed), once it has ended.
+fn last_words(tail: &mut Option<JoinHandle<String>>) -> String {
+    tail.take()
+        .and_then(|t| t.join().ok())
+        .unwrap_or_default()
+        .trim()
+        .to_string()
+}
 
 /// Reads `r` to its end on a thread, keeping its last [`STDERR_TAIL`] bytes.
 fn drain_tail(mut r: impl Read + Send + 'static) -> JoinHandle<String> {
@@ -131,18 +140,13 @@ impl VideoFrames {
                     .child
                     .wait()
                     .map_err(|e| DataError::io("wait for ffmpeg on", &self.path, e))?;
-                let err = self
-                    .stderr
-                    .take()
-                    .and_then(|t| t.join().ok())
-                    .unwrap_or_default();
+                let err = last_words(&mut self.stderr);
                 if !status.success() || self.decoded == 0 {
                     return Err(video_error(
                         &self.path,
                         format!(
-                            "ffmpeg could not decode the video ({status}, {} frames): {}",
+                            "ffmpeg could not decode the video ({status}, {} frames): {err}",
                             self.decoded,
-                            err.trim()
                         ),
                     ));
                 }
@@ -156,6 +160,165 @@ impl Drop for VideoFrames {
     fn drop(&mut self) {
         let _ = self.child.kill();
         let _ = self.child.wait();
+    }
+}
+
+/// The frame rate of `path`'s first video stream as `ffprobe` reports it (`30000/1001`, say),
+/// for an output video that plays at the input's speed.
+pub fn frame_rate(path: &Path) -> Result<String> {
+    let out = Command::new("ffprobe")
+        .args(["-v", "error", "-select_streams", "v:0", "-show_entries"])
+        .args([
+            "stream=avg_frame_rate",
+            "-of",
+            "default=noprint_wrappers=1:nokey=1",
+        ])
+        .arg(path)
+        .stdin(Stdio::null())
+        .output()
+        .map_err(|e| {
+            video_error(
+                path,
+                format!("reading the frame rate needs the `ffprobe` program (part of ffmpeg): {e}"),
+            )
+        })?;
+    let text = String::from_utf8_lossy(&out.stdout).trim().to_string();
+    let valid = text.split_once('/').map_or_else(
+        || text.parse::<f64>().is_ok_and(|v| v > 0.0),
+        |(n, d)| n.parse::<f64>().is_ok_and(|n| n > 0.0) && d.parse::<f64>().is_ok_and(|d| d > 0.0),
+    );
+    if !out.status.success() || !valid {
+        return Err(video_error(
+            path,
+            format!(
+                "ffprobe gave no frame rate ({:?}): {}",
+                text,
+                String::from_utf8_lossy(&out.stderr).trim()
+            ),
+        ));
+    }
+    Ok(text)
+}
+
+/// A video written frame by frame: raw RGB8 frames piped into `ffmpeg`, encoded as H.264
+/// (yuv420p, so every player reads it). The file appears under its name only once `ffmpeg`
+/// has finished it; until then it is written next to it under a temporary name.
+pub struct VideoWriter {
+    path: PathBuf,
+    partial: PathBuf,
+    child: Child,
+    stdin: Option<ChildStdin>,
+    stderr: Option<JoinHandle<String>>,
+    size: (u32, u32),
+    written: usize,
+}
+
+impl VideoWriter {
+    /// Starts `ffmpeg` encoding `width x height` frames at `rate` (frames per second, a number
+    /// or a ratio such as `30000/1001`) into `path`.
+    pub fn create(path: &Path, width: u32, height: u32, rate: &str) -> Result<Self> {
+        let name = path
+            .file_name()
+            .ok_or_else(|| video_error(path, "not a file name"))?
+            .to_string_lossy();
+        let partial = path.with_file_name(format!(".{name}.partial"));
+        let mut child = Command::new("ffmpeg")
+            .args([
+                "-nostdin", "-v", "error", "-y", "-f", "rawvideo", "-pix_fmt", "rgb24",
+            ])
+            .args(["-s", &format!("{width}x{height}"), "-r", rate, "-i", "-"])
+            // yuv420p needs even sizes: pad by a black row or column where odd.
+            .args(["-vf", "pad=ceil(iw/2)*2:ceil(ih/2)*2"])
+            .args(["-c:v", "libx264", "-pix_fmt", "yuv420p", "-f", "mp4"])
+            .arg(&partial)
+            .stdin(Stdio::piped())
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .map_err(|e| {
+                video_error(
+                    path,
+                    format!(
+                        "writing a video needs the `ffmpeg` program on PATH ({e}); install it \
+                         (e.g. `apt install ffmpeg`)"
+                    ),
+                )
+            })?;
+        let stdin = child.stdin.take();
+        let stderr = child.stderr.take().map(drain_tail);
+        Ok(Self {
+            path: path.to_path_buf(),
+            partial,
+            child,
+            stdin,
+            stderr,
+            size: (width, height),
+            written: 0,
+        })
+    }
+
+    /// Appends one frame (of the size given to [`VideoWriter::create`]).
+    pub fn write_frame(&mut self, frame: &RgbImage) -> Result<()> {
+        if frame.dimensions() != self.size {
+            return Err(video_error(
+                &self.path,
+                format!(
+                    "frame {} is {:?}, the video {:?}",
+                    self.written,
+                    frame.dimensions(),
+                    self.size
+                ),
+            ));
+        }
+        let stdin = self.stdin.as_mut().expect("open until finish");
+        if let Err(e) = stdin.write_all(frame.as_raw()) {
+            // ffmpeg has stopped reading: its own words say why.
+            let said = self.stop();
+            return Err(video_error(
+                &self.path,
+                format!("ffmpeg stopped at frame {} ({e}): {said}", self.written),
+            ));
+        }
+        self.written += 1;
+        Ok(())
+    }
+
+    /// Closes the pipe, waits for `ffmpeg` and moves the finished file into place; returns
+    /// the number of frames.
+    pub fn finish(mut self) -> Result<usize> {
+        drop(self.stdin.take());
+        let status = self
+            .child
+            .wait()
+            .map_err(|e| DataError::io("wait for ffmpeg on", &self.path, e))?;
+        let said = last_words(&mut self.stderr);
+        if !status.success() {
+            let _ = std::fs::remove_file(&self.partial);
+            return Err(video_error(
+                &self.path,
+                format!("ffmpeg could not encode the video ({status}): {said}"),
+            ));
+        }
+        std::fs::rename(&self.partial, &self.path)
+            .map_err(|e| DataError::io("move into place", &self.path, e))?;
+        Ok(self.written)
+    }
+
+    /// Ends `ffmpeg` and removes the unfinished file; what it said.
+    fn stop(&mut self) -> String {
+        drop(self.stdin.take());
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+        let _ = std::fs::remove_file(&self.partial);
+        last_words(&mut self.stderr)
+    }
+}
+
+impl Drop for VideoWriter {
+    fn drop(&mut self) {
+        if self.stdin.is_some() {
+            self.stop();
+        }
     }
 }
 

@@ -245,6 +245,10 @@ pub struct ImageResult {
     pub metrics: DepthMetrics,
     /// The median-scaling ratio applied (1 without median scaling).
     pub scale_ratio: f64,
+    /// What median scaling would multiply the (fixed-scaled) prediction by: 1 for a
+    /// prediction whose scale is right, so it measures the error of a metric scale (from the
+    /// camera height, say) against the per-image oracle.
+    pub oracle_ratio: f64,
     pub valid_pixels: usize,
 }
 
@@ -257,6 +261,10 @@ pub struct DepthReport {
     /// Median of the per-image ratios, and the std of `ratios / median` (monodepth2's print).
     pub ratio_median: Option<f64>,
     pub ratio_std: Option<f64>,
+    /// Without median scaling: the median over images of the oracle ratio, and of
+    /// `|oracle ratio − 1|` (the relative error of the prediction's own scale).
+    pub oracle_ratio_median: Option<f64>,
+    pub oracle_error_median: Option<f64>,
     pub per_image: Vec<ImageResult>,
 }
 
@@ -323,10 +331,9 @@ pub fn evaluate_image(
         Scaling::Fixed(f) => f,
         _ => 1.0,
     };
+    let oracle_ratio = median_by(&mut pairs, |q| q.0) / (fixed * median_by(&mut pairs, |q| q.1));
     let scale_ratio = match options.scaling {
-        Scaling::Median => {
-            median_by(&mut pairs, |q| q.0) / (fixed * median_by(&mut pairs, |q| q.1))
-        }
+        Scaling::Median => oracle_ratio,
         _ => 1.0,
     };
     let factor = fixed * scale_ratio;
@@ -339,6 +346,7 @@ pub fn evaluate_image(
     Ok(ImageResult {
         metrics,
         scale_ratio,
+        oracle_ratio,
         valid_pixels: pairs.len(),
     })
 }
@@ -380,12 +388,21 @@ pub fn evaluate(
     } else {
         (None, None)
     };
+    let (oracle_ratio_median, oracle_error_median) = if options.scaling == Scaling::Median {
+        (None, None)
+    } else {
+        let mut ratios: Vec<f64> = per_image.iter().map(|r| r.oracle_ratio).collect();
+        let mut errors: Vec<f64> = ratios.iter().map(|r| (r - 1.0).abs()).collect();
+        (Some(median(&mut ratios)), Some(median(&mut errors)))
+    };
     Ok(DepthReport {
         options: *options,
         images: gt.len(),
         mean: DepthMetrics::mean(&metrics),
         ratio_median,
         ratio_std,
+        oracle_ratio_median,
+        oracle_error_median,
         per_image,
     })
 }
@@ -396,6 +413,11 @@ impl DepthReport {
         let mut s = String::new();
         if let (Some(m), Some(sd)) = (self.ratio_median, self.ratio_std) {
             s.push_str(&format!(" Scaling ratios | med: {m:0.3} | std: {sd:0.3}\n"));
+        }
+        if let (Some(m), Some(e)) = (self.oracle_ratio_median, self.oracle_error_median) {
+            s.push_str(&format!(
+                " Own scale against median scaling | ratio med: {m:0.3} | |ratio - 1| med: {e:0.3}\n"
+            ));
         }
         s.push_str(&format!(" Images: {}\n", self.images));
         s.push('\n');

@@ -11,6 +11,7 @@
 pub mod arrays;
 pub mod depth;
 pub mod error;
+pub mod ground;
 pub mod make3d;
 pub mod map;
 pub mod pose;

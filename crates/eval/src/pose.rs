@@ -424,3 +424,61 @@ pub fn monodepth2_ate(
         .collect();
     Ok(AteReport::new("monodepth2-track", errors))
 }
+
+/// A trajectory from pairwise motions: `next_from_current[i]` is `T(i+1 ← i)` (it maps points
+/// of camera `i` into camera `i+1`, the pose network's `b_from_a`); returns `world_from_camera`
+/// of every frame, the first camera being the world (`T_0 = I`,
+/// `T_{i+1} = T_i · inv(T(i+1 ← i))`). An error names the first singular motion.
+pub fn chain_pairwise(next_from_current: &[Matrix4<f64>]) -> Result<Vec<Matrix4<f64>>> {
+    let mut world_from_camera = Vec::with_capacity(next_from_current.len() + 1);
+    world_from_camera.push(Matrix4::identity());
+    for (i, m) in next_from_current.iter().enumerate() {
+        if let Some(problem) = pose_problem(m) {
+            return Err(EvalError::Mismatch(format!(
+                "motion from frame {i} to {}: {problem}",
+                i + 1
+            )));
+        }
+        let current_from_next = m.try_inverse().ok_or_else(|| {
+            EvalError::Mismatch(format!("motion from frame {i} to {}: singular", i + 1))
+        })?;
+        let last = *world_from_camera.last().expect("starts with the identity");
+        world_from_camera.push(last * current_from_next);
+    }
+    Ok(world_from_camera)
+}
+
+/// SfMLearner's snippet files of a trajectory: for every window of [`SNIPPET_LENGTH`] frames,
+/// the poses of its frames relative to its first (`inv(T_first) · T_frame`, so the first is
+/// the identity) with their timestamps; `(first frame index, poses)`, as its
+/// `test_kitti_pose.py` writes them (one `%06d.txt` per window, TUM lines).
+pub fn snippet_files(
+    world_from_camera: &[Matrix4<f64>],
+    timestamps: &[f64],
+) -> Result<Vec<(usize, Vec<TumPose>)>> {
+    if timestamps.len() != world_from_camera.len() {
+        return Err(EvalError::Mismatch(format!(
+            "{} timestamps for {} poses",
+            timestamps.len(),
+            world_from_camera.len()
+        )));
+    }
+    check_poses(world_from_camera, "trajectory")?;
+    if world_from_camera.len() < SNIPPET_LENGTH {
+        return Ok(Vec::new());
+    }
+    (0..=world_from_camera.len() - SNIPPET_LENGTH)
+        .map(|start| {
+            let first_from_world = world_from_camera[start]
+                .try_inverse()
+                .ok_or_else(|| EvalError::Mismatch(format!("pose {start} is singular")))?;
+            let poses = (start..start + SNIPPET_LENGTH)
+                .map(|i| TumPose {
+                    timestamp: timestamps[i],
+                    pose: first_from_world * world_from_camera[i],
+                })
+                .collect();
+            Ok((start, poses))
+        })
+        .collect()
+}

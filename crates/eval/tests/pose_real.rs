@@ -1,8 +1,8 @@
 //! Pose protocols on the real KITTI odometry trajectories in `../shared/data/kitti_odometry_poses`.
 
 use monoba_eval::pose::{
-    compute_ate, monodepth2_ate, pairwise_from_global, read_kitti_poses, sfmlearner_ate,
-    snippet_positions, SNIPPET_LENGTH,
+    chain_pairwise, compute_ate, monodepth2_ate, pairwise_from_global, read_kitti_poses,
+    sfmlearner_ate, sfmlearner_ate_snippets, snippet_files, snippet_positions, SNIPPET_LENGTH,
 };
 use nalgebra::{Matrix4, Vector3};
 
@@ -197,4 +197,79 @@ fn singular_poses_are_errors_naming_where_they_are_not_panics() {
         e.contains("snippet.txt:2") && e.contains("quaternion"),
         "{e}"
     );
+}
+
+#[test]
+fn pairwise_motions_chain_back_into_the_trajectory_they_came_from() {
+    let Some(gt) = trajectory("09") else { return };
+    let gt = &gt[..200];
+    // monodepth2's pairwise convention is T(i+1 <- i), the pose network's `b_from_a`.
+    let pairwise = pairwise_from_global(gt).unwrap();
+    let chained = chain_pairwise(&pairwise).unwrap();
+    assert_eq!(chained.len(), gt.len());
+    let first_from_world = gt[0].try_inverse().unwrap();
+    for (i, (c, g)) in chained.iter().zip(gt).enumerate() {
+        let expected = first_from_world * g;
+        let err = (c - expected).abs().max();
+        assert!(err < 1e-9, "pose {i}: chained differs by {err}");
+    }
+    // A straight drive at 1 m per frame: camera z forward, so T(i+1 <- i) moves points back.
+    let mut back = Matrix4::identity();
+    back[(2, 3)] = -1.0;
+    let straight = chain_pairwise(&vec![back; 4]).unwrap();
+    for (i, p) in straight.iter().enumerate() {
+        assert!((p[(2, 3)] - i as f64).abs() < 1e-12, "frame {i}: {p}");
+    }
+    let mut singular = back;
+    singular[(0, 0)] = 0.0;
+    let err = chain_pairwise(&[back, singular]).unwrap_err().to_string();
+    assert!(err.contains("frame 1 to 2"), "{err}");
+}
+
+#[test]
+fn snippet_files_score_as_the_trajectory_they_came_from() {
+    let Some(gt) = trajectory("10") else { return };
+    let gt = &gt[..60];
+    let times: Vec<f64> = (0..gt.len()).map(|i| i as f64 * 0.1).collect();
+    let gt_files = snippet_files(gt, &times).unwrap();
+    assert_eq!(gt_files.len(), gt.len() - SNIPPET_LENGTH + 1);
+    for (start, poses) in &gt_files {
+        assert_eq!(poses.len(), SNIPPET_LENGTH);
+        assert!((poses[0].pose - Matrix4::identity()).abs().max() < 1e-9);
+        let positions = snippet_positions(gt, *start, SNIPPET_LENGTH).unwrap();
+        for (p, q) in poses.iter().zip(&positions) {
+            assert!((p.pose.fixed_view::<3, 1>(0, 3) - q).norm() < 1e-9);
+        }
+    }
+    // A perturbed prediction scores the same through its snippet files as through the
+    // trajectory protocol.
+    let pred: Vec<Matrix4<f64>> = gt
+        .iter()
+        .enumerate()
+        .map(|(i, p)| {
+            let mut q = *p;
+            q[(0, 3)] += 0.05 * (i as f64 * 0.7).sin();
+            q
+        })
+        .collect();
+    let pred_files = snippet_files(&pred, &times).unwrap();
+    let pairs: Vec<_> = gt_files
+        .into_iter()
+        .zip(pred_files)
+        .map(|((_, g), (_, p))| (g, p))
+        .collect();
+    let from_files = sfmlearner_ate_snippets(&pairs, 0.01).unwrap();
+    let direct = sfmlearner_ate(gt, &pred).unwrap();
+    assert!(
+        direct.mean > 1e-3,
+        "the perturbation shows: {}",
+        direct.mean
+    );
+    assert!(
+        (from_files.mean - direct.mean).abs() < 1e-9,
+        "{} against {}",
+        from_files.mean,
+        direct.mean
+    );
+    assert!(snippet_files(gt, &times[1..]).is_err());
 }

@@ -234,6 +234,48 @@ impl<'a> Run<'a> {
         eval: Option<&'a EvalSet>,
         device: &Device,
     ) -> Result<Self> {
+        Self::start(config, data, run, eval, device, None)
+    }
+
+    /// Starts a new run as [`Run::new`] does, with the networks' weights of `weights` (another
+    /// run's checkpoint: pretraining, then fine-tuning) instead of a fresh initialisation; the
+    /// optimiser, the schedule and the step count start afresh. The two runs' model settings
+    /// must agree (the weights would not fit otherwise); an error names those that differ.
+    pub fn new_initialised(
+        config: &TrainConfig,
+        data: &Path,
+        run: &Path,
+        eval: Option<&'a EvalSet>,
+        device: &Device,
+        weights: &Checkpoint,
+    ) -> Result<Self> {
+        let mut theirs = config.clone();
+        theirs.model = weights.config.model.clone();
+        let differ: Vec<String> = config
+            .differences(&theirs)
+            .into_iter()
+            .filter(|p| p.starts_with("model"))
+            .collect();
+        if !differ.is_empty() {
+            return Err(TrainError::checkpoint(
+                &weights.dir,
+                format!(
+                    "its networks differ from this run's in {}: the weights cannot start it",
+                    differ.join(", ")
+                ),
+            ));
+        }
+        Self::start(config, data, run, eval, device, Some(weights))
+    }
+
+    fn start(
+        config: &TrainConfig,
+        data: &Path,
+        run: &Path,
+        eval: Option<&'a EvalSet>,
+        device: &Device,
+        weights: Option<&Checkpoint>,
+    ) -> Result<Self> {
         std::fs::create_dir_all(run).map_err(|e| TrainError::io("create", run, e))?;
         let lock = RunLock::take(run)?;
         if let Some(dir) = checkpoint::latest_dir(run)? {
@@ -245,7 +287,18 @@ impl<'a> Run<'a> {
         }
         config.validate()?;
         device.seed(config.seed);
-        let model = MonobaModel::new(&config.model, device);
+        let (model, notes) = match weights {
+            None => (MonobaModel::new(&config.model, device), Vec::new()),
+            Some(c) => (
+                c.model(device)?,
+                vec![format!(
+                    "networks initialised from {} (step {} of its run); optimiser and schedule \
+                     start afresh",
+                    c.dir.display(),
+                    c.state.step
+                )],
+            ),
+        };
         let state = TrainState {
             step: 0,
             epoch: 0,
@@ -260,7 +313,7 @@ impl<'a> Run<'a> {
             state,
             resumed_from: None,
             lock,
-            notes: Vec::new(),
+            notes,
         };
         Self::open(config.clone(), data, run, eval, device, start)
     }

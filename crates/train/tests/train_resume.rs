@@ -505,3 +505,58 @@ fn a_second_writer_of_a_run_folder_is_refused_naming_the_first() {
     assert!(err.contains(&pid), "{err}");
     drop(held);
 }
+
+#[test]
+fn a_new_run_starts_from_another_runs_weights_with_a_fresh_optimiser() {
+    let f = fixture();
+    let pretrained = run(&f, "pretrain", &for_steps(2), false).unwrap();
+    let weights = Checkpoint::resolve(&pretrained, false).unwrap();
+    assert_eq!(weights.state.step, 2);
+    let config = for_steps(2);
+    let image = image::RgbImage::from_fn(48, 16, |x, y| {
+        image::Rgb([(x * 5) as u8, (y * 13) as u8, ((x + y) * 3) as u8])
+    });
+    let depth_of =
+        |predictor: DepthPredictor| predictor.inverse_depth(std::slice::from_ref(&image), 1);
+    let expected = depth_of(DepthPredictor::from_checkpoint(&weights, &device()).unwrap());
+    let tuned = Run::new_initialised(
+        &config,
+        &f.prepared,
+        &f.root.join("finetune"),
+        None,
+        &device(),
+        &weights,
+    )
+    .unwrap();
+    assert_eq!(tuned.steps(), 0, "the step count starts afresh");
+    let got = depth_of(DepthPredictor::new(
+        &tuned.model().depth,
+        config.model.clone(),
+    ));
+    assert_eq!(got, expected, "the pretrained networks, unchanged");
+    tuned.train(&mut Silent).unwrap();
+    let fresh = Run::new(&config, &f.prepared, &f.root.join("fresh"), None, &device()).unwrap();
+    let fresh_depth = depth_of(DepthPredictor::new(
+        &fresh.model().depth,
+        config.model.clone(),
+    ));
+    assert_ne!(fresh_depth, expected, "a fresh run starts elsewhere");
+    // Other networks cannot take the weights: the error names what differs.
+    let mut wider = for_steps(2);
+    wider.model = ModelConfig::new().at_size(16, 48).narrowed(4, 4);
+    let err = Run::new_initialised(
+        &wider,
+        &f.prepared,
+        &f.root.join("wider"),
+        None,
+        &device(),
+        &weights,
+    )
+    .err()
+    .expect("refused")
+    .to_string();
+    assert!(
+        err.contains("networks differ") && err.contains("model."),
+        "{err}"
+    );
+}

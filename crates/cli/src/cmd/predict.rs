@@ -1,78 +1,21 @@
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
 use image::RgbImage;
+use monoba_data::prepare::scale_intrinsics;
 use monoba_data::sources::read_intrinsics;
-use monoba_kitti::splits::SplitList;
 use monoba_train::checkpoint::Checkpoint;
 use monoba_train::infer::{depth_at, DepthPredictor};
 use monoba_train::visual::{colorize_inverse_depth, write_ply};
 use ndarray::Array3;
 
-use crate::device::{describe, device, DeviceArg};
+use monoba_eval::ground::{fit_ground, GroundOptions};
+
 use monoba_data::video;
 
-/// One input frame: its output name, where it came from (for messages) and its pixels.
-struct Frame {
-    name: String,
-    source: String,
-    image: RgbImage,
-}
-
-/// Where the frames come from: image files (decoded a batch at a time) or a video.
-enum Frames {
-    Files {
-        files: Vec<(String, PathBuf)>,
-        next: usize,
-    },
-    Video {
-        stem: String,
-        frames: video::VideoFrames,
-        next: usize,
-    },
-}
-
-impl Frames {
-    /// Up to `n` next frames; empty at the end.
-    fn next_batch(&mut self, n: usize) -> Result<Vec<Frame>> {
-        match self {
-            Frames::Files { files, next } => {
-                let end = (*next + n).min(files.len());
-                let chunk = files[*next..end]
-                    .iter()
-                    .map(|(name, p)| {
-                        let image = image::open(p)
-                            .with_context(|| format!("{}: cannot decode the image", p.display()))?
-                            .to_rgb8();
-                        Ok(Frame {
-                            name: name.clone(),
-                            source: p.display().to_string(),
-                            image,
-                        })
-                    })
-                    .collect::<Result<_>>()?;
-                *next = end;
-                Ok(chunk)
-            }
-            Frames::Video { stem, frames, next } => {
-                let mut chunk = Vec::with_capacity(n);
-                while chunk.len() < n {
-                    let Some(image) = frames.next_frame()? else {
-                        break;
-                    };
-                    chunk.push(Frame {
-                        name: format!("{stem}_{:06}", *next),
-                        source: format!("frame {} of {stem}", *next),
-                        image,
-                    });
-                    *next += 1;
-                }
-                Ok(chunk)
-            }
-        }
-    }
-}
+use super::frames::Frames;
+use crate::device::{describe, device, DeviceArg};
 
 #[derive(clap::Args)]
 #[command(group(clap::ArgGroup::new("source").required(true).args(["input", "split"])))]
@@ -105,70 +48,38 @@ pub struct Args {
     /// `disparities.npy`, in input order: what `monoba eval --pred` reads.
     #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
     pub stack: bool,
+    /// For a video input: `<video>_depth.mp4`, each frame beside its colour-mapped inverse
+    /// depth, at the input's frame rate (encoded by the `ffmpeg` program as it goes).
+    #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
+    pub depth_video: bool,
     /// Coloured point cloud `<name>.ply` (needs --intrinsics).
     #[arg(long, requires = "intrinsics")]
     pub ply: bool,
-    /// Intrinsics at the input images' size (`fx fy cx cy`, 3x3 or 3x4), for --ply.
+    /// Intrinsics at the input images' size (`fx fy cx cy`, 3x3 or 3x4), for --ply and
+    /// --camera-height.
     #[arg(long)]
     pub intrinsics: Option<PathBuf>,
     /// Depth scale: monocular depth is relative (mean inverse depth 1); multiply by this.
-    #[arg(long, default_value_t = 1.0)]
+    #[arg(long, default_value_t = 1.0, conflicts_with = "camera_height")]
     pub scale: f32,
+    /// Metric depth from the camera's height above the road, metres (KITTI: 1.65): the
+    /// ground plane is fitted in each predicted point cloud and the depth scaled so the
+    /// camera sits this high above it. Needs --intrinsics; writes `depths.npy` (metric, the
+    /// network's output size) and `scales.txt`.
+    #[arg(long, requires = "intrinsics")]
+    pub camera_height: Option<f64>,
     #[arg(long, value_enum, default_value = "auto")]
     pub device: DeviceArg,
 }
 
-fn is_image(p: &Path) -> bool {
-    p.extension()
-        .and_then(|e| e.to_str())
-        .is_some_and(|e| matches!(e.to_ascii_lowercase().as_str(), "png" | "jpg" | "jpeg"))
-}
-
-/// The inputs as (output name, path).
-fn inputs(args: &Args) -> Result<Vec<(String, PathBuf)>> {
-    if let Some(split) = &args.split {
-        let root = args.kitti_raw.as_ref().expect("clap requires --kitti-raw");
-        let list = SplitList::read(split)?;
-        return list
-            .entries
-            .iter()
-            .enumerate()
-            .map(|(i, e)| {
-                let path = e.drive_in(root).image(e.side.camera(), e.frame)?;
-                Ok((
-                    format!("{i:05}_{}_{:010}_{}", e.drive, e.frame, e.side.letter()),
-                    path,
-                ))
-            })
-            .collect();
-    }
-    let input = args.input.as_ref().expect("clap requires a source");
-    if input.is_dir() {
-        let mut files: Vec<PathBuf> = std::fs::read_dir(input)
-            .with_context(|| format!("reading {}", input.display()))?
-            .filter_map(|e| e.ok().map(|e| e.path()))
-            .filter(|p| p.is_file() && is_image(p))
-            .collect();
-        files.sort();
-        if files.is_empty() {
-            bail!("{}: no PNG or JPEG image in the folder", input.display());
-        }
-        return Ok(files
-            .into_iter()
-            .map(|p| (p.file_stem().unwrap().to_string_lossy().into_owned(), p))
-            .collect());
-    }
-    if !input.is_file() {
-        bail!("{}: no such image, folder or video", input.display());
-    }
-    Ok(vec![(
-        input
-            .file_stem()
-            .unwrap_or_default()
-            .to_string_lossy()
-            .into_owned(),
-        input.clone(),
-    )])
+/// `fx fy cx cy` of the 3x3 `k` given at the image size `from`, at the size `to`.
+fn intrinsics_at(k: &[f64; 9], from: (usize, usize), to: (usize, usize)) -> [f64; 4] {
+    let k = scale_intrinsics(
+        k,
+        (from.0 as u32, from.1 as u32),
+        (to.0 as u32, to.1 as u32),
+    );
+    [k[0], k[4], k[2], k[5]]
 }
 
 pub fn run(args: Args) -> Result<()> {
@@ -181,6 +92,11 @@ pub fn run(args: Args) -> Result<()> {
             args.scale
         );
     }
+    if let Some(h) = args.camera_height {
+        if !(h.is_finite() && h > 0.0) {
+            bail!("--camera-height {h}: the height must be a positive number of metres");
+        }
+    }
     let device = device(args.device)?;
     println!("{}", describe(&device));
     let checkpoint = Checkpoint::resolve(&args.checkpoint, false)?;
@@ -190,21 +106,11 @@ pub fn run(args: Args) -> Result<()> {
         .as_deref()
         .map(read_intrinsics)
         .transpose()?;
-    let mut frames = match args.input.as_deref().filter(|p| video::is_video(p)) {
-        Some(path) => Frames::Video {
-            stem: path
-                .file_stem()
-                .unwrap_or_default()
-                .to_string_lossy()
-                .into_owned(),
-            frames: video::VideoFrames::open(path)?,
-            next: 0,
-        },
-        None => Frames::Files {
-            files: inputs(&args)?,
-            next: 0,
-        },
-    };
+    let mut frames = Frames::open(
+        args.input.as_deref(),
+        args.split.as_deref(),
+        args.kitti_raw.as_deref(),
+    )?;
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
     let start = Instant::now();
@@ -212,7 +118,15 @@ pub fn run(args: Args) -> Result<()> {
         Frames::Files { files, .. } => crate::progress::progress(files.len() as u64, "predict"),
         Frames::Video { .. } => indicatif::ProgressBar::new_spinner().with_message("predict"),
     };
+    // The depth video of a video input, opened at its first frame (its size is known then).
+    let video_input = args
+        .input
+        .as_deref()
+        .filter(|p| video::is_video(p) && args.depth_video);
+    let mut depth_video: Option<video::VideoWriter> = None;
     let mut stack: Vec<monoba_eval::map::Map<monoba_eval::map::InverseDepth>> = Vec::new();
+    let mut metric: Vec<monoba_eval::map::Map<monoba_eval::map::Depth>> = Vec::new();
+    let mut scales = String::from("# name scale ground_inliers searched\n");
     let mut points = 0usize;
     let mut count = 0usize;
     loop {
@@ -227,14 +141,58 @@ pub fn run(args: Args) -> Result<()> {
         let disps = predictor.inverse_depth(&images, args.batch);
         for (((name, source), img), disp) in labels.iter().zip(&images).zip(disps) {
             let (w, h) = (img.width() as usize, img.height() as usize);
-            if args.png {
-                let up = disp.resized(h, w);
-                let p = args.out.join(format!("{name}_disp.png"));
-                colorize_inverse_depth(&up)
-                    .save(&p)
-                    .with_context(|| format!("writing {}", p.display()))?;
+            let scale = match args.camera_height {
+                Some(camera_height) => {
+                    let k = k.as_ref().expect("clap requires --intrinsics");
+                    let relative = disp.to_depth(disp.height, disp.width, 1.0);
+                    let fit = fit_ground(
+                        &relative,
+                        intrinsics_at(k, (w, h), (disp.width, disp.height)),
+                        &GroundOptions::default(),
+                    )
+                    .with_context(|| {
+                        format!("{source}: no metric scale from the camera height (give --scale instead)")
+                    })?;
+                    let scale = fit.scale_for(camera_height);
+                    scales.push_str(&format!(
+                        "{name} {scale:.6} {} {}\n",
+                        fit.inliers, fit.searched
+                    ));
+                    metric.push(disp.to_depth(disp.height, disp.width, scale as f32));
+                    scale as f32
+                }
+                None => args.scale,
+            };
+            if args.png || video_input.is_some() {
+                let colours = colorize_inverse_depth(&disp.resized(h, w));
+                if args.png {
+                    let p = args.out.join(format!("{name}_disp.png"));
+                    colours
+                        .save(&p)
+                        .with_context(|| format!("writing {}", p.display()))?;
+                }
+                if let Some(input) = video_input {
+                    if depth_video.is_none() {
+                        let stem = input.file_stem().unwrap_or_default().to_string_lossy();
+                        let out = args.out.join(format!("{stem}_depth.mp4"));
+                        let rate = video::frame_rate(input)?;
+                        depth_video = Some(video::VideoWriter::create(
+                            &out,
+                            2 * w as u32,
+                            h as u32,
+                            &rate,
+                        )?);
+                    }
+                    let mut side_by_side = RgbImage::new(2 * w as u32, h as u32);
+                    image::imageops::replace(&mut side_by_side, img, 0, 0);
+                    image::imageops::replace(&mut side_by_side, &colours, w as i64, 0);
+                    depth_video
+                        .as_mut()
+                        .expect("opened above")
+                        .write_frame(&side_by_side)?;
+                }
             }
-            let depth = depth_at(&disp, h, w, args.scale);
+            let depth = depth_at(&disp, h, w, scale);
             if args.npy {
                 let p = args.out.join(format!("{name}_depth.npy"));
                 let arr = ndarray::Array2::from_shape_vec((h, w), depth.data.clone())
@@ -256,6 +214,13 @@ pub fn run(args: Args) -> Result<()> {
         }
     }
     bar.finish_and_clear();
+    let video_note = match depth_video {
+        Some(writer) => {
+            let frames = writer.finish()?;
+            format!(", a depth video of {frames} frames")
+        }
+        None => String::new(),
+    };
     if args.stack && !stack.is_empty() {
         let (h, w) = (stack[0].height, stack[0].width);
         let data: Vec<f32> = stack.iter().flat_map(|m| m.data.iter().copied()).collect();
@@ -263,8 +228,17 @@ pub fn run(args: Args) -> Result<()> {
         let p = args.out.join("disparities.npy");
         ndarray_npy::write_npy(&p, &arr).with_context(|| format!("writing {}", p.display()))?;
     }
+    if !metric.is_empty() {
+        let (h, w) = (metric[0].height, metric[0].width);
+        let data: Vec<f32> = metric.iter().flat_map(|m| m.data.iter().copied()).collect();
+        let arr = Array3::from_shape_vec((metric.len(), h, w), data).expect("N x h x w values");
+        let p = args.out.join("depths.npy");
+        ndarray_npy::write_npy(&p, &arr).with_context(|| format!("writing {}", p.display()))?;
+        let p = args.out.join("scales.txt");
+        std::fs::write(&p, &scales).with_context(|| format!("writing {}", p.display()))?;
+    }
     println!(
-        "predicted {} images with {} into {} in {:.2} s{}",
+        "predicted {} images with {} into {} in {:.2} s{video_note}{}",
         count,
         checkpoint.dir.display(),
         args.out.display(),

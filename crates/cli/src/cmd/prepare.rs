@@ -3,21 +3,44 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result};
 use monoba_data::prepare::{prepare, PrepareConfig, StaticRule};
-use monoba_data::sources::{folder_sequence, kitti_sequences};
+use monoba_data::sources::{
+    cityscapes_sequences, folder_sequence_with, kitti_sequences, read_intrinsics, video_sequence,
+    Camera, FrameStep, KITTI_FRAME_CHANGE,
+};
 use monoba_kitti::splits::{SplitList, StaticFrames, TestScenes};
 
 #[derive(clap::Args)]
-#[command(group(clap::ArgGroup::new("input").required(true).args(["kitti_raw", "frames"])))]
+#[command(group(clap::ArgGroup::new("input").required(true).args(["kitti_raw", "frames", "video", "cityscapes"])))]
+#[command(group(clap::ArgGroup::new("camera").args(["intrinsics", "horizontal_fov"])))]
 pub struct Args {
     /// KITTI raw root (or a `monoba synth` output): every drive x colour camera is a sequence.
     #[arg(long)]
     kitti_raw: Option<PathBuf>,
     /// A folder of video frames (PNG/JPEG, name order), with --intrinsics.
-    #[arg(long, requires = "intrinsics")]
+    #[arg(long, requires = "camera")]
     frames: Option<PathBuf>,
-    /// Intrinsics of --frames at their size: `fx fy cx cy`, a 3x3 matrix or a 3x4 projection.
+    /// A Cityscapes root (`leftImg8bit_sequence/` and `camera/`), prepared as SfMLearner does:
+    /// frames two apart, the bottom quarter (the car's bonnet) cut off.
+    #[arg(long)]
+    cityscapes: Option<PathBuf>,
+    /// The Cityscapes split to read.
+    #[arg(long, default_value = "train")]
+    cityscapes_split: String,
+    /// A video (decoded by the `ffmpeg` program a frame at a time), with --intrinsics.
+    #[arg(long, requires = "camera")]
+    video: Option<PathBuf>,
+    /// Intrinsics of --frames or --video at their size: `fx fy cx cy`, a 3x3 matrix or a 3x4
+    /// projection.
     #[arg(long)]
     intrinsics: Option<PathBuf>,
+    /// Or an approximation: square pixels, the principal point at the centre, and this
+    /// horizontal field of view in degrees (a printed warning says so).
+    #[arg(long)]
+    horizontal_fov: Option<f64>,
+    /// Keep every N-th frame of --video; without it, the smallest step whose image change
+    /// between kept frames reaches KITTI's from one frame to the next (printed).
+    #[arg(long)]
+    frame_step: Option<usize>,
     /// Output folder.
     #[arg(long)]
     out: PathBuf,
@@ -35,7 +58,7 @@ pub struct Args {
     #[arg(long, default_value_t = 0.5)]
     min_speed: f64,
     /// Mean grey-level change (0..1) below which a frame is static, when nothing else is known.
-    #[arg(long, default_value_t = 0.01)]
+    #[arg(long, default_value_t = monoba_data::prepare::DEFAULT_MIN_IMAGE_CHANGE)]
     min_image_change: f64,
     /// SfMLearner's test_scenes_eigen.txt: these drives are never used.
     #[arg(long)]
@@ -102,12 +125,74 @@ pub fn run(args: Args) -> Result<()> {
         force: args.force,
     };
     config.validate()?;
-    let sequences = match (&args.kitti_raw, &args.frames, &args.intrinsics) {
-        (Some(root), _, _) => {
-            kitti_sequences(root).with_context(|| format!("reading {}", root.display()))?
+    if args.frame_step == Some(0) {
+        anyhow::bail!("--frame-step 0: keep at least every frame (1)");
+    }
+    if let Some(fov) = args.horizontal_fov {
+        anyhow::ensure!(
+            fov.is_finite() && fov > 0.0 && fov < 180.0,
+            "--horizontal-fov {fov}: a field of view between 0 and 180 degrees"
+        );
+    }
+    // A video's frames are staged at the training size beside --out, then removed.
+    let staging = args.out.with_file_name(format!(
+        ".{}.video-frames",
+        args.out.file_name().unwrap_or_default().to_string_lossy()
+    ));
+    let sequences = if let Some(root) = &args.kitti_raw {
+        kitti_sequences(root).with_context(|| format!("reading {}", root.display()))?
+    } else if let Some(root) = &args.cityscapes {
+        cityscapes_sequences(root, &args.cityscapes_split)
+            .with_context(|| format!("reading Cityscapes under {}", root.display()))?
+    } else {
+        let camera = match (&args.intrinsics, args.horizontal_fov) {
+            (Some(k), _) => Camera::Intrinsics(read_intrinsics(k)?),
+            (None, Some(fov)) => Camera::HorizontalFov(fov),
+            (None, None) => unreachable!("clap requires --intrinsics or --horizontal-fov"),
+        };
+        let custom = match (&args.frames, &args.video) {
+            (Some(frames), _) => vec![folder_sequence_with(frames, &camera)?],
+            (None, Some(video)) => {
+                let step = args
+                    .frame_step
+                    .map_or(FrameStep::FromMotion, FrameStep::Every);
+                let (seq, report) =
+                    video_sequence(video, &camera, &staging, (args.width, args.height), step)?;
+                let changes: Vec<String> = report
+                    .change_by_step
+                    .iter()
+                    .take(4)
+                    .map(|c| c.map_or("-".into(), |c| format!("{c:.3}")))
+                    .collect();
+                println!(
+                    "video: {} frames decoded; frame step {}{} (median image change at steps \
+                     1-4: {}; KITTI from one frame to the next: {KITTI_FRAME_CHANGE}); {} \
+                     frames kept",
+                    report.decoded,
+                    report.step,
+                    if args.frame_step.is_some() {
+                        " (--frame-step)"
+                    } else {
+                        " (from the motion)"
+                    },
+                    changes.join(" "),
+                    report.kept
+                );
+                vec![seq]
+            }
+            _ => unreachable!("clap requires an input"),
+        };
+        if let Camera::HorizontalFov(fov) = camera {
+            for seq in &custom {
+                println!(
+                    "warning: intrinsics approximated from a {fov}° horizontal field of view \
+                     (fx = fy = {:.1} at {}x{}, principal point at the centre); depth and \
+                     motion are only as right as this guess",
+                    seq.intrinsics[0], seq.width, seq.height
+                );
+            }
         }
-        (None, Some(frames), Some(k)) => vec![folder_sequence(frames, k)?],
-        _ => unreachable!("clap requires --kitti-raw or --frames with --intrinsics"),
+        custom
     };
     anyhow::ensure!(
         !sequences.is_empty(),
@@ -115,7 +200,11 @@ pub fn run(args: Args) -> Result<()> {
     );
     let total: usize = sequences.iter().map(|s| s.frames.len()).sum();
     let bar = crate::progress::progress(total as u64, "prepare");
-    let summary = prepare(&sequences, &config, &args.out, &|| bar.inc(1))?;
+    let summary = prepare(&sequences, &config, &args.out, &|| bar.inc(1));
+    if args.video.is_some() {
+        let _ = std::fs::remove_dir_all(&staging);
+    }
+    let summary = summary?;
     bar.finish_and_clear();
     println!(
         "prepared {} sequences ({} excluded) into {}: {} frames written, {} static removed, {} train / {} val snippets of {} frames, {:.1} s",

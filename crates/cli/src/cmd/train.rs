@@ -2,6 +2,7 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 use anyhow::{Context, Result};
+use monoba_train::checkpoint::Checkpoint;
 use monoba_train::log::{StepRecord, ValidationRecord};
 use monoba_train::trainer::{BudgetExtension, Observer, Run, StartInfo};
 use monoba_train::validation::EvalSet;
@@ -262,6 +263,11 @@ pub struct Args {
     /// when its latest is damaged: newer checkpoints are moved aside, not deleted.
     #[arg(long, value_name = "CHECKPOINT")]
     resume_from: Option<PathBuf>,
+    /// Start a new run from another run's weights (a run folder: its latest checkpoint, or a
+    /// checkpoint folder), with a fresh optimiser and schedule: pretraining then fine-tuning
+    /// (the paper's Cityscapes then KITTI). The networks' settings must match.
+    #[arg(long, value_name = "RUN", conflicts_with_all = ["resume", "resume_from"])]
+    init_from: Option<PathBuf>,
     #[command(flatten)]
     train: TrainFlags,
     #[command(flatten)]
@@ -469,6 +475,17 @@ pub fn run(args: Args) -> Result<()> {
         };
         let from = args.resume_from.as_deref();
         Run::resume(&args.data, &args.run, from, budget, eval.as_ref(), &device)?
+    } else if let Some(from) = &args.init_from {
+        let config = args.train.config()?;
+        let weights = Checkpoint::resolve(from, false)?;
+        Run::new_initialised(
+            &config,
+            &args.data,
+            &args.run,
+            eval.as_ref(),
+            &device,
+            &weights,
+        )?
     } else {
         let config = args.train.config()?;
         Run::new(&config, &args.data, &args.run, eval.as_ref(), &device)?

@@ -15,14 +15,75 @@
 //! Why bands: the patch matrix of a whole 64x208 plane with 32 channels and a 7x7 kernel is
 //! 83 MB; a band of output rows keeps it near the size of the caches whatever the layer.
 
+use std::cell::RefCell;
+
 use gemm::Parallelism;
 use num_traits::Float;
 use rayon::prelude::*;
 
 /// The element types the kernels run on (`gemm` has kernels for both).
-pub trait Element: Float + Send + Sync + std::fmt::Debug + 'static {}
-impl Element for f32 {}
-impl Element for f64 {}
+pub trait Element: Float + Send + Sync + std::fmt::Debug + 'static {
+    /// This thread's spare buffers of this type (see [`Buffer`]).
+    fn spare_buffers() -> &'static std::thread::LocalKey<RefCell<Vec<Vec<Self>>>>;
+}
+
+thread_local! {
+    static SPARE_F32: RefCell<Vec<Vec<f32>>> = const { RefCell::new(Vec::new()) };
+    static SPARE_F64: RefCell<Vec<Vec<f64>>> = const { RefCell::new(Vec::new()) };
+}
+
+impl Element for f32 {
+    fn spare_buffers() -> &'static std::thread::LocalKey<RefCell<Vec<Vec<f32>>>> {
+        &SPARE_F32
+    }
+}
+impl Element for f64 {
+    fn spare_buffers() -> &'static std::thread::LocalKey<RefCell<Vec<Vec<f64>>>> {
+        &SPARE_F64
+    }
+}
+
+/// Spare buffers kept per thread: enough for the two a task holds at once, with room for a
+/// task of another call stolen while a GEMM waits.
+const SPARE_BUFFERS: usize = 4;
+
+/// A scratch vector taken from this thread's spare buffers and given back when dropped, so
+/// the patch matrices of successive bands and calls reuse memory instead of each allocating
+/// (and the system zeroing) megabytes. Its contents are stale: every user overwrites what it
+/// reads. The pool is borrowed only to take or give back, so a task stolen by this thread
+/// while it waits inside a GEMM gets its own buffer.
+struct Buffer<E: Element>(Vec<E>);
+
+impl<E: Element> Buffer<E> {
+    fn take() -> Self {
+        Buffer(E::spare_buffers().with(|spare| spare.borrow_mut().pop().unwrap_or_default()))
+    }
+}
+
+impl<E: Element> Drop for Buffer<E> {
+    fn drop(&mut self) {
+        let v = std::mem::take(&mut self.0);
+        E::spare_buffers().with(|spare| {
+            let mut spare = spare.borrow_mut();
+            if spare.len() < SPARE_BUFFERS {
+                spare.push(v);
+            }
+        });
+    }
+}
+
+impl<E: Element> std::ops::Deref for Buffer<E> {
+    type Target = Vec<E>;
+    fn deref(&self) -> &Vec<E> {
+        &self.0
+    }
+}
+
+impl<E: Element> std::ops::DerefMut for Buffer<E> {
+    fn deref_mut(&mut self) -> &mut Vec<E> {
+        &mut self.0
+    }
+}
 
 /// Target size of one band's patch matrix, in elements: about 1 MiB of f32, so the band
 /// stays in a core's L2 cache while the GEMM reads it.
@@ -362,6 +423,38 @@ fn matmul<E: Element>(
     accumulate: bool,
     parallelism: Parallelism,
 ) {
+    let (m, n) = (lhs.rows, rhs.cols);
+    assert!(
+        m == 0 || n == 0 || (m - 1) * dst_stride + n <= dst.len(),
+        "matmul: destination too small"
+    );
+    // SAFETY: the destination's extent fits in `dst` (checked above), and `dst` is borrowed
+    // mutably, so it aliases neither operand.
+    unsafe {
+        matmul_raw(
+            dst.as_mut_ptr(),
+            dst_stride,
+            lhs,
+            rhs,
+            accumulate,
+            parallelism,
+        )
+    }
+}
+
+/// [`matmul`] into a raw destination.
+///
+/// # Safety
+/// `dst` must be valid for writes of the `lhs.rows x rhs.cols` matrix with row stride
+/// `dst_stride`, and no other thread may read or write those elements meanwhile.
+unsafe fn matmul_raw<E: Element>(
+    dst: *mut E,
+    dst_stride: usize,
+    lhs: View<E>,
+    rhs: View<E>,
+    accumulate: bool,
+    parallelism: Parallelism,
+) {
     let (m, k, n) = (lhs.rows, lhs.cols, rhs.cols);
     assert_eq!(k, rhs.rows, "matmul: inner dimensions differ");
     assert!(
@@ -371,26 +464,24 @@ fn matmul<E: Element>(
     if m == 0 || n == 0 {
         return;
     }
-    assert!(
-        (m - 1) * dst_stride + n <= dst.len(),
-        "matmul: destination too small"
-    );
     if k == 0 {
         if !accumulate {
             for i in 0..m {
-                dst[i * dst_stride..i * dst_stride + n].fill(E::zero());
+                // SAFETY: row `i` of the destination is writable (the caller's contract).
+                unsafe { std::slice::from_raw_parts_mut(dst.add(i * dst_stride), n) }
+                    .fill(E::zero());
             }
         }
         return;
     }
-    // SAFETY: every index the GEMM touches is inside the three slices (checked above), and
-    // `dst` is borrowed mutably, so it aliases neither operand.
+    // SAFETY: every operand index the GEMM touches is inside its slice (checked above), and
+    // the destination is the caller's to write.
     unsafe {
         gemm::gemm(
             m,
             n,
             k,
-            dst.as_mut_ptr(),
+            dst,
             1,
             dst_stride as isize,
             accumulate,
@@ -407,6 +498,22 @@ fn matmul<E: Element>(
             false,
             parallelism,
         );
+    }
+}
+
+/// A raw pointer that rayon's tasks may share; each task writes only its own elements.
+#[derive(Clone, Copy)]
+struct SharedOut<E>(*mut E);
+
+// SAFETY: the pointer is only dereferenced through `matmul_raw`, by tasks whose destination
+// blocks are disjoint (see `forward_bands_in_parallel`).
+unsafe impl<E: Send> Send for SharedOut<E> {}
+unsafe impl<E: Send> Sync for SharedOut<E> {}
+
+impl<E> SharedOut<E> {
+    /// The pointer (a method, so closures capture the `Sync` wrapper, not the bare pointer).
+    fn get(&self) -> *mut E {
+        self.0
     }
 }
 
@@ -503,8 +610,8 @@ fn forward_task<E: Element>(g: &ConvGeometry, plan: &Plan, x: &[E], weight: &[E]
         matmul(y, p, w, View::dense(x, k, p), false, plan.parallelism);
         return;
     }
-    let mut col = Vec::new();
-    let mut out = Vec::new();
+    let mut col = Buffer::take();
+    let mut out = Buffer::take();
     for band in plan.bands(g, images) {
         let ncols = patches(g, x, images, band, &mut col);
         let col = View::dense(&col[..k * ncols], k, ncols);
@@ -527,6 +634,7 @@ fn forward_task<E: Element>(g: &ConvGeometry, plan: &Plan, x: &[E], weight: &[E]
 
 /// The forward pass with every (image, band) its own task: for fewer images than threads
 /// (inference on one image), where one GEMM per band is too small to spread over the pool.
+/// Each task writes its band's rows of every output channel straight into `y`.
 fn forward_bands_in_parallel<E: Element>(
     g: &ConvGeometry,
     images: usize,
@@ -535,27 +643,37 @@ fn forward_bands_in_parallel<E: Element>(
     bands: &[(usize, usize)],
     y: &mut [E],
 ) {
-    let k = g.patch_len();
+    let (k, p, ow) = (g.patch_len(), g.output_pixels(), g.output[1]);
     let w = View::dense(weight, g.channels_out, k);
     let blocks: Vec<(usize, usize)> = (0..images)
         .flat_map(|b| (0..bands.len()).map(move |i| (b, i)))
         .collect();
-    let results: Vec<Vec<E>> = blocks
-        .par_iter()
-        .map(|&(b, i)| {
-            let xb = &x[b * g.input_plane()..(b + 1) * g.input_plane()];
-            let mut col = Vec::new();
-            let width = patches(g, xb, 1, bands[i], &mut col);
-            let mut out = vec![E::zero(); g.channels_out * width];
-            let col = View::dense(&col, k, width);
-            matmul(&mut out, width, w, col, false, Parallelism::None);
-            out
-        })
-        .collect();
-    for (&(b, i), out) in blocks.iter().zip(results) {
-        let planes = &mut y[b * g.output_plane()..(b + 1) * g.output_plane()];
-        scatter_outputs(g, &out, 1, bands[i], planes);
-    }
+    assert_eq!(y.len(), images * g.output_plane(), "forward: output size");
+    let out = SharedOut(y.as_mut_ptr());
+    blocks.par_iter().for_each(|&(b, i)| {
+        let band = bands[i];
+        let xb = &x[b * g.input_plane()..(b + 1) * g.input_plane()];
+        let mut col = Buffer::take();
+        let width = patches(g, xb, 1, band, &mut col);
+        let offset = b * g.output_plane() + band.0 * ow;
+        assert!(
+            band.0 + band.1 <= g.output[0] && width == band.1 * ow,
+            "forward: band outside the plane"
+        );
+        // SAFETY: rows `[band.0, band.0 + band.1)` of every channel of image `b` lie inside
+        // `y` (the band is inside the plane, checked above), and no two (image, band) blocks
+        // share an element; `y` stays mutably borrowed until every task has finished.
+        unsafe {
+            matmul_raw(
+                out.get().add(offset),
+                p,
+                w,
+                View::dense(&col[..k * width], k, width),
+                false,
+                Parallelism::None,
+            )
+        };
+    });
 }
 
 /// The input gradient of one task: `images` consecutive output-plane gradients `dy` to their
@@ -582,8 +700,8 @@ fn input_grad_task<E: Element>(
         return;
     }
     dx.fill(E::zero());
-    let mut col = Vec::new();
-    let mut gathered = Vec::new();
+    let mut col = Buffer::take();
+    let mut gathered = Buffer::take();
     for band in plan.bands(g, images) {
         let width = band.1 * g.output[1];
         let ncols = images * width;
@@ -604,7 +722,7 @@ fn weight_grad_task<E: Element>(
     x: &[E],
     dy: &[E],
     dw: &mut [E],
-    scratch: &mut (Vec<E>, Vec<E>),
+    scratch: &mut (Buffer<E>, Buffer<E>),
 ) {
     let (k, p) = (g.patch_len(), g.output_pixels());
     let images = x.len() / g.input_plane();
@@ -642,7 +760,7 @@ fn weight_grad_all<E: Element>(g: &ConvGeometry, x: &[E], dy: &[E], images: usiz
         .into_par_iter()
         .map(|run| {
             let mut dw = vec![E::zero(); len];
-            let mut scratch = (Vec::new(), Vec::new());
+            let mut scratch = (Buffer::take(), Buffer::take());
             let first = run * images_per_run;
             let last = ((run + 1) * images_per_run).min(images);
             let mut b = first;

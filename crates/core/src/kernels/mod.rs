@@ -64,6 +64,7 @@ use burn::backend::autodiff::NodeId;
 use burn::backend::flex::FlexTensor;
 use burn::backend::ops::ModuleOps;
 use burn::backend::tensor::FloatTensor;
+use burn::backend::TensorMetadata;
 use burn::backend::{backend_extension, Autodiff, Backend, Dispatch, Flex};
 use burn::tensor::ops::{ConvOptions, ConvTransposeOptions};
 use burn::tensor::{DType, Device, Tensor, TensorData};
@@ -81,12 +82,20 @@ pub fn conv2d(
     if !runs_own_kernels(&x.device(), options.dilation, options.groups) {
         return burn::tensor::module::conv2d(x, weight, bias, options);
     }
-    let out = <Dispatch as ConvKernels>::monoba_conv2d(
-        x.into_dispatch(),
-        weight.into_dispatch(),
-        options,
-    );
-    with_bias(Tensor::from_dispatch(out), bias)
+    let out = match bias {
+        Some(b) => <Dispatch as ConvKernels>::monoba_conv2d_with_bias(
+            x.into_dispatch(),
+            weight.into_dispatch(),
+            b.into_dispatch(),
+            options,
+        ),
+        None => <Dispatch as ConvKernels>::monoba_conv2d(
+            x.into_dispatch(),
+            weight.into_dispatch(),
+            options,
+        ),
+    };
+    Tensor::from_dispatch(out)
 }
 
 /// A transposed convolution as [`burn::tensor::module::conv_transpose2d`] computes it
@@ -100,23 +109,20 @@ pub fn conv_transpose2d(
     if !runs_own_kernels(&x.device(), options.dilation, options.groups) {
         return burn::tensor::module::conv_transpose2d(x, weight, bias, options);
     }
-    let out = <Dispatch as ConvKernels>::monoba_conv_transpose2d(
-        x.into_dispatch(),
-        weight.into_dispatch(),
-        options,
-    );
-    with_bias(Tensor::from_dispatch(out), bias)
-}
-
-/// `y + bias` per channel (the bias as its own op, so its gradient is burn's broadcast sum).
-fn with_bias(y: Tensor<4>, bias: Option<Tensor<1>>) -> Tensor<4> {
-    match bias {
-        Some(bias) => {
-            let channels = bias.dims()[0];
-            y + bias.reshape([1, channels, 1, 1])
-        }
-        None => y,
-    }
+    let out = match bias {
+        Some(b) => <Dispatch as ConvKernels>::monoba_conv_transpose2d_with_bias(
+            x.into_dispatch(),
+            weight.into_dispatch(),
+            b.into_dispatch(),
+            options,
+        ),
+        None => <Dispatch as ConvKernels>::monoba_conv_transpose2d(
+            x.into_dispatch(),
+            weight.into_dispatch(),
+            options,
+        ),
+    };
+    Tensor::from_dispatch(out)
 }
 
 /// The widest SIMD the `gemm` kernels pick on this CPU at run time: `"avx512f"`,
@@ -218,6 +224,12 @@ fn runs_own_kernels(device: &Device, dilation: [usize; 2], groups: usize) -> boo
         && conv_path() == KernelPath::Own
 }
 
+/// `[N, C, H, W]` summed to `[C]` with burn's ops.
+fn sum_to_channels<B: Backend>(t: FloatTensor<B>) -> FloatTensor<B> {
+    let channels = t.shape()[1];
+    B::float_reshape(B::float_sum_dims(t, &[0, 2, 3]), [channels].into())
+}
+
 /// The convolutions monoba computes itself, with burn's ops as the default body.
 #[backend_extension(Flex, Autodiff)]
 pub trait ConvKernels: Backend {
@@ -228,6 +240,17 @@ pub trait ConvKernels: Backend {
         options: ConvOptions<2>,
     ) -> FloatTensor<Self> {
         Self::conv2d(x, weight, None, options)
+    }
+
+    /// Convolution forward with the bias (`[C_out]`) added in the same pass: one op, where a
+    /// separate broadcast add would read and write the whole output again.
+    fn monoba_conv2d_with_bias(
+        x: FloatTensor<Self>,
+        weight: FloatTensor<Self>,
+        bias: FloatTensor<Self>,
+        options: ConvOptions<2>,
+    ) -> FloatTensor<Self> {
+        Self::conv2d(x, weight, Some(bias), options)
     }
 
     /// Convolution gradient in its input.
@@ -257,6 +280,22 @@ pub trait ConvKernels: Backend {
         options: ConvTransposeOptions<2>,
     ) -> FloatTensor<Self> {
         Self::conv_transpose2d(x, weight, None, options)
+    }
+
+    /// Transposed convolution forward with the bias (`[C_out]`) added in the same pass.
+    fn monoba_conv_transpose2d_with_bias(
+        x: FloatTensor<Self>,
+        weight: FloatTensor<Self>,
+        bias: FloatTensor<Self>,
+        options: ConvTransposeOptions<2>,
+    ) -> FloatTensor<Self> {
+        Self::conv_transpose2d(x, weight, Some(bias), options)
+    }
+
+    /// Either convolution's gradient in its bias: the output gradient `[N, C, H, W]` summed
+    /// to `[C]`.
+    fn monoba_conv_bias_backward(output_grad: FloatTensor<Self>) -> FloatTensor<Self> {
+        sum_to_channels::<Self>(output_grad)
     }
 
     /// Transposed convolution gradient in its input.
@@ -358,12 +397,40 @@ fn transposed_geometry(
 fn flex_conv2d<E: Element + burn::tensor::Element + bytemuck::Pod>(
     x: FlexTensor,
     weight: FlexTensor,
+    bias: Option<FlexTensor>,
     options: ConvOptions<2>,
 ) -> FlexTensor {
     let g = conv_geometry(&x, &weight, &options);
     let n = dims4(&x)[0];
-    let y = conv::conv2d(&g, n, &values::<E>(&x), &values::<E>(&weight), None);
+    let bias = bias.as_ref().map(|b| values::<E>(b));
+    check_bias(bias.as_deref(), g.channels_out);
+    let y = conv::conv2d(
+        &g,
+        n,
+        &values::<E>(&x),
+        &values::<E>(&weight),
+        bias.as_deref(),
+    );
     flex_tensor(y, vec![n, g.channels_out, g.output[0], g.output[1]])
+}
+
+/// A bias has one value per output channel.
+fn check_bias<E>(bias: Option<&[E]>, channels: usize) {
+    if let Some(b) = bias {
+        assert_eq!(
+            b.len(),
+            channels,
+            "convolution: bias of {} values for {channels} output channels",
+            b.len()
+        );
+    }
+}
+
+fn flex_bias_backward<E: Element + burn::tensor::Element + bytemuck::Pod>(
+    output_grad: FlexTensor,
+) -> FlexTensor {
+    let [n, c, _, _] = dims4(&output_grad);
+    flex_tensor(conv::bias_grad(&values::<E>(&output_grad), n, c), vec![c])
 }
 
 fn flex_conv2d_x_backward<E: Element + burn::tensor::Element + bytemuck::Pod>(
@@ -393,11 +460,21 @@ fn flex_conv2d_weight_backward<E: Element + burn::tensor::Element + bytemuck::Po
 fn flex_conv_transpose2d<E: Element + burn::tensor::Element + bytemuck::Pod>(
     x: FlexTensor,
     weight: FlexTensor,
+    bias: Option<FlexTensor>,
     options: ConvTransposeOptions<2>,
 ) -> FlexTensor {
     let g = transposed_geometry(&x, &weight, &options);
     let n = dims4(&x)[0];
-    let y = conv::conv_transpose2d(&g, n, &values::<E>(&x), &values::<E>(&weight), None);
+    let bias = bias.as_ref().map(|b| values::<E>(b));
+    // The transposed convolution's output channels are its geometry's input plane's.
+    check_bias(bias.as_deref(), g.channels_in);
+    let y = conv::conv_transpose2d(
+        &g,
+        n,
+        &values::<E>(&x),
+        &values::<E>(&weight),
+        bias.as_deref(),
+    );
     flex_tensor(y, vec![n, g.channels_in, g.input[0], g.input[1]])
 }
 
@@ -431,8 +508,29 @@ impl ConvKernels for Flex {
     fn monoba_conv2d(x: FlexTensor, weight: FlexTensor, options: ConvOptions<2>) -> FlexTensor {
         by_dtype!(
             x.dtype(),
-            flex_conv2d(x, weight, options),
+            flex_conv2d(x, weight, None, options),
             Flex::conv2d(x, weight, None, options)
+        )
+    }
+
+    fn monoba_conv2d_with_bias(
+        x: FlexTensor,
+        weight: FlexTensor,
+        bias: FlexTensor,
+        options: ConvOptions<2>,
+    ) -> FlexTensor {
+        by_dtype!(
+            x.dtype(),
+            flex_conv2d(x, weight, Some(bias), options),
+            Flex::conv2d(x, weight, Some(bias), options)
+        )
+    }
+
+    fn monoba_conv_bias_backward(output_grad: FlexTensor) -> FlexTensor {
+        by_dtype!(
+            output_grad.dtype(),
+            flex_bias_backward(output_grad),
+            sum_to_channels::<Flex>(output_grad)
         )
     }
 
@@ -469,8 +567,21 @@ impl ConvKernels for Flex {
     ) -> FlexTensor {
         by_dtype!(
             x.dtype(),
-            flex_conv_transpose2d(x, weight, options),
+            flex_conv_transpose2d(x, weight, None, options),
             Flex::conv_transpose2d(x, weight, None, options)
+        )
+    }
+
+    fn monoba_conv_transpose2d_with_bias(
+        x: FlexTensor,
+        weight: FlexTensor,
+        bias: FlexTensor,
+        options: ConvTransposeOptions<2>,
+    ) -> FlexTensor {
+        by_dtype!(
+            x.dtype(),
+            flex_conv_transpose2d(x, weight, Some(bias), options),
+            Flex::conv_transpose2d(x, weight, Some(bias), options)
         )
     }
 
@@ -512,7 +623,44 @@ enum Options {
     Transposed(ConvTransposeOptions<2>),
 }
 
-/// The backward step of either convolution: its parents are the input and the weight.
+/// The gradients of either convolution in its input and its weight, registered for the
+/// parents that are tracked.
+fn conv_input_and_weight_grads<B: Backend + ConvKernels>(
+    grads: &mut Gradients,
+    checkpointer: &mut Checkpointer,
+    grad: &FloatTensor<B>,
+    (x_state, weight_state, options): (NodeId, NodeId, Options),
+    [node_x, node_weight]: [Option<NodeId>; 2],
+) {
+    let x = checkpointer.retrieve_node_output::<FloatTensor<B>>(x_state);
+    let weight = checkpointer.retrieve_node_output::<FloatTensor<B>>(weight_state);
+    if let Some(id) = node_weight {
+        let dw = match &options {
+            Options::Conv(o) => {
+                B::monoba_conv2d_weight_backward(x.clone(), weight.clone(), grad.clone(), o.clone())
+            }
+            Options::Transposed(o) => B::monoba_conv_transpose2d_weight_backward(
+                x.clone(),
+                weight.clone(),
+                grad.clone(),
+                o.clone(),
+            ),
+        };
+        grads.register::<B>(id, dw);
+    }
+    if let Some(id) = node_x {
+        let dx = match options {
+            Options::Conv(o) => B::monoba_conv2d_x_backward(x, weight, grad.clone(), o),
+            Options::Transposed(o) => {
+                B::monoba_conv_transpose2d_x_backward(x, weight, grad.clone(), o)
+            }
+        };
+        grads.register::<B>(id, dx);
+    }
+}
+
+/// The backward step of either convolution without a bias: its parents are the input and
+/// the weight.
 #[derive(Debug)]
 struct ConvBackward;
 
@@ -526,34 +674,37 @@ impl<B: Backend + ConvKernels> Backward<B, 2> for ConvBackward {
         checkpointer: &mut Checkpointer,
     ) {
         let grad = grads.consume::<B>(&ops.node);
-        let (x_state, weight_state, options) = ops.state;
-        let x = checkpointer.retrieve_node_output::<FloatTensor<B>>(x_state);
-        let weight = checkpointer.retrieve_node_output::<FloatTensor<B>>(weight_state);
-        let [node_x, node_weight] = ops.parents;
-        if let Some(node) = node_weight {
-            let dw = match &options {
-                Options::Conv(o) => B::monoba_conv2d_weight_backward(
-                    x.clone(),
-                    weight.clone(),
-                    grad.clone(),
-                    o.clone(),
-                ),
-                Options::Transposed(o) => B::monoba_conv_transpose2d_weight_backward(
-                    x.clone(),
-                    weight.clone(),
-                    grad.clone(),
-                    o.clone(),
-                ),
-            };
-            grads.register::<B>(node.id, dw);
+        let parents = ops.parents.map(|p| p.map(|node| node.id));
+        conv_input_and_weight_grads::<B>(grads, checkpointer, &grad, ops.state, parents);
+    }
+}
+
+/// The backward step of either convolution with a bias: its parents are the input, the
+/// weight and the bias.
+#[derive(Debug)]
+struct ConvBiasBackward;
+
+impl<B: Backend + ConvKernels> Backward<B, 3> for ConvBiasBackward {
+    type State = (NodeId, NodeId, Options);
+
+    fn backward(
+        self,
+        ops: Ops<Self::State, 3>,
+        grads: &mut Gradients,
+        checkpointer: &mut Checkpointer,
+    ) {
+        let grad = grads.consume::<B>(&ops.node);
+        let [node_x, node_weight, node_bias] = ops.parents;
+        if let Some(node) = node_bias {
+            grads.register::<B>(node.id, B::monoba_conv_bias_backward(grad.clone()));
         }
-        if let Some(node) = node_x {
-            let dx = match options {
-                Options::Conv(o) => B::monoba_conv2d_x_backward(x, weight, grad, o),
-                Options::Transposed(o) => B::monoba_conv_transpose2d_x_backward(x, weight, grad, o),
-            };
-            grads.register::<B>(node.id, dx);
-        }
+        conv_input_and_weight_grads::<B>(
+            grads,
+            checkpointer,
+            &grad,
+            ops.state,
+            [node_x.map(|n| n.id), node_weight.map(|n| n.id)],
+        );
     }
 }
 
@@ -561,23 +712,47 @@ impl<B: Backend + ConvKernels> Backward<B, 2> for ConvBackward {
 fn tracked<B: Backend + ConvKernels, C: CheckpointStrategy>(
     x: FloatTensor<Autodiff<B, C>>,
     weight: FloatTensor<Autodiff<B, C>>,
+    bias: Option<FloatTensor<Autodiff<B, C>>>,
     options: Options,
-    forward: impl FnOnce(FloatTensor<B>, FloatTensor<B>) -> FloatTensor<B>,
+    forward: impl FnOnce(FloatTensor<B>, FloatTensor<B>, Option<FloatTensor<B>>) -> FloatTensor<B>,
 ) -> FloatTensor<Autodiff<B, C>> {
-    match ConvBackward
-        .prepare::<C>([x.node(), weight.node()])
+    let Some(bias) = bias else {
+        return match ConvBackward
+            .prepare::<C>([x.node(), weight.node()])
+            .compute_bound()
+            .stateful()
+        {
+            OpsKind::Tracked(mut prep) => {
+                let x_state = prep.checkpoint(&x);
+                let weight_state = prep.checkpoint(&weight);
+                let out = forward(x.into_primitive(), weight.into_primitive(), None);
+                prep.finish((x_state, weight_state, options), out)
+            }
+            OpsKind::UnTracked(prep) => {
+                prep.finish(forward(x.into_primitive(), weight.into_primitive(), None))
+            }
+        };
+    };
+    match ConvBiasBackward
+        .prepare::<C>([x.node(), weight.node(), bias.node()])
         .compute_bound()
         .stateful()
     {
         OpsKind::Tracked(mut prep) => {
             let x_state = prep.checkpoint(&x);
             let weight_state = prep.checkpoint(&weight);
-            let out = forward(x.into_primitive(), weight.into_primitive());
+            let out = forward(
+                x.into_primitive(),
+                weight.into_primitive(),
+                Some(bias.into_primitive()),
+            );
             prep.finish((x_state, weight_state, options), out)
         }
-        OpsKind::UnTracked(prep) => {
-            prep.finish(forward(x.into_primitive(), weight.into_primitive()))
-        }
+        OpsKind::UnTracked(prep) => prep.finish(forward(
+            x.into_primitive(),
+            weight.into_primitive(),
+            Some(bias.into_primitive()),
+        )),
     }
 }
 
@@ -588,9 +763,25 @@ impl<B: Backend + ConvKernels, C: CheckpointStrategy> ConvKernels for Autodiff<B
         options: ConvOptions<2>,
     ) -> FloatTensor<Self> {
         let o = options.clone();
-        tracked::<B, C>(x, weight, Options::Conv(options), move |x, w| {
+        tracked::<B, C>(x, weight, None, Options::Conv(options), move |x, w, _| {
             B::monoba_conv2d(x, w, o)
         })
+    }
+
+    fn monoba_conv2d_with_bias(
+        x: FloatTensor<Self>,
+        weight: FloatTensor<Self>,
+        bias: FloatTensor<Self>,
+        options: ConvOptions<2>,
+    ) -> FloatTensor<Self> {
+        let o = options.clone();
+        tracked::<B, C>(
+            x,
+            weight,
+            Some(bias),
+            Options::Conv(options),
+            move |x, w, b| B::monoba_conv2d_with_bias(x, w, b.expect("the bias is passed on"), o),
+        )
     }
 
     fn monoba_conv_transpose2d(
@@ -599,8 +790,30 @@ impl<B: Backend + ConvKernels, C: CheckpointStrategy> ConvKernels for Autodiff<B
         options: ConvTransposeOptions<2>,
     ) -> FloatTensor<Self> {
         let o = options.clone();
-        tracked::<B, C>(x, weight, Options::Transposed(options), move |x, w| {
-            B::monoba_conv_transpose2d(x, w, o)
-        })
+        tracked::<B, C>(
+            x,
+            weight,
+            None,
+            Options::Transposed(options),
+            move |x, w, _| B::monoba_conv_transpose2d(x, w, o),
+        )
+    }
+
+    fn monoba_conv_transpose2d_with_bias(
+        x: FloatTensor<Self>,
+        weight: FloatTensor<Self>,
+        bias: FloatTensor<Self>,
+        options: ConvTransposeOptions<2>,
+    ) -> FloatTensor<Self> {
+        let o = options.clone();
+        tracked::<B, C>(
+            x,
+            weight,
+            Some(bias),
+            Options::Transposed(options),
+            move |x, w, b| {
+                B::monoba_conv_transpose2d_with_bias(x, w, b.expect("the bias is passed on"), o)
+            },
+        )
     }
 }
