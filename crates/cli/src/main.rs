@@ -47,6 +47,8 @@ enum Command {
     /// Camera trajectory of a video, a folder of frames or a split: the pose network's motions
     /// chained, written in KITTI odometry, TUM and SfMLearner snippet formats.
     Odometry(cmd::odometry::Args),
+    /// The trained depth and pose networks as ONNX models (opset 13).
+    Export(cmd::export::Args),
 }
 
 /// Rust ignores SIGPIPE, so printing into a closed pipe (`monoba eval-pose … | head -1`)
@@ -73,6 +75,7 @@ fn main() {
         Command::Train(a) => cmd::train::run(*a),
         Command::Predict(a) => cmd::predict::run(a),
         Command::Odometry(a) => cmd::odometry::run(a),
+        Command::Export(a) => cmd::export::run(a),
         Command::Demo(a) => cmd::demo::run(a),
     };
     if let Err(e) = result {

@@ -710,11 +710,11 @@ fn odometry_writes_a_trajectory_that_every_pose_protocol_reads() {
         ),
         (
             vec!["--input", s(&frames), "--times", s(&garbled)],
-            "garbled_times.txt: line 3: \"soon\"",
+            "garbled_times.txt:3: \"soon\"",
         ),
         (
             vec!["--input", s(&frames), "--times", s(&backwards)],
-            "backwards_times.txt: line 3: time 0.1 does not come after 0.2",
+            "backwards_times.txt:3: time 0.1 does not come after 0.2",
         ),
     ] {
         let mut c = monoba(&["odometry", "--checkpoint", s(&run), "--out", s(&one)]);
@@ -996,4 +996,113 @@ fn cityscapes_prepares_as_sfmlearner_does_frames_two_apart_and_the_bonnet_cut_of
         !out.status.success() && err.contains("aachen_01_leftImg8bit.png"),
         "{err}"
     );
+}
+
+/// Why ONNX Runtime cannot run here, if it cannot (the ONNX checks skip, saying so).
+fn onnx_runtime_missing() -> Option<String> {
+    let out = Command::new("python3")
+        .args(["-c", "import onnxruntime, numpy"])
+        .output();
+    match out {
+        Err(e) => Some(format!("python3 not runnable: {e}")),
+        Ok(o) if !o.status.success() => Some("python3 cannot import onnxruntime".into()),
+        Ok(_) => None,
+    }
+}
+
+#[test]
+fn export_writes_onnx_models_that_onnx_runtime_runs_as_monoba_predicts() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (_, run) = trained_run(tmp.path(), "2");
+    let (depth, pose) = (
+        tmp.path().join("out/depth.onnx"),
+        tmp.path().join("out/pose.onnx"),
+    );
+    let out = ok(monoba(&[
+        "export",
+        "--checkpoint",
+        s(&run),
+        "--onnx",
+        s(&depth),
+        "--pose-onnx",
+        s(&pose),
+    ]));
+    assert!(out.contains("image [batch, 3, 16, 48]"), "{out}");
+    assert!(depth.is_file() && pose.is_file());
+    // Bad flags are named; a failed export leaves the earlier file in place.
+    let before = std::fs::read(&depth).unwrap();
+    let err = monoba(&[
+        "export",
+        "--checkpoint",
+        s(&run),
+        "--onnx",
+        s(&depth),
+        "--height",
+        "0",
+    ])
+    .output()
+    .unwrap();
+    assert!(!err.status.success());
+    assert!(String::from_utf8_lossy(&err.stderr).contains("--height 0"));
+    let err = monoba(&["export", "--checkpoint", s(&run)])
+        .output()
+        .unwrap();
+    assert!(!err.status.success(), "an export of nothing is refused");
+    assert_eq!(std::fs::read(&depth).unwrap(), before);
+
+    if let Some(why) = onnx_runtime_missing() {
+        println!("skipped the ONNX Runtime comparison: {why}");
+        return;
+    }
+    // One image at the network's input size, through monoba's predictor and through ONNX.
+    let mut rng = monoba_testkit::SplitMix64(3);
+    let image = image::RgbImage::from_fn(48, 16, |_, _| {
+        image::Rgb([0, 1, 2].map(|_| (rng.next_u64() % 256) as u8))
+    });
+    let checkpoint = Checkpoint::resolve(&run, false).unwrap();
+    let predictor = monoba_train::infer::DepthPredictor::from_checkpoint(
+        &checkpoint,
+        &burn::tensor::Device::flex(),
+    )
+    .unwrap();
+    let want = predictor
+        .inverse_depth(std::slice::from_ref(&image), 1)
+        .remove(0);
+    let input: Vec<u8> = (0..3)
+        .flat_map(|c| image.pixels().map(move |p| p.0[c] as f32 / 255.0))
+        .flat_map(|v| v.to_le_bytes())
+        .collect();
+    let input_file = tmp.path().join("image.f32");
+    std::fs::write(&input_file, input).unwrap();
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../scripts/onnx_run.py");
+    let ran = Command::new("python3")
+        .arg(script)
+        .arg(&depth)
+        .arg(tmp.path())
+        .arg(format!("image={}:1x3x16x48", input_file.display()))
+        .output()
+        .unwrap();
+    assert!(
+        ran.status.success(),
+        "{}",
+        String::from_utf8_lossy(&ran.stderr)
+    );
+    let shape = std::fs::read_to_string(tmp.path().join("inverse_depth.shape")).unwrap();
+    assert_eq!(
+        shape, "1x1x32x96",
+        "super-resolution output at 2x the input"
+    );
+    let got: Vec<f32> = std::fs::read(tmp.path().join("inverse_depth.f32"))
+        .unwrap()
+        .chunks_exact(4)
+        .map(|b| f32::from_le_bytes(b.try_into().unwrap()))
+        .collect();
+    let want = &want.data;
+    let scale = want.iter().fold(0f32, |m, v| m.max(v.abs()));
+    let diff = got
+        .iter()
+        .zip(want)
+        .fold(0f32, |m, (a, b)| m.max((a - b).abs()));
+    println!("ONNX Runtime against monoba predict: max difference {diff:.2e} (scale {scale})");
+    assert!(diff <= 1e-4 * scale, "ONNX differs from monoba by {diff}");
 }

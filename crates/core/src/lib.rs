@@ -12,6 +12,7 @@
 //! - [`model`], [`batch`]: the two networks together, and a snippet batch.
 //! - [`objective`]: the paper's objective over a batch (per scale, per pair, ρ).
 //! - [`step`]: its gradients on one or more threads (the batch split into shares).
+//! - [`onnx`]: the two networks as ONNX models (opset 13), for deployment.
 //!
 //! Backend: the run-time [`burn::tensor::Device`] picks it; CPU code and tests use
 //! `Device::flex()` (pure Rust). Features `cuda` and `tch` forward to burn's.
@@ -46,6 +47,7 @@ pub mod losses;
 pub mod model;
 pub mod nets;
 pub mod objective;
+pub mod onnx;
 pub mod step;
 
 pub use batch::Batch;

@@ -146,8 +146,8 @@ fn disp_head(x: Tensor<4>) -> Tensor<4> {
 /// One encoder block: `k x k` conv stride 2 then `k x k` conv stride 1, both ReLU.
 #[derive(Module, Debug)]
 pub struct EncoderBlock {
-    down: Conv2d,
-    same: Conv2d,
+    pub(crate) down: Conv2d,
+    pub(crate) same: Conv2d,
 }
 
 impl EncoderBlock {
@@ -253,12 +253,12 @@ impl DispNetConfig {
 /// heads) plus the optional super-resolution layer.
 #[derive(Module, Debug)]
 pub struct DispNet {
-    encoder: Vec<EncoderBlock>,
-    upconvs: Vec<ConvTranspose2d>,
-    iconvs: Vec<Conv2d>,
-    heads: Vec<Conv2d>,
+    pub(crate) encoder: Vec<EncoderBlock>,
+    pub(crate) upconvs: Vec<ConvTranspose2d>,
+    pub(crate) iconvs: Vec<Conv2d>,
+    pub(crate) heads: Vec<Conv2d>,
     /// Transposed conv (3x3, stride 2) on `concat(image, icnv1)`: 19 → 1 channels.
-    super_resolution: Option<ConvTranspose2d>,
+    pub(crate) super_resolution: Option<ConvTranspose2d>,
 }
 
 /// Inverse depths of [`DispNet::forward`], finest first, each `[B,1,h_s,w_s]`.
@@ -455,9 +455,9 @@ impl PoseNetConfig {
 /// kernels 7,5,3,3,3,3,3), a 1x1 conv to 6, global average, times `pose_output_scale`.
 #[derive(Module, Debug)]
 pub struct PoseNet {
-    convs: Vec<Conv2d>,
-    pose_pred: Conv2d,
-    pose_output_scale: f64,
+    pub(crate) convs: Vec<Conv2d>,
+    pub(crate) pose_pred: Conv2d,
+    pub(crate) pose_output_scale: f64,
 }
 
 impl PoseNet {

@@ -571,7 +571,14 @@ fn cityscapes_camera(root: &Path, split: &str, city: &str, seq: &str) -> Result<
         message: format!("no {prefix}*_camera.json for sequence {seq} of {city}"),
     })?;
     let text = std::fs::read_to_string(file).map_err(|e| DataError::io("read", file, e))?;
-    let json: serde_json::Value = serde_json::from_str(&text).map_err(|e| DataError::BadInput {
+    parse_cityscapes_camera(file, &text)
+}
+
+/// The pinhole intrinsics `[fx, 0, u0, 0, fy, v0, 0, 0, 1]` of a Cityscapes `*_camera.json`
+/// text (`intrinsic.{fx, fy, u0, v0}`, pixels of the full frame); errors name `path` and the key.
+pub fn parse_cityscapes_camera(path: &Path, text: &str) -> Result<[f64; 9]> {
+    let file = path.to_path_buf();
+    let json: serde_json::Value = serde_json::from_str(text).map_err(|e| DataError::BadInput {
         path: file.clone(),
         message: format!("not JSON: {e}"),
     })?;

@@ -183,11 +183,7 @@ pub fn frame_rate(path: &Path) -> Result<String> {
             )
         })?;
     let text = String::from_utf8_lossy(&out.stdout).trim().to_string();
-    let valid = text.split_once('/').map_or_else(
-        || text.parse::<f64>().is_ok_and(|v| v > 0.0),
-        |(n, d)| n.parse::<f64>().is_ok_and(|n| n > 0.0) && d.parse::<f64>().is_ok_and(|d| d > 0.0),
-    );
-    if !out.status.success() || !valid {
+    if !out.status.success() || parse_frame_rate(&text).is_none() {
         return Err(video_error(
             path,
             format!(
@@ -198,6 +194,17 @@ pub fn frame_rate(path: &Path) -> Result<String> {
         ));
     }
     Ok(text)
+}
+
+/// Frames per second of an ffprobe rate (`30000/1001`, `25`, `12.5`): `None` unless it is a
+/// positive finite number or a ratio of two (ffprobe prints `0/0` for a stream without one).
+pub fn parse_frame_rate(text: &str) -> Option<f64> {
+    let positive = |t: &str| t.parse::<f64>().ok().filter(|v| v.is_finite() && *v > 0.0);
+    let rate = match text.split_once('/') {
+        Some((n, d)) => positive(n)? / positive(d)?,
+        None => positive(text)?,
+    };
+    (rate.is_finite() && rate > 0.0).then_some(rate)
 }
 
 /// A video written frame by frame: raw RGB8 frames piped into `ffmpeg`, encoded as H.264
@@ -413,5 +420,27 @@ mod tests {
         read_ppm(&mut r).unwrap().unwrap();
         assert!(read_ppm(&mut r).is_err());
         assert!(is_video(Path::new("a/B.MP4")) && !is_video(Path::new("a.png")));
+    }
+
+    #[test]
+    fn frame_rates_are_positive_finite_numbers_or_ratios() {
+        assert_eq!(parse_frame_rate("30000/1001"), Some(30000.0 / 1001.0));
+        assert_eq!(parse_frame_rate("25"), Some(25.0));
+        assert_eq!(parse_frame_rate("12.5/1"), Some(12.5));
+        for bad in [
+            "0/0",
+            "inf",
+            "inf/1",
+            "1/inf",
+            "NaN",
+            "-25",
+            "1/0",
+            "",
+            "25/",
+            "a/b",
+            "1e308/1e-308",
+        ] {
+            assert_eq!(parse_frame_rate(bad), None, "{bad:?}");
+        }
     }
 }

@@ -203,6 +203,40 @@ pub fn parse_tum(path: &Path, text: &str) -> Result<Vec<TumPose>> {
         .collect()
 }
 
+/// Reads frame timestamps (KITTI's `times.txt`: one time in seconds per line).
+pub fn read_times(path: &Path) -> Result<Vec<f64>> {
+    parse_times(path, &read_text(path)?)
+}
+
+/// [`read_times`] of `text`, the contents of `path`: one finite time per line, each after the
+/// one before (`#` comments and blank lines skipped); errors name the line.
+pub fn parse_times(path: &Path, text: &str) -> Result<Vec<f64>> {
+    let mut times: Vec<f64> = Vec::new();
+    for (i, line) in monoba_kitti::without_bom(text).lines().enumerate() {
+        let line = line.trim();
+        if line.is_empty() || line.starts_with('#') {
+            continue;
+        }
+        let t: f64 = line
+            .parse()
+            .map_err(|_| bad_line(path, i + 1, format!("{line:?} is not a time in seconds")))?;
+        if !t.is_finite() {
+            return Err(bad_line(path, i + 1, format!("time {t} is not finite")));
+        }
+        if let Some(&last) = times.last() {
+            if t <= last {
+                return Err(bad_line(
+                    path,
+                    i + 1,
+                    format!("time {t} does not come after {last}"),
+                ));
+            }
+        }
+        times.push(t);
+    }
+    Ok(times)
+}
+
 /// Formats TUM lines.
 pub fn format_tum(poses: &[TumPose]) -> String {
     poses

@@ -5,6 +5,7 @@ pub mod demo;
 pub mod eval;
 pub mod eval_make3d;
 pub mod eval_pose;
+pub mod export;
 pub mod export_gt;
 pub mod frames;
 pub mod odometry;

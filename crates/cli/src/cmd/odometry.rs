@@ -7,7 +7,8 @@ use std::time::Instant;
 use anyhow::{bail, Context, Result};
 use image::RgbImage;
 use monoba_eval::pose::{
-    chain_pairwise, format_kitti_poses, format_tum, snippet_files, TumPose, SNIPPET_LENGTH,
+    chain_pairwise, format_kitti_poses, format_tum, read_times, snippet_files, TumPose,
+    SNIPPET_LENGTH,
 };
 use monoba_kitti::splits::SplitList;
 use monoba_train::checkpoint::Checkpoint;
@@ -84,40 +85,6 @@ fn check_unbroken(split: &Path) -> Result<()> {
         }
     }
     Ok(())
-}
-
-/// One timestamp per line (`#` comments and blank lines skipped); errors name the line.
-fn read_times(path: &Path) -> Result<Vec<f64>> {
-    let text =
-        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-    let mut times = Vec::new();
-    for (i, line) in text.lines().enumerate() {
-        let line = line.trim();
-        if line.is_empty() || line.starts_with('#') {
-            continue;
-        }
-        let t: f64 = line.parse().map_err(|_| {
-            anyhow::anyhow!(
-                "{}: line {}: {line:?} is not a time in seconds",
-                path.display(),
-                i + 1
-            )
-        })?;
-        if !t.is_finite() {
-            bail!("{}: line {}: time {t} is not finite", path.display(), i + 1);
-        }
-        if let Some(&last) = times.last() {
-            if t <= last {
-                bail!(
-                    "{}: line {}: time {t} does not come after {last}",
-                    path.display(),
-                    i + 1
-                );
-            }
-        }
-        times.push(t);
-    }
-    Ok(times)
 }
 
 /// Creates the folder `path` will be written into.

@@ -8,3 +8,4 @@ mod loss_kernel_tests;
 mod loss_tests;
 mod net_tests;
 mod objective_tests;
+mod onnx_tests;
