@@ -12,6 +12,10 @@
 //! `MONOBA_BENCH_ROUNDS` (default 3) interleaved rounds of the inference timings;
 //! `MONOBA_BENCH_PEAK_GFLOPS` the peak to print against, else cores × 2 FMA units × 16 f32
 //! lanes × 2 flops × the clock read from /proc/cpuinfo).
+//!
+//! Where the CPU has the direct forward kernel (`kernels::direct`), the `gemm` column times
+//! monoba's forward with it switched off (im2col + GEMM), and each inference round times that
+//! path too, so the two are compared in the same run.
 
 use std::io::Write;
 use std::process::Command;
@@ -22,7 +26,7 @@ use burn::backend::ops::ModuleOps;
 use burn::backend::Flex;
 use burn::tensor::ops::{ConvOptions, ConvTransposeOptions};
 use burn::tensor::{Device, Tensor, TensorData};
-use monoba_core::kernels::ConvKernels;
+use monoba_core::kernels::{direct, ConvKernels};
 use monoba_core::nets::{
     DISPNET_DECODER_CHANNELS, DISPNET_ENCODER_CHANNELS, DISPNET_ENCODER_KERNELS, POSENET_CHANNELS,
     POSENET_KERNELS,
@@ -238,7 +242,7 @@ fn fastest(repeats: usize, f: &mut dyn FnMut()) -> f64 {
 }
 
 /// [forward, input gradient, weight gradient] seconds of one layer, monoba's or burn's.
-fn time_layer(l: &Layer, own: bool, repeats: usize) -> [f64; 3] {
+fn time_layer(l: &Layer, own: bool, repeats: usize, forward_only: bool) -> [f64; 3] {
     let [oh, ow] = l.out_size();
     let x_shape = vec![l.batch, l.cin, l.h, l.w];
     let (w_shape, y_shape) = if l.transposed {
@@ -297,11 +301,23 @@ fn time_layer(l: &Layer, own: bool, repeats: usize) -> [f64; 3] {
         };
         std::hint::black_box(g);
     };
+    if forward_only {
+        return [fastest(repeats, &mut forward), f64::NAN, f64::NAN];
+    }
     [
         fastest(repeats, &mut forward),
         fastest(repeats, &mut input_grad),
         fastest(repeats, &mut weight_grad),
     ]
+}
+
+/// `f()` with the direct forward kernel switched off, if this CPU has one (else `None`).
+fn without_direct<R>(f: impl FnOnce() -> R) -> Option<R> {
+    direct::chosen()?;
+    direct::set_enabled(false);
+    let r = f();
+    direct::set_enabled(true);
+    Some(r)
 }
 
 /// Peak f32 GFLOP/s: `MONOBA_BENCH_PEAK_GFLOPS`, else cores × 2 FMA units × 16 lanes × 2 ×
@@ -403,14 +419,17 @@ fn main() {
 
     println!(
         "\nper layer, ms (fastest of {repeats}); ratio = monoba / PyTorch\n\
-         {:<14} {:>24} | {:>8} {:>8} {:>8} | {:>8} {:>8} {:>8} | {:>8} {:>8} {:>8} | {:>5} {:>5} {:>5}",
-        "layer", "shape", "fwd", "dx", "dw", "burn fwd", "dx", "dw", "torch fwd", "dx", "dw", "fwd", "dx", "dw"
+         {:<14} {:>24} | {:>8} {:>8} {:>8} {:>8} | {:>8} {:>8} {:>8} | {:>8} {:>8} {:>8} | {:>5} {:>5} {:>5}",
+        "layer", "shape", "fwd", "gemm", "dx", "dw", "burn fwd", "dx", "dw", "torch fwd", "dx", "dw", "fwd", "dx", "dw"
     );
     let mut sums = [[0.0f64; 3]; 3];
+    let mut gemm_sum = 0.0;
     for l in &layers {
-        let ours = time_layer(l, true, repeats);
+        let ours = time_layer(l, true, repeats, false);
+        let gemm = without_direct(|| time_layer(l, true, repeats, true)[0]).unwrap_or(f64::NAN);
+        gemm_sum += gemm;
         let burn = if with_burn {
-            time_layer(l, false, 1)
+            time_layer(l, false, 1, false)
         } else {
             [f64::NAN; 3]
         };
@@ -422,10 +441,10 @@ fn main() {
         }
         let ms = |v: f64| v * 1e3;
         println!(
-            "{:<14} {:>24} | {:>8.2} {:>8.2} {:>8.2} | {:>8.2} {:>8.2} {:>8.2} | {:>8.2} {:>8.2} {:>8.2} | {:>5.2} {:>5.2} {:>5.2}",
+            "{:<14} {:>24} | {:>8.2} {:>8.2} {:>8.2} {:>8.2} | {:>8.2} {:>8.2} {:>8.2} | {:>8.2} {:>8.2} {:>8.2} | {:>5.2} {:>5.2} {:>5.2}",
             l.name,
             format!("{}x{}>{} k{}s{} {}x{}", l.batch, l.cin, l.cout, l.k, l.stride, l.h, l.w),
-            ms(ours[0]), ms(ours[1]), ms(ours[2]),
+            ms(ours[0]), ms(gemm), ms(ours[1]), ms(ours[2]),
             ms(burn[0]), ms(burn[1]), ms(burn[2]),
             ms(torch[0]), ms(torch[1]), ms(torch[2]),
             ours[0] / torch[0], ours[1] / torch[1], ours[2] / torch[2],
@@ -433,9 +452,9 @@ fn main() {
     }
     let ms = |v: f64| v * 1e3;
     println!(
-        "{:<14} {:>24} | {:>8.1} {:>8.1} {:>8.1} | {:>8.1} {:>8.1} {:>8.1} | {:>8.1} {:>8.1} {:>8.1} | {:>5.2} {:>5.2} {:>5.2}",
+        "{:<14} {:>24} | {:>8.1} {:>8.1} {:>8.1} {:>8.1} | {:>8.1} {:>8.1} {:>8.1} | {:>8.1} {:>8.1} {:>8.1} | {:>5.2} {:>5.2} {:>5.2}",
         "total", "",
-        ms(sums[0][0]), ms(sums[0][1]), ms(sums[0][2]),
+        ms(sums[0][0]), ms(gemm_sum), ms(sums[0][1]), ms(sums[0][2]),
         ms(sums[1][0]), ms(sums[1][1]), ms(sums[1][2]),
         ms(sums[2][0]), ms(sums[2][1]), ms(sums[2][2]),
         sums[0][0] / sums[2][0], sums[0][1] / sums[2][1], sums[0][2] / sums[2][2],
@@ -496,6 +515,16 @@ fn main() {
                 std::hint::black_box(out.disparities[0].clone().into_data());
             };
             let ours = fastest(repeats, &mut run);
+            if let Some(gemm) = without_direct(|| fastest(repeats, &mut run)) {
+                println!(
+                    "round {} batch {batch}: monoba {:.1} ms with the direct kernel, {:.1} ms \
+                     without (im2col + GEMM): {:.2}x",
+                    round + 1,
+                    ours * 1e3,
+                    gemm * 1e3,
+                    gemm / ours
+                );
+            }
             let t = torch
                 .lines()
                 .find(|l| l.starts_with(&format!("inference{batch}\t")))

@@ -21,10 +21,25 @@ use gemm::Parallelism;
 use num_traits::Float;
 use rayon::prelude::*;
 
+use super::direct;
+
 /// The element types the kernels run on (`gemm` has kernels for both).
 pub trait Element: Float + Send + Sync + std::fmt::Debug + 'static {
     /// This thread's spare buffers of this type (see [`Buffer`]).
     fn spare_buffers() -> &'static std::thread::LocalKey<RefCell<Vec<Vec<Self>>>>;
+
+    /// Runs the forward convolution into `y` on the direct kernel ([`super::direct`]) and
+    /// returns `true`, where that kernel exists for this type and CPU and suits `g`.
+    fn direct_conv2d(
+        _g: &ConvGeometry,
+        _images: usize,
+        _x: &[Self],
+        _weight: &[Self],
+        _bias: Option<&[Self]>,
+        _y: &mut [Self],
+    ) -> bool {
+        false
+    }
 }
 
 thread_local! {
@@ -35,6 +50,23 @@ thread_local! {
 impl Element for f32 {
     fn spare_buffers() -> &'static std::thread::LocalKey<RefCell<Vec<Vec<f32>>>> {
         &SPARE_F32
+    }
+
+    fn direct_conv2d(
+        g: &ConvGeometry,
+        images: usize,
+        x: &[f32],
+        weight: &[f32],
+        bias: Option<&[f32]>,
+        y: &mut [f32],
+    ) -> bool {
+        match direct::chosen() {
+            Some(isa) if direct::suits(g) => {
+                direct::conv2d(isa, g, images, x, weight, bias, y);
+                true
+            }
+            _ => false,
+        }
     }
 }
 impl Element for f64 {
@@ -814,6 +846,9 @@ pub fn conv2d<E: Element>(
     check_len("conv2d input", x, images * g.input_plane());
     check_len("conv2d weight", weight, g.channels_out * g.patch_len());
     let mut y = vec![E::zero(); images * g.output_plane()];
+    if E::direct_conv2d(g, images, x, weight, bias, &mut y) {
+        return y;
+    }
     let plan = Plan::new(g, images);
     let bands = plan.bands(g, 1);
     let empty = g.output_plane() == 0 || g.input_plane() == 0;

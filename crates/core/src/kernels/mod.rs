@@ -47,6 +47,7 @@ macro_rules! with_wide_simd {
 
 pub mod bilinear;
 pub mod conv;
+pub mod direct;
 pub mod loss_ops;
 pub mod photometric;
 pub mod warp;

@@ -79,6 +79,40 @@ fn conv_cases() -> Vec<Case> {
         },
         Case::conv(2, [16, 4], 7, 1, [20, 64]),
         Case::conv(1, [16, 4], 7, 1, [20, 64]),
+        // Rows wide enough for the direct kernel, with partial channel and pixel tiles.
+        Case::conv(2, [5, 13], 5, 1, [9, 40]),
+        Case::conv(1, [3, 8], 7, 2, [20, 60]),
+    ]
+}
+
+/// Convolutions the direct kernel takes (rows of at least `direct::MIN_WIDTH` outputs): every
+/// stride and kernel of the networks, partial tiles of channels (1, 5, 13 outputs against
+/// blocks of 8 and 6) and of pixels, asymmetric padding and a stride of 3.
+fn direct_cases() -> Vec<Case> {
+    vec![
+        Case::conv(2, [3, 8], 7, 2, [20, 60]),
+        Case::conv(1, [4, 13], 7, 1, [9, 37]),
+        Case::conv(2, [5, 5], 5, 2, [11, 81]),
+        Case::conv(1, [6, 16], 5, 1, [6, 64]),
+        Case::conv(2, [7, 9], 3, 2, [7, 57]),
+        Case::conv(1, [16, 1], 3, 1, [5, 33]),
+        Case::conv(3, [2, 7], 3, 1, [4, 24]),
+        Case {
+            batch: 2,
+            channels: [3, 4],
+            kernel: 3,
+            stride: 2,
+            padding: (0, 1),
+            size: [8, 70],
+        },
+        Case {
+            batch: 1,
+            channels: [2, 3],
+            kernel: 4,
+            stride: 3,
+            padding: (2, 0),
+            size: [11, 100],
+        },
     ]
 }
 
@@ -248,6 +282,54 @@ fn conv2d_matches_burn_in_value_and_both_gradients() {
         });
         assert_eq!(ours[0].len(), reference[0].len(), "{case:?}: output size");
         assert_close(&format!("{case:?}"), &ours, &reference);
+    }
+}
+
+#[test]
+fn direct_kernel_matches_burn_on_every_vector_unit_of_this_cpu() {
+    use crate::kernels::conv::ConvGeometry;
+    use crate::kernels::direct::{self, Isa};
+    let isas: Vec<Isa> = match Isa::detect() {
+        Some(Isa::Avx512) => vec![Isa::Avx512, Isa::Avx2Fma],
+        Some(Isa::Avx2Fma) => vec![Isa::Avx2Fma],
+        None => {
+            println!("skipped: this CPU has neither AVX-512 nor AVX2+FMA");
+            return;
+        }
+    };
+    let device = Device::flex();
+    for (i, case) in direct_cases().into_iter().enumerate() {
+        let mut rng = Rng(500 + i as u64);
+        let [cin, cout] = case.channels;
+        let x_shape = [case.batch, cin, case.size[0], case.size[1]];
+        let w_shape = [cout, cin, case.kernel, case.kernel];
+        let x = random(&mut rng, x_shape.iter().product());
+        let w = random(&mut rng, w_shape.iter().product());
+        let b = random(&mut rng, cout);
+        let reference = host(burn::tensor::module::conv2d(
+            t32(x.clone(), x_shape, &device),
+            t32(w.clone(), w_shape, &device),
+            Some(t32(b.clone(), [cout], &device)),
+            case.options(),
+        ));
+        let g = ConvGeometry::convolution(
+            case.channels,
+            [case.kernel; 2],
+            [case.stride; 2],
+            [case.padding; 2],
+            case.size,
+        );
+        assert!(direct::fits(&g), "{case:?} is not a direct-kernel case");
+        for &isa in &isas {
+            let mut y = vec![f32::NAN; reference.len()];
+            direct::conv2d(isa, &g, case.batch, &x, &w, Some(&b), &mut y);
+            let ours: Vec<f64> = y.iter().map(|v| *v as f64).collect();
+            let e = rel_err(&ours, &reference);
+            assert!(
+                e <= 1e-5,
+                "{case:?} on {isa:?}: differs from burn's by {e:e}"
+            );
+        }
     }
 }
 
