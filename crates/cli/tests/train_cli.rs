@@ -1106,3 +1106,91 @@ fn export_writes_onnx_models_that_onnx_runtime_runs_as_monoba_predicts() {
     println!("ONNX Runtime against monoba predict: max difference {diff:.2e} (scale {scale})");
     assert!(diff <= 1e-4 * scale, "ONNX differs from monoba by {diff}");
 }
+
+#[test]
+fn scale_from_oxts_scales_each_drives_depth_by_its_motion() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (world, run) = trained_run(tmp.path(), "2");
+    let split = world.join("splits/test_files.txt");
+    let n_frames = std::fs::read_to_string(&split).unwrap().lines().count();
+    let out = tmp.path().join("oxts");
+    ok(monoba(&[
+        "predict",
+        "--checkpoint",
+        s(&run),
+        "--split",
+        s(&split),
+        "--kitti-raw",
+        s(&world),
+        "--out",
+        s(&out),
+        "--scale-from-oxts",
+        "--png",
+        "false",
+    ]));
+    // One scale per drive and camera, from every frame of the drive in the split.
+    let scales = std::fs::read_to_string(out.join("scales.txt")).unwrap();
+    let rows: Vec<Vec<&str>> = scales
+        .lines()
+        .skip(1)
+        .map(|l| l.split(' ').collect())
+        .collect();
+    assert_eq!(rows.len(), 1, "the test split is one drive: {scales}");
+    let scale: f32 = rows[0][2].parse().unwrap();
+    assert!(scale.is_finite() && scale > 0.0, "{scales}");
+    assert_eq!(rows[0][4], n_frames.to_string(), "{scales}");
+    // The metric depths are the relative depths (1 / normalised inverse depth) times it.
+    let disp: ndarray::Array3<f32> = ndarray_npy::read_npy(out.join("disparities.npy")).unwrap();
+    let depths: ndarray::Array3<f32> = ndarray_npy::read_npy(out.join("depths.npy")).unwrap();
+    assert_eq!(depths.dim(), disp.dim());
+    assert_eq!(depths.dim().0, n_frames);
+    for (d, inv) in depths.iter().zip(disp.iter()) {
+        assert!(
+            (d * inv / scale - 1.0).abs() < 1e-4,
+            "depth {d}, inverse depth {inv}"
+        );
+    }
+    // A drive whose oxts are missing is named; the flag needs a split.
+    let broken = tmp.path().join("broken");
+    copy_dir(&world, &broken);
+    let first_line = std::fs::read_to_string(&split).unwrap();
+    let mut first = first_line.lines().next().unwrap().split(' ');
+    let (drive, frame) = (first.next().unwrap(), first.next().unwrap());
+    let packet = broken.join(drive).join(format!("oxts/data/{frame}.txt"));
+    std::fs::remove_file(&packet).unwrap();
+    let err = monoba(&[
+        "predict",
+        "--checkpoint",
+        s(&run),
+        "--split",
+        s(&split),
+        "--kitti-raw",
+        s(&broken),
+        "--out",
+        s(&out),
+        "--scale-from-oxts",
+    ])
+    .output()
+    .unwrap();
+    let text = String::from_utf8_lossy(&err.stderr);
+    assert!(!err.status.success(), "a missing oxts packet was accepted");
+    assert!(text.contains(&format!("{frame}.txt")), "{text}");
+    let err = predict_input(&run, &world, &out, &["--scale-from-oxts"])
+        .output()
+        .unwrap();
+    assert!(!err.status.success());
+    assert!(String::from_utf8_lossy(&err.stderr).contains("--split"));
+}
+
+fn copy_dir(from: &Path, to: &Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for entry in std::fs::read_dir(from).unwrap() {
+        let entry = entry.unwrap();
+        let target = to.join(entry.file_name());
+        if entry.file_type().unwrap().is_dir() {
+            copy_dir(&entry.path(), &target);
+        } else {
+            std::fs::copy(entry.path(), target).unwrap();
+        }
+    }
+}

@@ -16,6 +16,7 @@ pub mod make3d;
 pub mod map;
 pub mod pose;
 pub mod resize;
+pub mod speed_scale;
 
 pub use error::EvalError;
 pub use monoba_kitti::gt_depth::DepthMap;

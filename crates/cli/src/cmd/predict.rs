@@ -1,4 +1,5 @@
-use std::path::PathBuf;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
@@ -6,11 +7,14 @@ use image::RgbImage;
 use monoba_data::prepare::scale_intrinsics;
 use monoba_data::sources::read_intrinsics;
 use monoba_train::checkpoint::Checkpoint;
-use monoba_train::infer::{depth_at, DepthPredictor};
+use monoba_train::infer::{depth_at, DepthPredictor, PosePredictor};
 use monoba_train::visual::{colorize_inverse_depth, write_ply};
 use ndarray::Array3;
 
 use monoba_eval::ground::{fit_ground, GroundOptions};
+use monoba_eval::speed_scale::{speed_scale, MIN_TRAVEL};
+use monoba_kitti::oxts::{world_from_imu, OxtsPacket};
+use monoba_kitti::splits::SplitList;
 
 use monoba_data::video;
 
@@ -68,8 +72,91 @@ pub struct Args {
     /// network's output size) and `scales.txt`.
     #[arg(long, requires = "intrinsics")]
     pub camera_height: Option<f64>,
+    /// Metric depth from the car's motion, for a --split of KITTI raw drives with oxts: per
+    /// drive, the median over its frames of the distance travelled to the next frame (oxts
+    /// positions) over the pose network's translation for that pair. Writes `depths.npy` and
+    /// `scales.txt` as --camera-height does.
+    #[arg(
+        long,
+        requires_all = ["split", "kitti_raw"],
+        conflicts_with_all = ["camera_height", "scale"]
+    )]
+    pub scale_from_oxts: bool,
     #[arg(long, value_enum, default_value = "auto")]
     pub device: DeviceArg,
+}
+
+/// The metric scale of every entry of `split` from its drive's motion (see
+/// `Args::scale_from_oxts`), with the lines for `scales.txt` per drive.
+fn oxts_scales(
+    split: &Path,
+    root: &Path,
+    checkpoint: &Checkpoint,
+    device: &burn::tensor::Device,
+) -> Result<(Vec<f32>, String)> {
+    let list = SplitList::read(split)?;
+    let poses = PosePredictor::from_checkpoint(checkpoint, device)?;
+    let open = |p: &Path| -> Result<RgbImage> {
+        Ok(image::open(p)
+            .with_context(|| format!("{}: cannot decode the image", p.display()))?
+            .to_rgb8())
+    };
+    // Per drive and camera: (distance travelled, predicted translation) of each entry's pair.
+    let mut pairs: BTreeMap<(String, usize), Vec<(f64, f64)>> = BTreeMap::new();
+    for entry in &list.entries {
+        let drive = entry.drive_in(root);
+        let camera = entry.side.camera();
+        let next = entry.frame + 1;
+        let (a, b) = if drive.image(camera, next).is_ok() && drive.oxts(next).is_file() {
+            (entry.frame, next)
+        } else if entry.frame > 0 {
+            (entry.frame - 1, entry.frame)
+        } else {
+            bail!(
+                "{}: frame {} has no neighbour frame for its motion",
+                entry.drive,
+                entry.frame
+            );
+        };
+        let packets = [a, b]
+            .map(|f| OxtsPacket::read(&drive.oxts(f)))
+            .into_iter()
+            .collect::<std::result::Result<Vec<_>, _>>()?;
+        let world = world_from_imu(&packets);
+        let travelled =
+            (world[1].fixed_view::<3, 1>(0, 3) - world[0].fixed_view::<3, 1>(0, 3)).norm();
+        let images = [
+            open(&drive.image(camera, a)?)?,
+            open(&drive.image(camera, b)?)?,
+        ];
+        let t = poses.next_from_current(&images, 1)[0];
+        let predicted = (t[3] * t[3] + t[7] * t[7] + t[11] * t[11]).sqrt();
+        pairs
+            .entry((entry.drive.clone(), camera))
+            .or_default()
+            .push((travelled, predicted));
+    }
+    let mut by_drive = BTreeMap::new();
+    let mut lines = String::from("# drive camera scale pairs_used pairs spread\n");
+    for ((drive, camera), p) in &pairs {
+        let s = speed_scale(p).with_context(|| {
+            format!(
+                "{drive}: no pair of frames moved at least {MIN_TRAVEL} m by its oxts, so its \
+                 motion gives no scale"
+            )
+        })?;
+        lines.push_str(&format!(
+            "{drive} {camera} {:.6} {} {} {:.4}\n",
+            s.scale, s.used, s.pairs, s.spread
+        ));
+        by_drive.insert((drive.clone(), *camera), s.scale as f32);
+    }
+    let scales = list
+        .entries
+        .iter()
+        .map(|e| by_drive[&(e.drive.clone(), e.side.camera())])
+        .collect();
+    Ok((scales, lines))
 }
 
 /// `fx fy cx cy` of the 3x3 `k` given at the image size `from`, at the size `to`.
@@ -106,6 +193,16 @@ pub fn run(args: Args) -> Result<()> {
         .as_deref()
         .map(read_intrinsics)
         .transpose()?;
+    let oxts = if args.scale_from_oxts {
+        let (split, root) = (args.split.as_deref(), args.kitti_raw.as_deref());
+        let (split, root) = (
+            split.expect("clap requires it"),
+            root.expect("clap requires it"),
+        );
+        Some(oxts_scales(split, root, &checkpoint, &device)?)
+    } else {
+        None
+    };
     let mut frames = Frames::open(
         args.input.as_deref(),
         args.split.as_deref(),
@@ -161,7 +258,14 @@ pub fn run(args: Args) -> Result<()> {
                     metric.push(disp.to_depth(disp.height, disp.width, scale as f32));
                     scale as f32
                 }
-                None => args.scale,
+                None => match &oxts {
+                    Some((per_entry, _)) => {
+                        let scale = per_entry[count];
+                        metric.push(disp.to_depth(disp.height, disp.width, scale));
+                        scale
+                    }
+                    None => args.scale,
+                },
             };
             if args.png || video_input.is_some() {
                 let colours = colorize_inverse_depth(&disp.resized(h, w));
@@ -235,7 +339,8 @@ pub fn run(args: Args) -> Result<()> {
         let p = args.out.join("depths.npy");
         ndarray_npy::write_npy(&p, &arr).with_context(|| format!("writing {}", p.display()))?;
         let p = args.out.join("scales.txt");
-        std::fs::write(&p, &scales).with_context(|| format!("writing {}", p.display()))?;
+        let lines = oxts.as_ref().map_or(&scales, |(_, lines)| lines);
+        std::fs::write(&p, lines).with_context(|| format!("writing {}", p.display()))?;
     }
     println!(
         "predicted {} images with {} into {} in {:.2} s{video_note}{}",
