@@ -38,6 +38,36 @@ fn check_size(height: usize, width: usize) -> Result<(), ExportError> {
     Ok(())
 }
 
+/// Refuses grouped or dilated layers (the nets have none, and the exporter writes neither).
+fn check_plain(layer: &str, groups: usize, dilation: [usize; 2]) -> Result<(), ExportError> {
+    if groups != 1 || dilation != [1, 1] {
+        return Err(ExportError::Layer {
+            layer: layer.into(),
+            reason: "groups and dilation other than 1 are not exported".into(),
+        });
+    }
+    Ok(())
+}
+
+/// The node inputs of a layer: `x`, its weight and its bias (`bias_len` values) as
+/// initializers named after `layer`.
+fn layer_inputs(
+    g: &mut Graph,
+    x: &Value,
+    layer: &str,
+    weight: Tensor<4>,
+    bias: Option<Tensor<1>>,
+    bias_len: usize,
+) -> Vec<String> {
+    let dims = weight.dims();
+    let w = g.weight(&format!("{layer}.weight"), &dims, &values(weight));
+    let mut inputs = vec![x.name.clone(), w];
+    if let Some(b) = bias {
+        inputs.push(g.weight(&format!("{layer}.bias"), &[bias_len], &values(b)));
+    }
+    inputs
+}
+
 /// `Conv` of `conv` on `x` (with its bias), `layer` naming its weights.
 fn conv(g: &mut Graph, conv: &Conv2d, x: &Value, layer: &str) -> Result<Value, ExportError> {
     let PaddingConfig2d::Explicit(top, left, bottom, right) = conv.padding else {
@@ -46,22 +76,10 @@ fn conv(g: &mut Graph, conv: &Conv2d, x: &Value, layer: &str) -> Result<Value, E
             reason: format!("padding {:?} is not explicit", conv.padding),
         });
     };
-    if conv.groups != 1 || conv.dilation != [1, 1] {
-        return Err(ExportError::Layer {
-            layer: layer.into(),
-            reason: "groups and dilation other than 1 are not exported".into(),
-        });
-    }
-    let [cout, cin, kh, kw] = conv.weight.val().dims();
-    let w = g.weight(
-        &format!("{layer}.weight"),
-        &[cout, cin, kh, kw],
-        &values(conv.weight.val()),
-    );
-    let mut inputs = vec![x.name.clone(), w];
-    if let Some(b) = &conv.bias {
-        inputs.push(g.weight(&format!("{layer}.bias"), &[cout], &values(b.val())));
-    }
+    check_plain(layer, conv.groups, conv.dilation)?;
+    let [cout, _, kh, kw] = conv.weight.val().dims();
+    let bias = conv.bias.as_ref().map(|b| b.val());
+    let inputs = layer_inputs(g, x, layer, conv.weight.val(), bias, cout);
     let inputs: Vec<&str> = inputs.iter().map(String::as_str).collect();
     let [sh, sw] = conv.stride;
     let name = g.node(
@@ -92,23 +110,11 @@ fn conv_transpose(
     x: &Value,
     layer: &str,
 ) -> Result<Value, ExportError> {
-    if upconv.groups != 1 || upconv.dilation != [1, 1] {
-        return Err(ExportError::Layer {
-            layer: layer.into(),
-            reason: "groups and dilation other than 1 are not exported".into(),
-        });
-    }
+    check_plain(layer, upconv.groups, upconv.dilation)?;
     // burn's (and ONNX's) transposed-conv weight: [C_in, C_out, kH, kW].
-    let [cin, cout, kh, kw] = upconv.weight.val().dims();
-    let w = g.weight(
-        &format!("{layer}.weight"),
-        &[cin, cout, kh, kw],
-        &values(upconv.weight.val()),
-    );
-    let mut inputs = vec![x.name.clone(), w];
-    if let Some(b) = &upconv.bias {
-        inputs.push(g.weight(&format!("{layer}.bias"), &[cout], &values(b.val())));
-    }
+    let [_, cout, kh, kw] = upconv.weight.val().dims();
+    let bias = upconv.bias.as_ref().map(|b| b.val());
+    let inputs = layer_inputs(g, x, layer, upconv.weight.val(), bias, cout);
     let inputs: Vec<&str> = inputs.iter().map(String::as_str).collect();
     let ([sh, sw], [ph, pw], [oh, ow]) = (upconv.stride, upconv.padding, upconv.padding_out);
     let name = g.node(
