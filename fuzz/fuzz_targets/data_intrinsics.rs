@@ -1,4 +1,4 @@
-//! Fuzzes intrinsics files (`fx fy cx cy`, 3x3, 3x4): any bytes give `Ok` or a typed error, never a panic,
+//! Fuzzes intrinsics files (`fx fy cx cy`, 3x3, 3x4, OpenCV / ROS YAML with distortion): any bytes give `Ok` or a typed error, never a panic,
 //! an abort, an unbounded allocation or a hang.
 
 #![no_main]
@@ -12,4 +12,7 @@ fuzz_target!(|data: &[u8]| {
         return;
     };
     let _ = monoba_data::sources::parse_intrinsics(Path::new("intrinsics.txt"), text);
+    if let Ok(c) = monoba_data::sources::parse_calibration(Path::new("camera.yaml"), text) {
+        assert!(c.intrinsics.iter().all(|v| v.is_finite()));
+    }
 });

@@ -8,6 +8,7 @@
 //! - [`check`]: every missing frame, calibration file or scan of a tree, before long work.
 //! - [`video`]: the frames of a video file, decoded by the `ffmpeg` program.
 
+pub mod calibration;
 pub mod check;
 pub mod error;
 pub mod prepare;

@@ -384,6 +384,10 @@ pub fn prepare(
                         ),
                     });
                 }
+                let img = match &seq.distortion {
+                    Some(d) => crate::calibration::undistort(&img, &seq.intrinsics, d),
+                    None => img,
+                };
                 let full_h = full_height(h, seq.keep_top);
                 let resized = if (img.width(), img.height()) == (w, full_h) {
                     img

@@ -6,6 +6,9 @@ use monoba_kitti::calib::CamToCam;
 use monoba_kitti::layout::Drive;
 use monoba_kitti::oxts::OxtsPacket;
 
+use crate::calibration::{
+    is_yaml_calibration, parse_yaml_calibration, undistort, Calibration, Distortion,
+};
 use crate::{DataError, Result};
 
 /// One frame of a sequence.
@@ -36,6 +39,10 @@ pub struct Sequence {
     /// height from the top (Cityscapes: 0.75 drops the car's bonnet). The crop leaves the
     /// intrinsics of the resized frame unchanged.
     pub keep_top: f64,
+    /// Lens distortion of the frames at `width x height` with `intrinsics`: `prepare`
+    /// undistorts each frame (keeping the intrinsics) before resizing it. `None`: none, or
+    /// already removed.
+    pub distortion: Option<Distortion>,
     pub frames: Vec<Frame>,
 }
 
@@ -102,6 +109,7 @@ pub fn kitti_sequences(root: &Path) -> Result<Vec<Sequence>> {
                 }
                 sequences.push(Sequence {
                     keep_top: 1.0,
+                    distortion: None,
                     name: format!("{drive_name}_{camera:02}"),
                     drive: Some(drive_name.clone()),
                     intrinsics: [
@@ -126,14 +134,39 @@ pub fn kitti_sequences(root: &Path) -> Result<Vec<Sequence>> {
 }
 
 /// Reads an intrinsics file: `fx fy cx cy`, or a 3x3 matrix (9 numbers, row-major, any
-/// whitespace), or a KITTI-style `P: ...` 3x4 line (12 numbers).
+/// whitespace), or a KITTI-style `P: ...` 3x4 line (12 numbers), or the camera matrix of an
+/// OpenCV / ROS YAML calibration.
 pub fn read_intrinsics(path: &Path) -> Result<[f64; 9]> {
     let text = std::fs::read_to_string(path).map_err(|e| DataError::io("read", path, e))?;
     parse_intrinsics(path, &text)
 }
 
-/// [`read_intrinsics`] of `text`, the contents of `path` (named in errors).
+/// Reads a calibration: an intrinsics file as [`read_intrinsics`] reads it (no distortion),
+/// or an OpenCV / ROS YAML calibration with its distortion ([`crate::calibration`]).
+pub fn read_calibration(path: &Path) -> Result<Calibration> {
+    let text = std::fs::read_to_string(path).map_err(|e| DataError::io("read", path, e))?;
+    parse_calibration(path, &text)
+}
+
+/// [`read_calibration`] of `text`, the contents of `path` (named in errors).
+pub fn parse_calibration(path: &Path, text: &str) -> Result<Calibration> {
+    let text = monoba_kitti::without_bom(text);
+    if is_yaml_calibration(text) {
+        return parse_yaml_calibration(path, text);
+    }
+    Ok(Calibration {
+        intrinsics: parse_intrinsics(path, text)?,
+        distortion: None,
+    })
+}
+
+/// [`read_intrinsics`] of `text`, the contents of `path` (named in errors). A YAML
+/// calibration gives its camera matrix (its distortion is read by [`parse_calibration`]).
 pub fn parse_intrinsics(path: &Path, text: &str) -> Result<[f64; 9]> {
+    let text = monoba_kitti::without_bom(text);
+    if is_yaml_calibration(text) {
+        return Ok(parse_yaml_calibration(path, text)?.intrinsics);
+    }
     let numbers: Vec<f64> = monoba_kitti::without_bom(text)
         .split_whitespace()
         .filter(|t| !t.ends_with(':'))
@@ -194,15 +227,34 @@ pub enum Camera {
     Intrinsics([f64; 9]),
     /// Only the horizontal field of view, degrees: an approximation (see [`Camera::at`]).
     HorizontalFov(f64),
+    /// Intrinsics at the source's own frame size and the lens distortion of its frames.
+    Distorted([f64; 9], Distortion),
+}
+
+impl From<Calibration> for Camera {
+    fn from(c: Calibration) -> Camera {
+        match c.distortion {
+            Some(d) => Camera::Distorted(c.intrinsics, d),
+            None => Camera::Intrinsics(c.intrinsics),
+        }
+    }
 }
 
 impl Camera {
+    /// The frames' lens distortion, if any.
+    pub fn distortion(&self) -> Option<Distortion> {
+        match *self {
+            Camera::Distorted(_, d) => Some(d),
+            _ => None,
+        }
+    }
+
     /// The intrinsics at `width x height`, the source's frame size. From a field of view:
     /// square pixels, `fx = fy = (W / 2) / tan(fov / 2)`, the principal point at the centre
     /// (pixel centres at integers: `(W − 1) / 2`).
     pub fn at(&self, width: u32, height: u32) -> [f64; 9] {
         match *self {
-            Camera::Intrinsics(k) => k,
+            Camera::Intrinsics(k) | Camera::Distorted(k, _) => k,
             Camera::HorizontalFov(fov) => {
                 let f = (width as f64 / 2.0) / (fov.to_radians() / 2.0).tan();
                 let (cx, cy) = ((width as f64 - 1.0) / 2.0, (height as f64 - 1.0) / 2.0);
@@ -212,9 +264,10 @@ impl Camera {
     }
 }
 
-/// A custom folder of video frames (PNG or JPEG, taken in name order) with its intrinsics.
+/// A custom folder of video frames (PNG or JPEG, taken in name order) with its calibration
+/// (intrinsics, and the lens distortion of a YAML calibration: see [`read_calibration`]).
 pub fn folder_sequence(dir: &Path, intrinsics: &Path) -> Result<Sequence> {
-    folder_sequence_with(dir, &Camera::Intrinsics(read_intrinsics(intrinsics)?))
+    folder_sequence_with(dir, &Camera::from(read_calibration(intrinsics)?))
 }
 
 /// [`folder_sequence`] with the camera given.
@@ -241,6 +294,7 @@ pub fn folder_sequence_with(dir: &Path, camera: &Camera) -> Result<Sequence> {
     })?;
     Ok(Sequence {
         keep_top: 1.0,
+        distortion: camera.distortion(),
         name: dir
             .file_name()
             .unwrap_or_default()
@@ -340,6 +394,11 @@ pub fn video_sequence(
             }
             _ => {}
         }
+        // Undistorted at the video's own size, where its calibration holds.
+        let frame = match camera.distortion() {
+            Some(d) => undistort(&frame, &camera.at(dims.0, dims.1), &d),
+            None => frame,
+        };
         let resized = image::imageops::resize(
             &frame,
             size.0,
@@ -424,6 +483,7 @@ pub fn video_sequence(
     Ok((
         Sequence {
             keep_top: 1.0,
+            distortion: None,
             name: video
                 .file_stem()
                 .unwrap_or_default()
@@ -539,6 +599,7 @@ pub fn cityscapes_sequences(root: &Path, split: &str) -> Result<Vec<Sequence>> {
                     width,
                     height,
                     keep_top: CITYSCAPES_KEEP_TOP,
+                    distortion: None,
                     frames: chosen,
                 });
             }

@@ -354,3 +354,70 @@ fn real_kitti_sample_is_prepared() {
         report.notes
     );
 }
+
+#[test]
+fn a_yaml_calibration_with_distortion_undistorts_every_frame() {
+    use monoba_data::calibration::{parse_yaml_calibration, undistort};
+    let tmp = tempfile::tempdir().unwrap();
+    let frames = tmp.path().join("lens");
+    std::fs::create_dir(&frames).unwrap();
+    let mut originals = Vec::new();
+    for i in 0..3u32 {
+        let img = image::RgbImage::from_fn(96, 32, |x, y| {
+            image::Rgb([
+                ((x * 5 + i * 7) % 256) as u8,
+                (y * 8) as u8,
+                ((x ^ y) * 3 % 256) as u8,
+            ])
+        });
+        img.save(frames.join(format!("{i:03}.png"))).unwrap();
+        originals.push(img);
+    }
+    let yaml = |d: &str| {
+        format!(
+            "camera_matrix:\n  rows: 3\n  cols: 3\n  data: [80, 0, 47.5, 0, 80, 15.5, 0, 0, 1]\n\
+             distortion_model: plumb_bob\ndistortion_coefficients:\n  rows: 1\n  cols: 5\n  \
+             data: [{d}]\n"
+        )
+    };
+    let prepared = |name: &str, coefficients: &str| {
+        let k = tmp.path().join(format!("{name}.yaml"));
+        std::fs::write(&k, yaml(coefficients)).unwrap();
+        let seq = folder_sequence(&frames, &k).unwrap();
+        assert_eq!(
+            seq.intrinsics,
+            [80.0, 0.0, 47.5, 0.0, 80.0, 15.5, 0.0, 0.0, 1.0]
+        );
+        let out = tmp.path().join(name);
+        let config = PrepareConfig {
+            width: 96,
+            height: 32,
+            val_percent: 0,
+            static_rule: monoba_data::prepare::StaticRule {
+                min_image_change: 0.0,
+                ..Default::default()
+            },
+            ..Default::default()
+        };
+        prepare(&[seq], &config, &out, &|| {}).unwrap();
+        (0..3)
+            .map(|i| {
+                image::open(out.join(format!("lens/{i:010}.png")))
+                    .unwrap()
+                    .to_rgb8()
+            })
+            .collect::<Vec<_>>()
+    };
+    // Zero coefficients: the frames as they are.
+    assert_eq!(prepared("plain", "0, 0, 0, 0, 0"), originals);
+    // Barrel distortion: each frame as `calibration::undistort` gives it, not as it was.
+    let coefficients = "-0.3, 0.08, 0.001, 0.002, 0";
+    let calibration =
+        parse_yaml_calibration(std::path::Path::new("k"), &yaml(coefficients)).unwrap();
+    let d = calibration.distortion.expect("non-zero coefficients");
+    let got = prepared("barrel", coefficients);
+    for (g, o) in got.iter().zip(&originals) {
+        assert_eq!(g, &undistort(o, &calibration.intrinsics, &d));
+        assert_ne!(g, o);
+    }
+}

@@ -4,7 +4,7 @@ use std::path::PathBuf;
 use anyhow::{Context, Result};
 use monoba_data::prepare::{prepare, PrepareConfig, StaticRule};
 use monoba_data::sources::{
-    cityscapes_sequences, folder_sequence_with, kitti_sequences, read_intrinsics, video_sequence,
+    cityscapes_sequences, folder_sequence_with, kitti_sequences, read_calibration, video_sequence,
     Camera, FrameStep, KITTI_FRAME_CHANGE,
 };
 use monoba_kitti::splits::{SplitList, StaticFrames, TestScenes};
@@ -146,7 +146,7 @@ pub fn run(args: Args) -> Result<()> {
             .with_context(|| format!("reading Cityscapes under {}", root.display()))?
     } else {
         let camera = match (&args.intrinsics, args.horizontal_fov) {
-            (Some(k), _) => Camera::Intrinsics(read_intrinsics(k)?),
+            (Some(k), _) => Camera::from(read_calibration(k)?),
             (None, Some(fov)) => Camera::HorizontalFov(fov),
             (None, None) => unreachable!("clap requires --intrinsics or --horizontal-fov"),
         };
@@ -182,6 +182,13 @@ pub fn run(args: Args) -> Result<()> {
             }
             _ => unreachable!("clap requires an input"),
         };
+        if let Some(d) = camera.distortion() {
+            println!(
+                "undistorting every frame: radial-tangential model (OpenCV, ROS plumb_bob), \
+                 k1 {} k2 {} p1 {} p2 {} k3 {}; the intrinsics hold for the undistorted frames",
+                d.k1, d.k2, d.p1, d.p2, d.k3
+            );
+        }
         if let Camera::HorizontalFov(fov) = camera {
             for seq in &custom {
                 println!(
