@@ -1150,6 +1150,35 @@ fn scale_from_oxts_scales_each_drives_depth_by_its_motion() {
             "depth {d}, inverse depth {inv}"
         );
     }
+    // `eval` scores them as metric depth; `camera-height` and `metric` spell `none`.
+    let gt = tmp.path().join("gt.npz");
+    ok(monoba(&[
+        "export-gt",
+        "--kitti-raw",
+        s(&world),
+        "--split",
+        s(&split),
+        "--out",
+        s(&gt),
+    ]));
+    let depths_npy = out.join("depths.npy");
+    let eval = |scaling: &str| {
+        ok(monoba(&[
+            "eval",
+            "--gt",
+            s(&gt),
+            "--pred",
+            s(&depths_npy),
+            "--pred-kind",
+            "depth",
+            "--scaling",
+            scaling,
+        ]))
+    };
+    let none = eval("none");
+    assert!(none.contains("abs_rel"), "{none}");
+    assert_eq!(eval("camera-height"), none);
+    assert_eq!(eval("metric"), none);
     // A drive whose oxts are missing is named; the flag needs a split.
     let broken = tmp.path().join("broken");
     copy_dir(&world, &broken);

@@ -26,7 +26,9 @@ pub enum ScalingArg {
     Median,
     /// One factor for all images (--scale-factor).
     Fixed,
-    /// Predictions are metric.
+    /// Predictions are metric (`predict --camera-height` or `--scale-from-oxts` depths.npy;
+    /// also spelt `camera-height`, `metric`).
+    #[value(alias = "camera-height", alias = "metric")]
     None,
 }
 
