@@ -27,6 +27,10 @@ use crate::{DataError, Result};
 
 /// The file that marks a folder as a `monoba prepare` output.
 pub const MARKER_FILE: &str = "prepare.json";
+/// Written first into a new output folder and removed once [`MARKER_FILE`] is: the folder of a
+/// `prepare` that stopped half-way (an unreadable frame, a full disk, a kill) is still known
+/// as ours, so `--force` may replace it.
+pub const PARTIAL_MARKER: &str = ".prepare-partial";
 
 /// How static frames are found, in order of preference.
 #[derive(Debug, Clone, Default)]
@@ -247,7 +251,7 @@ fn check_output(out: &Path, force: bool) -> Result<()> {
             .next()
             .is_some();
         if non_empty {
-            if !out.join(MARKER_FILE).is_file() {
+            if !out.join(MARKER_FILE).is_file() && !out.join(PARTIAL_MARKER).is_file() {
                 return Err(DataError::NotPrepareOutput {
                     path: out.to_path_buf(),
                 });
@@ -260,7 +264,10 @@ fn check_output(out: &Path, force: bool) -> Result<()> {
             std::fs::remove_dir_all(out).map_err(|e| DataError::io("clear", out, e))?;
         }
     }
-    std::fs::create_dir_all(out).map_err(|e| DataError::io("create", out, e))
+    std::fs::create_dir_all(out).map_err(|e| DataError::io("create", out, e))?;
+    let partial = out.join(PARTIAL_MARKER);
+    std::fs::write(&partial, "monoba prepare is writing this folder\n")
+        .map_err(|e| DataError::io("write", &partial, e))
 }
 
 /// 64-bit FNV-1a, for a seeded, platform-independent val assignment.
@@ -527,5 +534,7 @@ pub fn prepare(
         serde_json::to_string_pretty(&marker).expect("serialisable"),
     )
     .map_err(|e| DataError::io("write", &p, e))?;
+    let partial = out.join(PARTIAL_MARKER);
+    std::fs::remove_file(&partial).map_err(|e| DataError::io("remove", &partial, e))?;
     Ok(summary)
 }

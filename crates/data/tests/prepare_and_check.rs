@@ -3,7 +3,7 @@
 use std::collections::HashSet;
 
 use monoba_data::check::check_kitti_tree;
-use monoba_data::prepare::{prepare, read_snippets, scale_intrinsics, PrepareConfig};
+use monoba_data::prepare::{prepare, read_snippets, scale_intrinsics, PrepareConfig, MARKER_FILE};
 use monoba_data::sources::{folder_sequence, kitti_sequences, read_intrinsics};
 use monoba_kitti::splits::SplitList;
 
@@ -420,4 +420,50 @@ fn a_yaml_calibration_with_distortion_undistorts_every_frame() {
         assert_eq!(g, &undistort(o, &calibration.intrinsics, &d));
         assert_ne!(g, o);
     }
+}
+
+#[test]
+fn a_prepare_that_failed_half_way_is_replaced_by_force() {
+    use monoba_data::prepare::PARTIAL_MARKER;
+    let tmp = tempfile::tempdir().unwrap();
+    let frames = tmp.path().join("clip");
+    std::fs::create_dir(&frames).unwrap();
+    for i in 0..4u32 {
+        let img = image::RgbImage::from_fn(48, 16, |x, y| {
+            image::Rgb([((x * 9 + i * 11) % 256) as u8, (y * 15) as u8, 7])
+        });
+        img.save(frames.join(format!("{i:03}.png"))).unwrap();
+    }
+    let k = tmp.path().join("K.txt");
+    std::fs::write(&k, "50 50 23.5 7.5\n").unwrap();
+    let config = PrepareConfig {
+        width: 48,
+        height: 16,
+        val_percent: 0,
+        ..Default::default()
+    };
+    // The last frame is damaged after the folder was listed: prepare fails half-way.
+    let seq = folder_sequence(&frames, &k).unwrap();
+    std::fs::write(frames.join("003.png"), b"not a png").unwrap();
+    let out = tmp.path().join("out");
+    let err = prepare(&[seq], &config, &out, &|| {})
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("003.png"), "{err}");
+    assert!(out.join(PARTIAL_MARKER).is_file() && !out.join(MARKER_FILE).exists());
+    // Without --force the half-written folder is kept, and the message says how to replace it.
+    let seq = folder_sequence(&frames, &k).unwrap();
+    let err = prepare(&[seq], &config, &out, &|| {})
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("--force"), "{err}");
+    // With --force it is replaced, and a finished output has no partial marker.
+    std::fs::copy(frames.join("002.png"), frames.join("003.png")).unwrap();
+    let seq = folder_sequence(&frames, &k).unwrap();
+    let forced = PrepareConfig {
+        force: true,
+        ..config
+    };
+    prepare(&[seq], &forced, &out, &|| {}).unwrap();
+    assert!(out.join(MARKER_FILE).is_file() && !out.join(PARTIAL_MARKER).exists());
 }
