@@ -876,6 +876,9 @@ pub fn conv2d_input_grad<E: Element>(
     check_len("conv2d output gradient", dy, images * g.output_plane());
     check_len("conv2d weight", weight, g.channels_out * g.patch_len());
     let mut dx = vec![E::zero(); images * g.input_plane()];
+    if input_grad_direct(g, images, dy, weight, &mut dx) {
+        return dx;
+    }
     let plan = Plan::new(g, images);
     if g.output_plane() > 0 && g.input_plane() > 0 {
         dx.par_chunks_mut(plan.group * g.input_plane())
@@ -883,6 +886,59 @@ pub fn conv2d_input_grad<E: Element>(
             .for_each(|(dxb, dyb)| input_grad_task(g, &plan, dyb, weight, dxb));
     }
     dx
+}
+
+/// The input gradient of a stride-1 convolution as a forward convolution of `dy` with the
+/// kernel transposed and turned by 180° (`dx[ci] = Σ_co dy[co] ⋆ rot180(W[co, ci])`, padded by
+/// `k − 1 − pad` on each side), into `dx`, where the direct kernel suits that convolution;
+/// `false` (and `dx` untouched) otherwise.
+fn input_grad_direct<E: Element>(
+    g: &ConvGeometry,
+    images: usize,
+    dy: &[E],
+    weight: &[E],
+    dx: &mut [E],
+) -> bool {
+    if g.stride != [1, 1] || direct::chosen().is_none() || g.input_plane() == 0 {
+        return false;
+    }
+    let [kh, kw] = g.kernel;
+    // End padding of the forward convolution: out = in + begin + end − k + 1.
+    let end = |d: usize| (g.output[d] + g.kernel[d] - 1).checked_sub(g.input[d] + g.padding[d]);
+    let (Some(end_y), Some(end_x)) = (end(0), end(1)) else {
+        return false;
+    };
+    let flip = |k: usize, p: usize| k.checked_sub(1 + p);
+    let (Some(top), Some(left), Some(bottom), Some(right)) = (
+        flip(kh, g.padding[0]),
+        flip(kw, g.padding[1]),
+        flip(kh, end_y),
+        flip(kw, end_x),
+    ) else {
+        return false;
+    };
+    let (cin, cout) = (g.channels_in, g.channels_out);
+    let t = ConvGeometry::convolution(
+        [cout, cin],
+        g.kernel,
+        [1, 1],
+        [(top, bottom), (left, right)],
+        g.output,
+    );
+    if t.output != g.input || !direct::suits(&t) {
+        return false;
+    }
+    let mut turned = vec![E::zero(); weight.len()];
+    for co in 0..cout {
+        for ci in 0..cin {
+            let src = &weight[(co * cin + ci) * kh * kw..][..kh * kw];
+            let dst = &mut turned[(ci * cout + co) * kh * kw..][..kh * kw];
+            for (d, s) in dst.iter_mut().zip(src.iter().rev()) {
+                *d = *s;
+            }
+        }
+    }
+    E::direct_conv2d(&t, images, dy, &turned, None, dx)
 }
 
 /// Convolution weight gradient: `[C_out, C_in, kh, kw]` from the input and the output gradient.
