@@ -8,6 +8,8 @@
 //! Monocular Depth Estimation" (CVPR 2020), which supervises the pose translation with the
 //! vehicle's speed; here it is applied after training, as one median ratio per sequence.
 
+use crate::depth::median;
+
 /// Pairs whose true motion is shorter than this (metres) say nothing about the scale: a
 /// standing car's pose translation is noise.
 pub const MIN_TRAVEL: f64 = 0.1;
@@ -44,16 +46,6 @@ pub fn speed_scale(pairs: &[(f64, f64)]) -> Option<SpeedScale> {
         pairs: pairs.len(),
         spread: median(&mut deviations),
     })
-}
-
-fn median(v: &mut [f64]) -> f64 {
-    v.sort_by(f64::total_cmp);
-    let n = v.len();
-    if n % 2 == 1 {
-        v[n / 2]
-    } else {
-        0.5 * (v[n / 2 - 1] + v[n / 2])
-    }
 }
 
 #[cfg(test)]

@@ -7,6 +7,8 @@ use burn::tensor::Device;
 use monoba_core::onnx::{self, DEPTH_INPUT, DEPTH_OUTPUTS, OPSET, POSE_INPUTS, POSE_OUTPUT};
 use monoba_train::checkpoint::{write_atomic, Checkpoint};
 
+use super::create_parent;
+
 #[derive(clap::Args)]
 #[command(group(clap::ArgGroup::new("model").required(true).multiple(true).args(["onnx", "pose_onnx"])))]
 pub struct Args {
@@ -33,9 +35,7 @@ pub struct Args {
 /// Writes `bytes` to `path` through a temporary file, so an existing file is replaced only by
 /// a complete one.
 fn write(path: &Path, bytes: &[u8]) -> Result<()> {
-    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-    }
+    create_parent(path)?;
     write_atomic(path, bytes)?;
     Ok(())
 }

@@ -62,9 +62,7 @@ impl Frames {
                 let chunk = files[*next..end]
                     .iter()
                     .map(|(name, p)| {
-                        let image = image::open(p)
-                            .with_context(|| format!("{}: cannot decode the image", p.display()))?
-                            .to_rgb8();
+                        let image = open_image(p)?;
                         Ok(Frame {
                             name: name.clone(),
                             source: p.display().to_string(),
@@ -144,4 +142,11 @@ fn inputs(
             .into_owned(),
         input.to_path_buf(),
     )])
+}
+
+/// One image file decoded as RGB8; the error names the file.
+pub fn open_image(path: &Path) -> Result<RgbImage> {
+    Ok(image::open(path)
+        .with_context(|| format!("{}: cannot decode the image", path.display()))?
+        .to_rgb8())
 }

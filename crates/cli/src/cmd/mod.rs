@@ -13,3 +13,17 @@ pub mod predict;
 pub mod prepare;
 pub mod synth;
 pub mod train;
+
+use std::path::Path;
+
+use anyhow::{Context, Result};
+
+/// Creates the folder `path` will be written into.
+pub fn create_parent(path: &Path) -> Result<()> {
+    match path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        Some(dir) => {
+            std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))
+        }
+        None => Ok(()),
+    }
+}

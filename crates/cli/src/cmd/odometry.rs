@@ -15,6 +15,7 @@ use monoba_train::checkpoint::Checkpoint;
 use monoba_train::infer::PosePredictor;
 use nalgebra::Matrix4;
 
+use super::create_parent;
 use super::frames::Frames;
 use crate::device::{describe, device, DeviceArg};
 
@@ -85,16 +86,6 @@ fn check_unbroken(split: &Path) -> Result<()> {
         }
     }
     Ok(())
-}
-
-/// Creates the folder `path` will be written into.
-fn create_parent(path: &Path) -> Result<()> {
-    match path.parent().filter(|d| !d.as_os_str().is_empty()) {
-        Some(dir) => {
-            std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))
-        }
-        None => Ok(()),
-    }
 }
 
 fn write(path: &Path, text: &str) -> Result<()> {

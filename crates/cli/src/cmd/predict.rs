@@ -18,7 +18,7 @@ use monoba_kitti::splits::SplitList;
 
 use monoba_data::video;
 
-use super::frames::Frames;
+use super::frames::{open_image, Frames};
 use crate::device::{describe, device, DeviceArg};
 
 #[derive(clap::Args)]
@@ -96,13 +96,9 @@ fn oxts_scales(
 ) -> Result<(Vec<f32>, String)> {
     let list = SplitList::read(split)?;
     let poses = PosePredictor::from_checkpoint(checkpoint, device)?;
-    let open = |p: &Path| -> Result<RgbImage> {
-        Ok(image::open(p)
-            .with_context(|| format!("{}: cannot decode the image", p.display()))?
-            .to_rgb8())
-    };
     // Per drive and camera: (distance travelled, predicted translation) of each entry's pair.
     let mut pairs: BTreeMap<(String, usize), Vec<(f64, f64)>> = BTreeMap::new();
+    let mut last: Option<(PathBuf, RgbImage)> = None;
     for entry in &list.entries {
         let drive = entry.drive_in(root);
         let camera = entry.side.camera();
@@ -125,11 +121,16 @@ fn oxts_scales(
         let world = world_from_imu(&packets);
         let travelled =
             (world[1].fixed_view::<3, 1>(0, 3) - world[0].fixed_view::<3, 1>(0, 3)).norm();
-        let images = [
-            open(&drive.image(camera, a)?)?,
-            open(&drive.image(camera, b)?)?,
-        ];
+        // Consecutive entries share a frame: the last pair's second image is the next one's first.
+        let (path_a, path_b) = (drive.image(camera, a)?, drive.image(camera, b)?);
+        let first = match last.take() {
+            Some((path, image)) if path == path_a => image,
+            _ => open_image(&path_a)?,
+        };
+        let images = [first, open_image(&path_b)?];
         let t = poses.next_from_current(&images, 1)[0];
+        let [_, second] = images;
+        last = Some((path_b, second));
         let predicted = (t[3] * t[3] + t[7] * t[7] + t[11] * t[11]).sqrt();
         pairs
             .entry((entry.drive.clone(), camera))
