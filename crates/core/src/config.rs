@@ -158,6 +158,13 @@ pub struct Extensions {
     /// textureless regions, whose cost no depth can lower, give no gradient.
     #[config(default = false)]
     pub auto_mask: bool,
+    /// monodepth2's per-pixel minimum reprojection (Godard et al. 2019, Sec. 3.2): each
+    /// target's photometric cost is, per pixel, the lowest over every other frame of the
+    /// snippet warped into it (consecutive and chained poses, in the directions the objective
+    /// runs), so a pixel occluded or out of view in one source is scored by a source that
+    /// sees it. The two photometric terms become one (`photometric_forward`).
+    #[config(default = false)]
+    pub min_reprojection: bool,
     /// A limit on the raw disparity scale, which the DDVO normalisation leaves free
     /// (experiments/2026-12-15-failure-fixes.md); `None`: none (the paper).
     #[config(default = "None")]

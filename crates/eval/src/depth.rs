@@ -24,6 +24,17 @@ pub const EIGEN_CROP: [f64; 4] = [0.3324324, 0.91351351, 0.0359477, 0.96405229];
 /// Depth bounds of the KITTI protocol, metres (monodepth2 `MIN_DEPTH`, `MAX_DEPTH`).
 pub const KITTI_MIN_DEPTH: f64 = 1e-3;
 pub const KITTI_MAX_DEPTH: f64 = 80.0;
+/// Inner edges of the depth ranges of the by-range breakdown, metres: < 5, 5–10, 10–20, 20–40
+/// and 40–`max_depth` m, the ranges of the error-by-depth study
+/// (experiments/2026-12-14-error-by-depth.md) and of the quality issue's goals.
+pub const DEPTH_RANGE_EDGES: [f64; 4] = [5.0, 10.0, 20.0, 40.0];
+/// Number of ranges of [`DEPTH_RANGE_EDGES`].
+pub const DEPTH_RANGES: usize = DEPTH_RANGE_EDGES.len() + 1;
+
+/// The range of [`DEPTH_RANGE_EDGES`] that ground-truth depth `gt` falls in.
+pub fn depth_range(gt: f64) -> usize {
+    DEPTH_RANGE_EDGES.iter().take_while(|&&e| gt >= e).count()
+}
 
 /// What the prediction maps hold.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize)]
@@ -250,6 +261,29 @@ pub struct ImageResult {
     /// camera height, say) against the per-image oracle.
     pub oracle_ratio: f64,
     pub valid_pixels: usize,
+    /// Per depth range ([`DEPTH_RANGE_EDGES`], by ground truth): the sum of the pixels'
+    /// abs_rel and their count, after this image's scaling and clamping.
+    pub by_range: [RangeSum; DEPTH_RANGES],
+}
+
+/// Sums of one depth range of one image (see [`ImageResult::by_range`]).
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
+pub struct RangeSum {
+    pub abs_rel_sum: f64,
+    pub pixels: usize,
+}
+
+/// abs_rel of one depth range over a split, pooled over its pixels (images hold different
+/// shares of each range, and some none).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct RangeResult {
+    /// Ground-truth depth bounds, metres: `min ≤ gt < max`.
+    pub min: f64,
+    pub max: f64,
+    /// Mean abs_rel of the range's pixels; `None` when it has none.
+    pub abs_rel: Option<f64>,
+    /// The range's share of the split's evaluated pixels.
+    pub share: f64,
 }
 
 /// The result over a split.
@@ -265,6 +299,8 @@ pub struct DepthReport {
     /// `|oracle ratio − 1|` (the relative error of the prediction's own scale).
     pub oracle_ratio_median: Option<f64>,
     pub oracle_error_median: Option<f64>,
+    /// abs_rel by ground-truth depth range ([`DEPTH_RANGE_EDGES`]).
+    pub by_range: Vec<RangeResult>,
     pub per_image: Vec<ImageResult>,
 }
 
@@ -338,16 +374,20 @@ pub fn evaluate_image(
     };
     let factor = fixed * scale_ratio;
     // `pred[pred < MIN] = MIN; pred[pred > MAX] = MAX` after scaling.
-    let metrics = DepthMetrics::from_pairs(
-        pairs
-            .iter()
-            .map(|&(g, p)| (g, (p * factor).clamp(options.min_depth, options.max_depth))),
-    );
+    let scaled = |&(g, p): &(f64, f64)| (g, (p * factor).clamp(options.min_depth, options.max_depth));
+    let metrics = DepthMetrics::from_pairs(pairs.iter().map(scaled));
+    let mut by_range = [RangeSum::default(); DEPTH_RANGES];
+    for (g, p) in pairs.iter().map(scaled) {
+        let range = &mut by_range[depth_range(g)];
+        range.abs_rel_sum += (g - p).abs() / g;
+        range.pixels += 1;
+    }
     Ok(ImageResult {
         metrics,
         scale_ratio,
         oracle_ratio,
         valid_pixels: pairs.len(),
+        by_range,
     })
 }
 
@@ -395,8 +435,10 @@ pub fn evaluate(
         let mut errors: Vec<f64> = ratios.iter().map(|r| (r - 1.0).abs()).collect();
         (Some(median(&mut ratios)), Some(median(&mut errors)))
     };
+    let by_range = range_results(&per_image, options);
     Ok(DepthReport {
         options: *options,
+        by_range,
         images: gt.len(),
         mean: DepthMetrics::mean(&metrics),
         ratio_median,
@@ -407,7 +449,41 @@ pub fn evaluate(
     })
 }
 
+/// The split's [`RangeResult`]s from its images' sums.
+fn range_results(per_image: &[ImageResult], options: &DepthEvalOptions) -> Vec<RangeResult> {
+    let total: usize = per_image.iter().map(|r| r.valid_pixels).sum();
+    (0..DEPTH_RANGES)
+        .map(|k| {
+            let (sum, pixels) = per_image.iter().fold((0.0, 0usize), |(s, n), r| {
+                (s + r.by_range[k].abs_rel_sum, n + r.by_range[k].pixels)
+            });
+            RangeResult {
+                min: if k == 0 { options.min_depth } else { DEPTH_RANGE_EDGES[k - 1] },
+                max: DEPTH_RANGE_EDGES.get(k).copied().unwrap_or(options.max_depth),
+                abs_rel: (pixels > 0).then(|| sum / pixels as f64),
+                share: pixels as f64 / total.max(1) as f64,
+            }
+        })
+        .collect()
+}
+
 impl DepthReport {
+    /// One line of abs_rel by depth range, with each range's share of the pixels:
+    /// ` abs_rel by depth | < 5 m: 0.331 (10 %) | 5-10 m: ...`.
+    pub fn range_line(&self) -> String {
+        let mut s = String::from(" abs_rel by depth");
+        for (k, r) in self.by_range.iter().enumerate() {
+            let name = if k == 0 {
+                format!("< {} m", r.max)
+            } else {
+                format!("{}-{} m", r.min, r.max)
+            };
+            let value = r.abs_rel.map_or("-".to_string(), |v| format!("{v:.3}"));
+            s.push_str(&format!(" | {name}: {value} ({:.0} %)", 100.0 * r.share));
+        }
+        s
+    }
+
     /// A monodepth2-style table.
     pub fn table(&self) -> String {
         let mut s = String::new();
@@ -428,6 +504,9 @@ impl DepthReport {
         for v in self.mean.values() {
             s.push_str(&format!("{v:>8.3} | "));
         }
+        s.push('\n');
+        s.push('\n');
+        s.push_str(&self.range_line());
         s.push('\n');
         s
     }
@@ -485,6 +564,60 @@ mod tests {
         let m = DepthMetrics::compute(&[1.0, 3.0], &[1.5, 4.5]);
         assert_eq!((m.a1, m.a2, m.a3), (0.0, 1.0, 1.0));
         assert!((m.abs_rel - 0.5).abs() < 1e-12);
+    }
+
+    #[test]
+    fn abs_rel_by_depth_range_pools_pixels() {
+        // One row per range (3, 7, 15, 30, 60 m; 4, 4, 4, 4, 8 pixels), all exact but the
+        // near row, predicted at twice its depth (abs_rel 1), and half the far row at 90 m,
+        // clamped to 80 (abs_rel 1/3); a second image holds only 7 m pixels, all exact.
+        let depths = [3.0f32, 7.0, 15.0, 30.0, 60.0];
+        let w = 8;
+        let gt = DepthMap {
+            height: 5,
+            width: w,
+            data: (0..5 * w)
+                .map(|i| if i / w < 4 && i % w >= 4 { 0.0 } else { depths[i / w] })
+                .collect(),
+        };
+        let pred = DepthMap {
+            height: 5,
+            width: w,
+            data: (0..5 * w)
+                .map(|i| match (i / w, i % w) {
+                    (0, _) => 6.0,
+                    (4, c) if c >= 4 => 90.0,
+                    (r, _) => depths[r],
+                })
+                .collect(),
+        };
+        let options = DepthEvalOptions {
+            pred_kind: PredKind::Depth,
+            crop: Crop::Full,
+            scaling: Scaling::None,
+            ..DepthEvalOptions::default()
+        };
+        let r = evaluate(
+            &[gt, constant(2, 2, 7.0)],
+            &[pred, constant(2, 2, 7.0)],
+            &options,
+        )
+        .unwrap();
+        let abs_rel: Vec<Option<f64>> = r.by_range.iter().map(|b| b.abs_rel).collect();
+        assert_eq!(abs_rel[..4], [Some(1.0), Some(0.0), Some(0.0), Some(0.0)]);
+        assert!((abs_rel[4].unwrap() - 4.0 * (1.0 / 3.0) / 8.0).abs() < 1e-12);
+        // 24 + 4 pixels in all; the 5-10 m range holds 4 + 4 of them.
+        let shares: Vec<f64> = r.by_range.iter().map(|b| b.share).collect();
+        assert_eq!(shares, [4.0 / 28.0, 8.0 / 28.0, 4.0 / 28.0, 4.0 / 28.0, 8.0 / 28.0]);
+        assert_eq!((r.by_range[0].min, r.by_range[0].max), (KITTI_MIN_DEPTH, 5.0));
+        assert_eq!((r.by_range[4].min, r.by_range[4].max), (40.0, 80.0));
+        let line = r.range_line();
+        assert!(line.contains("< 5 m: 1.000 (14 %)"), "{line}");
+        assert!(line.contains("40-80 m: 0.167 (29 %)"), "{line}");
+        // A range with no pixels prints a dash.
+        let r = evaluate(&[constant(2, 2, 7.0)], &[constant(2, 2, 7.0)], &options).unwrap();
+        assert_eq!(r.by_range[0].abs_rel, None);
+        assert!(r.range_line().contains("< 5 m: - (0 %)"), "{}", r.range_line());
     }
 
     #[test]

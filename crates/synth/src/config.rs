@@ -28,6 +28,33 @@ pub const MAX_FRAMES_PER_DRIVE: usize = 16_384;
 /// Default global brightness change between frames: ±2 %.
 pub const DEFAULT_BRIGHTNESS_JITTER: f64 = 0.02;
 
+/// The kind of street each drive follows.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum WorldStyle {
+    /// A city canyon: one lane each way, parking strips, facades at the sidewalk.
+    #[default]
+    City,
+    /// An arterial road: 2–3 lanes each way, queued cars, vans and trucks in the lanes beside
+    /// the ego car, buildings set back or open verges with tree rows, overpasses.
+    Arterial,
+    /// Each drive is a city street or an arterial road, by the seed, half and half.
+    Mixed,
+}
+
+impl std::str::FromStr for WorldStyle {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "city" => Ok(Self::City),
+            "arterial" => Ok(Self::Arterial),
+            "mixed" => Ok(Self::Mixed),
+            other => Err(format!(
+                "unknown world style `{other}` (city, arterial or mixed)"
+            )),
+        }
+    }
+}
+
 /// What to generate. Build it from a preset ([`SynthConfig::default`],
 /// [`SynthConfig::kitti_size`]), change fields, then [`SynthConfig::validate`]
 /// (which [`generate`](crate::generate) also calls).
@@ -53,6 +80,12 @@ pub struct SynthConfig {
     pub lidar_azimuth_step_deg: f64,
     /// Largest relative global brightness change of a frame (0.02 = ±2 %).
     pub brightness_jitter: f64,
+    /// The street layout of the drives.
+    pub style: WorldStyle,
+    /// Domain randomisation per drive, by the seed: surface colours, road tone, sun direction
+    /// and lighting, and the camera's height above the road. Off: every drive looks alike
+    /// (and the output is what earlier versions wrote).
+    pub randomize: bool,
 }
 
 impl Default for SynthConfig {
@@ -70,6 +103,8 @@ impl Default for SynthConfig {
             supersample: true,
             lidar_azimuth_step_deg: SMALL_LIDAR_AZIMUTH_STEP_DEG,
             brightness_jitter: DEFAULT_BRIGHTNESS_JITTER,
+            style: WorldStyle::City,
+            randomize: false,
         }
     }
 }

@@ -13,7 +13,7 @@ use crate::calib::Rig;
 use crate::math::Affine;
 use crate::noise::{value_noise, Rng};
 use crate::render::{render_camera, scan_lidar, LidarModel, PinholeCamera};
-use crate::scene::{World, LANE_WIDTH};
+use crate::scene::{DriveStyle, World};
 use crate::trajectory::{oxts_line, timestamp, Trajectory, FRAME_DT, OXTS_DATAFORMAT};
 use crate::{SynthConfig, SynthError, SynthSummary};
 
@@ -53,8 +53,18 @@ struct Drive {
 
 impl Drive {
     fn new(cfg: &SynthConfig, rig: &Rig, index: usize) -> Self {
+        let style = DriveStyle::draw(
+            &mut Rng::stream(cfg.seed, 3, index as u64),
+            cfg.style,
+            cfg.randomize,
+        );
+        let height_offset = style.appearance.as_ref().map_or(0.0, |a| a.height_offset);
         let mut rng = Rng::stream(cfg.seed, 1, index as u64);
-        let traj = Trajectory::random(&mut rng, rig.imu_height(), -LANE_WIDTH / 2.0);
+        let traj = Trajectory::random(
+            &mut rng,
+            rig.imu_height() + height_offset,
+            style.ego_lane_centre(),
+        );
         let t_end = (cfg.frames_per_drive - 1) as f64 * FRAME_DT;
         let x_end = traj.x_at(t_end);
         let ego_speed = x_end / t_end.max(FRAME_DT);
@@ -65,6 +75,7 @@ impl Drive {
             x_end + STREET_AHEAD,
             ego_speed,
             cfg.moving_cars,
+            &style,
         );
         Self {
             name: drive_name(index),

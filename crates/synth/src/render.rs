@@ -20,10 +20,6 @@ use crate::scene::{sample_surface, sky, Hit, Prim, World, MAX_CAMERA_DEPTH};
 /// OpenCV centre (`u = c + 0.5`) would put the protocol's GT half a pixel off.
 pub const PIXEL_CENTRE: f64 = 1.0;
 
-/// Lambertian shading: ambient sky light plus sun (unitless, albedo scale).
-const AMBIENT: f32 = 0.5;
-const SUN: f32 = 0.6;
-
 /// A rectified pinhole camera placed in the world.
 #[derive(Debug, Clone)]
 pub struct PinholeCamera {
@@ -72,7 +68,8 @@ fn shade(world: &World, hit: Option<Hit>, dir: Vec3, pixel_angle: f64) -> [f32; 
             let cos = (h.normal.dot(dir) / len).abs().max(0.15);
             let footprint = (h.t * len * pixel_angle / cos) as f32;
             let s = sample_surface(&h, footprint);
-            let light = AMBIENT + SUN * (h.normal.dot(world.sun) as f32).max(0.0);
+            let light =
+                world.ambient + world.sun_strength * (h.normal.dot(world.sun) as f32).max(0.0);
             s.albedo.map(|a| a * light)
         }
     }

@@ -26,12 +26,26 @@ fn files(root: &Path) -> Vec<PathBuf> {
 
 #[test]
 fn same_seed_same_bytes_other_seed_other_scene() {
-    let dir = tempfile::tempdir().expect("tempdir");
-    let cfg = SynthConfig {
+    same_seed_same_bytes(SynthConfig {
         seed: 42,
         lidar_azimuth_step_deg: 1.0,
         ..common::small(64, 32, 2, 3)
-    };
+    });
+}
+
+#[test]
+fn randomised_mixed_worlds_are_deterministic_too() {
+    same_seed_same_bytes(SynthConfig {
+        seed: 42,
+        lidar_azimuth_step_deg: 1.0,
+        style: monoba_synth::WorldStyle::Mixed,
+        randomize: true,
+        ..common::small(64, 32, 2, 3)
+    });
+}
+
+fn same_seed_same_bytes(cfg: SynthConfig) {
+    let dir = tempfile::tempdir().expect("tempdir");
     let (a, b, c) = (
         dir.path().join("a"),
         dir.path().join("b"),

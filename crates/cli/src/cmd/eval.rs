@@ -94,6 +94,7 @@ pub fn run(args: Args) -> Result<()> {
         "metrics": report.mean,
         "ratio_median": report.ratio_median,
         "ratio_std": report.ratio_std,
+        "by_range": report.by_range,
     });
     println!("JSON: {means}");
     if let Some(path) = &args.json {

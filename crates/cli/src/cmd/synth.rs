@@ -29,6 +29,15 @@ pub struct Args {
     /// Write velodyne scans.
     #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
     lidar: bool,
+    /// Street layout: `city` (one lane each way between facades), `arterial` (2-3 lanes each
+    /// way, trucks and vans beside the ego car, open verges, overpasses) or `mixed` (each drive
+    /// one or the other).
+    #[arg(long, default_value = "city")]
+    style: monoba_synth::WorldStyle,
+    /// Domain randomisation per drive: surface colours, road tone, sun and lighting, camera
+    /// height.
+    #[arg(long)]
+    randomize: bool,
     /// Replace an earlier `monoba synth` output in --out (other folders are never touched).
     #[arg(long)]
     force: bool,
@@ -51,6 +60,8 @@ pub fn run(args: Args) -> Result<()> {
         moving_cars: args.moving_cars,
         lidar: args.lidar,
         force: args.force,
+        style: args.style,
+        randomize: args.randomize,
         lidar_azimuth_step_deg: if args.kitti_size {
             KITTI_LIDAR_AZIMUTH_STEP_DEG
         } else {

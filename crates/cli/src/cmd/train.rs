@@ -86,6 +86,11 @@ pub struct TrainFlags {
     /// the unwarped source's (beyond the paper; off in its presets, on in cpu-demo).
     #[arg(long, action = clap::ArgAction::Set, help_heading = "Objective")]
     pub auto_mask: Option<bool>,
+    /// monodepth2's per-pixel minimum reprojection: each target's photometric cost is the
+    /// lowest over every other frame of the snippet warped into it (beyond the paper; off in
+    /// its presets).
+    #[arg(long, action = clap::ArgAction::Set, help_heading = "Objective")]
+    pub min_reprojection: Option<bool>,
 
     /// Initial learning rate.
     #[arg(long, help_heading = "Schedule and budget")]
@@ -184,6 +189,7 @@ impl TrainFlags {
         set!(self.smoothness_weight, o.smoothness_weight);
         set!(self.backward_sequence, o.backward_sequence);
         set!(self.auto_mask, o.extensions.auto_mask);
+        set!(self.min_reprojection, o.extensions.min_reprojection);
         set!(self.learning_rate, c.schedule.learning_rate);
         set!(self.decayed_learning_rate, c.schedule.decayed_learning_rate);
         if self.decay_at_fraction.is_some() {

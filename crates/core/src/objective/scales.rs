@@ -39,6 +39,22 @@ fn resize_image(image: Tensor<4>, height: usize, width: usize) -> Tensor<4> {
     )
 }
 
+/// Added to a cost where its source does not see the pixel, so that the per-pixel minimum
+/// takes a source that does; far above any photometric cost (SSIM and L1 terms lie in [0, 1]).
+const UNSEEN_COST: f64 = 1e3;
+
+/// The per-pixel minimum of one target's `(cost, valid)` over its sources, over the pixels
+/// some source sees: valid where any is. `None` for a target with no sources.
+fn min_over_sources(costs: Vec<(Tensor<4>, Tensor<4>)>) -> Option<(Tensor<4>, Tensor<4>)> {
+    costs
+        .into_iter()
+        .map(|(cost, valid)| {
+            let unseen = valid.clone().neg().add_scalar(1.0).mul_scalar(UNSEEN_COST);
+            (cost + unseen, valid)
+        })
+        .reduce(|(c1, v1), (c2, v2)| (c1.min_pair(c2), v1.max_pair(v2)))
+}
+
 /// Adds `term_weight · scale_weight · t` to `total`; returns `scale_weight · t` (host value).
 fn add_term(
     total: &mut Option<Tensor<1>>,
@@ -129,24 +145,31 @@ pub(super) fn objective_of_outputs(
         // Consecutive pairs: photometric (and depth consistency, from the same warp),
         // forward (target i, source i+1) and backward (target i+1, source i).
         let dc = config.depth_consistency;
+        let min_reprojection = config.extensions.min_reprojection;
         let (mut photo_f, mut photo_b, mut dc_f, mut dc_b) = (vec![], vec![], vec![], vec![]);
+        // With min_reprojection, each target's photometric costs over its sources.
+        let mut photo_of_target: Vec<Vec<(Tensor<4>, Tensor<4>)>> = vec![vec![]; n];
         let push = |costs: PairCosts, photo: &mut Vec<_>, depth: &mut Vec<_>| {
             photo.extend(costs.photometric);
             depth.extend(costs.depth_consistency);
         };
-        for (i, next_from_i) in next_from_current.iter().enumerate() {
-            // The unwarped cost is symmetric in its two images (SSIM and L1 are): one serves
-            // the forward and the backward warp of the pair.
-            let identity = config.extensions.auto_mask.then(|| {
+        // The unwarped cost is symmetric in its two images (SSIM and L1 are): one serves the
+        // forward and the backward warp of a pair.
+        let photo_options = |a: usize, b: usize| PhotometricOptions {
+            ssim_weight: config.ssim_weight,
+            identity: config.extensions.auto_mask.then(|| {
                 photometric_cost(
-                    data.images[i + 1].clone(),
-                    data.images[i].clone(),
+                    data.images[b].clone(),
+                    data.images[a].clone(),
                     config.ssim_weight,
                 )
-            });
+            }),
+        };
+        for (i, next_from_i) in next_from_current.iter().enumerate() {
+            let options = photo_options(i, i + 1);
             let photo_options = || PhotometricOptions {
-                ssim_weight: config.ssim_weight,
-                identity: identity.clone(),
+                ssim_weight: options.ssim_weight,
+                identity: options.identity.clone(),
             };
             let forward = pair_costs(
                 &data,
@@ -157,7 +180,10 @@ pub(super) fn objective_of_outputs(
                 Some(photo_options()),
                 dc,
             );
-            push(forward, &mut photo_f, &mut dc_f);
+            match min_reprojection {
+                true => push(forward, &mut photo_of_target[i], &mut dc_f),
+                false => push(forward, &mut photo_f, &mut dc_f),
+            }
             if config.backward_sequence {
                 let backward = pair_costs(
                     &data,
@@ -168,13 +194,18 @@ pub(super) fn objective_of_outputs(
                     Some(photo_options()),
                     dc,
                 );
-                push(backward, &mut photo_b, &mut dc_b);
+                match min_reprojection {
+                    true => push(backward, &mut photo_of_target[i + 1], &mut dc_b),
+                    false => push(backward, &mut photo_b, &mut dc_b),
+                }
             }
         }
-        // Depth consistency of the non-consecutive pairs (t, t+n), n >= 2.
-        if dc {
+        // The non-consecutive pairs (t, t+n), n >= 2: depth consistency, and with
+        // min_reprojection the photometric cost too.
+        if dc || min_reprojection {
             for t in 0..n {
                 for t2 in t + 2..n {
+                    let photo = || min_reprojection.then(|| photo_options(t, t2));
                     let t2_from_t = chain_transforms(next_from_current, t, t2);
                     if config.backward_sequence {
                         let backward = pair_costs(
@@ -183,15 +214,21 @@ pub(super) fn objective_of_outputs(
                             t,
                             invert_rigid(t2_from_t.clone()),
                             &grid,
-                            None,
-                            true,
+                            photo(),
+                            dc,
                         );
-                        push(backward, &mut vec![], &mut dc_b);
+                        push(backward, &mut photo_of_target[t2], &mut dc_b);
                     }
-                    let forward = pair_costs(&data, t, t2, t2_from_t, &grid, None, true);
-                    push(forward, &mut vec![], &mut dc_f);
+                    let forward = pair_costs(&data, t, t2, t2_from_t, &grid, photo(), dc);
+                    push(forward, &mut photo_of_target[t], &mut dc_f);
                 }
             }
+        }
+        if min_reprojection {
+            photo_f = photo_of_target
+                .into_iter()
+                .filter_map(min_over_sources)
+                .collect();
         }
         bd.photometric_forward +=
             add_term(&mut total, rho(photo_f, clip, share), scale_weight, 1.0);

@@ -224,6 +224,61 @@ fn true_depth_is_depth_consistent_only_under_one_normaliser_per_snippet() {
 }
 
 #[test]
+fn min_reprojection_scores_each_pixel_by_the_source_that_matches_it() {
+    let d = super::common::flex();
+    let (b, n, h, w) = (1, 3, 16, 48);
+    let sizes = [(2 * h, 2 * w), (h, w), (h / 2, w / 2), (h / 4, w / 4)];
+    let disparities: Vec<Tensor<4>> = sizes
+        .iter()
+        .map(|&(hs, ws)| Tensor::ones([n * b, 1, hs, ws], &d))
+        .collect();
+    // No motion: every warp is the identity. Frames 0 and 1 are one image, frame 2 another.
+    let still = crate::geometry::pose_vector_to_transform(Tensor::zeros([1, 6], &d));
+    let poses = vec![still; n - 1];
+    let a = tiny_batch(&d, b, 1, h, w);
+    let other = Batch::new(
+        tiny_batch(&d, b, 2, h, w).frames.narrow(1, 1, 1),
+        a.intrinsics.clone(),
+    );
+    let batch = Batch::new(
+        Tensor::cat(vec![a.frames.clone(), a.frames, other.frames], 1),
+        a.intrinsics,
+    );
+    let config = paper().with_clip_loss(false);
+    let mut min = config.clone();
+    min.extensions.min_reprojection = true;
+    let (_, plain) = objective_of_outputs(&disparities, &poses, &batch, &config);
+    let (_, kept) = objective_of_outputs(&disparities, &poses, &batch, &min);
+    // Plain: the pairs (0<-1) and (1<-0) cost 0, (1<-2) and (2<-1) cost c: each direction c/2.
+    // Minimum: targets 0 and 1 find a source that matches (0), target 2 none: c/3 in all.
+    assert!(plain.photometric_forward > 0.05, "{plain:?}");
+    assert!(
+        (plain.photometric_forward - plain.photometric_backward).abs() < 1e-6,
+        "{plain:?}"
+    );
+    assert!(
+        (kept.photometric_forward - plain.photometric_forward * 2.0 / 3.0).abs() < 1e-5,
+        "{kept:?} {plain:?}"
+    );
+    assert_eq!(kept.photometric_backward, 0.0);
+    // Depth consistency is not a photometric term: unchanged.
+    assert_eq!(
+        (kept.depth_consistency_forward, kept.depth_consistency_backward),
+        (plain.depth_consistency_forward, plain.depth_consistency_backward)
+    );
+    // A source that does not see a pixel cannot win it: shift the depth so that the warps
+    // leave the image (a large forward motion) and the pixels they lose stay out of the term.
+    let far = crate::geometry::pose_vector_to_transform(Tensor::from_data(
+        TensorData::new(vec![0.5f32, 0.0, 0.0, 0.0, 0.0, 0.0], [1, 6]),
+        &d,
+    ));
+    let (total, moved) =
+        objective_of_outputs(&disparities, &vec![far; n - 1], &batch, &min);
+    assert!(to_f64_vec(total)[0].is_finite());
+    assert!(moved.photometric_forward < 1.0, "{moved:?}");
+}
+
+#[test]
 fn auto_mask_drops_what_moves_with_the_camera_and_only_from_the_photometric_terms() {
     let d = super::common::flex();
     let (b, n, h, w) = (1, 3, 16, 48);

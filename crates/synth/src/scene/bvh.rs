@@ -177,14 +177,26 @@ fn slab(min: &[f64; 3], max: &[f64; 3], o: &[f64; 3], inv: &[f64; 3], t_max: f64
 #[cfg(test)]
 mod tests {
     use crate::noise::Rng;
-    use crate::scene::World;
+    use crate::scene::{DriveStyle, World};
 
     use super::*;
 
     #[test]
     fn bvh_agrees_with_brute_force() {
+        let arterial = DriveStyle {
+            arterial: true,
+            lanes: 3,
+            ego_lane: 1,
+            appearance: None,
+        };
+        for style in [DriveStyle::city(), arterial] {
+            agrees_with_brute_force(&style);
+        }
+    }
+
+    fn agrees_with_brute_force(style: &DriveStyle) {
         let mut rng = Rng::new(5);
-        let w = World::generate(&mut rng, 0.0, 80.0, 10.0, true);
+        let w = World::generate(&mut rng, 0.0, 80.0, 10.0, true, style);
         let mut r = Rng::new(9);
         for _ in 0..500 {
             let o = Vec3::new(r.range(0.0, 80.0), r.range(-1.5, 1.5), r.range(0.5, 2.0));

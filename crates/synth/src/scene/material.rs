@@ -10,6 +10,10 @@ pub enum Kind {
     Facade,
     CarBody,
     CarCabin,
+    /// A van's or truck's cargo box: painted panels with vertical ribs.
+    Cargo,
+    /// Bridge decks and piers.
+    Concrete,
     Metal,
     Trunk,
     Foliage,
@@ -21,7 +25,8 @@ pub struct Material {
     pub kind: Kind,
     pub color: [f32; 3],
     pub seed: u32,
-    /// Kind-specific sizes: facades use (window spacing, floor height).
+    /// Kind-specific sizes: facades use (window spacing, floor height), the road (lanes each
+    /// way, asphalt tone).
     pub a: f32,
     pub b: f32,
     /// Kind-specific style: facades 0 = plaster, 1 = brick.

@@ -14,5 +14,8 @@ mod textures;
 
 pub use material::{Kind, Material};
 pub use shapes::{Hit, Prim, Shape};
-pub use street::{MovingCar, Street, World, KERB_HEIGHT, LANE_WIDTH, MAX_CAMERA_DEPTH};
+pub use street::{
+    Appearance, DriveStyle, MovingCar, Street, Vehicle, World, KERB_HEIGHT, LANE_WIDTH,
+    MAX_CAMERA_DEPTH,
+};
 pub use textures::{sample_surface, sky, SurfaceSample};

@@ -50,13 +50,17 @@ pub fn sample_surface(hit: &Hit, fp: f32) -> SurfaceSample {
         Kind::Road => {
             let patches = fbm(seed, [p[0], p[1], 0.0], 0.15, 3, fp);
             let grain = fbm(seed.wrapping_add(11), p, 3.0, 6, fp);
-            let v = (0.17 + 0.14 * patches) * (0.6 + 0.8 * grain);
+            let v = (0.17 + 0.14 * patches) * (0.6 + 0.8 * grain) * m.b;
             let (x, y) = (hit.point.x, hit.point.y.abs());
             // Markings 0.12 m wide: dashed centre line 3 m on / 3 m off
-            // (German urban "Leitlinie"), solid lane edge at the parking strip.
+            // (German urban "Leitlinie"), lane lines between the lanes of one direction 3 m
+            // on / 6 m off (RMS 1980), solid lane edge at the parking strip or shoulder.
+            let lanes = m.a.max(1.0) as usize;
             let centre = y < 0.06 && x.rem_euclid(6.0) < 3.0;
-            let edge = (y - LANE_WIDTH).abs() < 0.06;
-            if centre || edge {
+            let lane_line = x.rem_euclid(9.0) < 3.0
+                && (1..lanes).any(|k| (y - k as f64 * LANE_WIDTH).abs() < 0.06);
+            let edge = (y - lanes as f64 * LANE_WIDTH).abs() < 0.06;
+            if centre || lane_line || edge {
                 (gray(0.70 + 0.15 * grain), 0.75)
             } else {
                 ([v, v, v * 1.04], 0.10 + 0.1 * grain)
@@ -99,6 +103,14 @@ pub fn sample_surface(hit: &Hit, fp: f32) -> SurfaceSample {
         Kind::Facade => facade(hit, p, fp),
         Kind::CarBody => car_body(hit, l, fp),
         Kind::CarCabin => car_cabin(hit, l, fp),
+        Kind::Cargo => cargo(hit, l, fp),
+        Kind::Concrete => {
+            // Cast concrete with formwork joints every 1.2 m.
+            let n = fbm(seed, p, 1.0, 5, fp);
+            let joint = (p[0].rem_euclid(1.2) < 0.03 || p[2].rem_euclid(1.2) < 0.03) as u8 as f32;
+            let sharp = 1.0 - 0.25 * joint * resolve(fp, 1.2);
+            (scale(m.color, (0.75 + 0.5 * n) * sharp), 0.3)
+        }
         Kind::Metal => {
             let n = fbm(seed, p, 1.5, 4, fp);
             (scale(m.color, 0.8 + 0.4 * n), 0.5)
@@ -244,6 +256,23 @@ fn car_cabin(hit: &Hit, l: [f32; 3], fp: f32) -> ([f32; 3], f32) {
         return (scale([0.09, 0.11, 0.14], sheen), 0.05);
     }
     (paint, 0.5)
+}
+
+fn cargo(hit: &Hit, l: [f32; 3], fp: f32) -> ([f32; 3], f32) {
+    let m = &hit.mat;
+    let ln = hit.local_normal;
+    let paint = scale(m.color, 0.8 + 0.4 * fbm(m.seed, l, 0.8, 4, fp));
+    if ln.z.abs() > 0.5 {
+        return (scale(paint, 0.8), 0.4);
+    }
+    // Vertical ribs every 0.45 m along the side faces, a dark rail along the bottom.
+    let along = if ln.y.abs() > 0.5 { l[0] } else { l[1] };
+    if l[2] < -(hit.half.z as f32) + 0.1 {
+        return (gray(0.12), 0.2);
+    }
+    let rib = (along.rem_euclid(0.45) < 0.05) as u8 as f32 * resolve(fp, 0.45);
+    let grime = 0.85 + 0.3 * fbm(m.seed.wrapping_add(4), l, 0.3, 3, fp);
+    (scale(paint, (1.0 - 0.3 * rib) * grime), 0.6)
 }
 
 /// Sky colour for a unit direction (world frame): a horizon-to-zenith
