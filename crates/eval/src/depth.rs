@@ -374,7 +374,8 @@ pub fn evaluate_image(
     };
     let factor = fixed * scale_ratio;
     // `pred[pred < MIN] = MIN; pred[pred > MAX] = MAX` after scaling.
-    let scaled = |&(g, p): &(f64, f64)| (g, (p * factor).clamp(options.min_depth, options.max_depth));
+    let scaled =
+        |&(g, p): &(f64, f64)| (g, (p * factor).clamp(options.min_depth, options.max_depth));
     let metrics = DepthMetrics::from_pairs(pairs.iter().map(scaled));
     let mut by_range = [RangeSum::default(); DEPTH_RANGES];
     for (g, p) in pairs.iter().map(scaled) {
@@ -458,8 +459,15 @@ fn range_results(per_image: &[ImageResult], options: &DepthEvalOptions) -> Vec<R
                 (s + r.by_range[k].abs_rel_sum, n + r.by_range[k].pixels)
             });
             RangeResult {
-                min: if k == 0 { options.min_depth } else { DEPTH_RANGE_EDGES[k - 1] },
-                max: DEPTH_RANGE_EDGES.get(k).copied().unwrap_or(options.max_depth),
+                min: if k == 0 {
+                    options.min_depth
+                } else {
+                    DEPTH_RANGE_EDGES[k - 1]
+                },
+                max: DEPTH_RANGE_EDGES
+                    .get(k)
+                    .copied()
+                    .unwrap_or(options.max_depth),
                 abs_rel: (pixels > 0).then(|| sum / pixels as f64),
                 share: pixels as f64 / total.max(1) as f64,
             }
@@ -577,7 +585,13 @@ mod tests {
             height: 5,
             width: w,
             data: (0..5 * w)
-                .map(|i| if i / w < 4 && i % w >= 4 { 0.0 } else { depths[i / w] })
+                .map(|i| {
+                    if i / w < 4 && i % w >= 4 {
+                        0.0
+                    } else {
+                        depths[i / w]
+                    }
+                })
                 .collect(),
         };
         let pred = DepthMap {
@@ -608,8 +622,14 @@ mod tests {
         assert!((abs_rel[4].unwrap() - 4.0 * (1.0 / 3.0) / 8.0).abs() < 1e-12);
         // 24 + 4 pixels in all; the 5-10 m range holds 4 + 4 of them.
         let shares: Vec<f64> = r.by_range.iter().map(|b| b.share).collect();
-        assert_eq!(shares, [4.0 / 28.0, 8.0 / 28.0, 4.0 / 28.0, 4.0 / 28.0, 8.0 / 28.0]);
-        assert_eq!((r.by_range[0].min, r.by_range[0].max), (KITTI_MIN_DEPTH, 5.0));
+        assert_eq!(
+            shares,
+            [4.0 / 28.0, 8.0 / 28.0, 4.0 / 28.0, 4.0 / 28.0, 8.0 / 28.0]
+        );
+        assert_eq!(
+            (r.by_range[0].min, r.by_range[0].max),
+            (KITTI_MIN_DEPTH, 5.0)
+        );
         assert_eq!((r.by_range[4].min, r.by_range[4].max), (40.0, 80.0));
         let line = r.range_line();
         assert!(line.contains("< 5 m: 1.000 (14 %)"), "{line}");
@@ -617,7 +637,11 @@ mod tests {
         // A range with no pixels prints a dash.
         let r = evaluate(&[constant(2, 2, 7.0)], &[constant(2, 2, 7.0)], &options).unwrap();
         assert_eq!(r.by_range[0].abs_rel, None);
-        assert!(r.range_line().contains("< 5 m: - (0 %)"), "{}", r.range_line());
+        assert!(
+            r.range_line().contains("< 5 m: - (0 %)"),
+            "{}",
+            r.range_line()
+        );
     }
 
     #[test]

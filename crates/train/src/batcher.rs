@@ -6,29 +6,38 @@ use monoba_core::geometry::scale_intrinsics;
 use monoba_core::nets::downsample2;
 use monoba_core::Batch;
 
+use crate::config::AugmentRanges;
 use crate::dataset::SnippetItem;
 use crate::rng::SplitMix64;
 
-/// The photometric augmentation of one snippet (paper Sec. 4.1): every frame's 0..255
-/// intensities become `clamp(contrast · v + brightness, 0, 255)`, the same for all frames of
-/// the snippet so that the photometric loss still compares like with like.
+/// The augmentation of one snippet, the same for all its frames so that the photometric
+/// loss still compares like with like: every 0..255 intensity becomes
+/// `clamp(contrast · v + brightness, 0, 255)` (paper Sec. 4.1), and with `flip` every frame
+/// is mirrored left to right with its intrinsics.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Augmentation {
     pub contrast: f64,
     pub brightness: f64,
+    pub flip: bool,
 }
 
 impl Augmentation {
     pub const NONE: Self = Self {
         contrast: 1.0,
         brightness: 0.0,
+        flip: false,
     };
 
-    /// Draws contrast in `[contrast_min, contrast_max)` and brightness in `[-b, b)`.
-    pub fn draw(rng: &mut SplitMix64, contrast: (f64, f64), brightness: f64) -> Self {
+    /// Draws contrast, brightness and (if `ranges.horizontal_flip`) the mirror, in that order
+    /// (the flip's draw comes last, so the photometric draws are those of runs without it).
+    pub fn draw(rng: &mut SplitMix64, ranges: &AugmentRanges) -> Self {
+        let contrast = rng.uniform(ranges.contrast.0, ranges.contrast.1);
+        let brightness = rng.uniform(-ranges.brightness, ranges.brightness);
+        let flip = ranges.horizontal_flip && rng.uniform(0.0, 1.0) < 0.5;
         Self {
-            contrast: rng.uniform(contrast.0, contrast.1),
-            brightness: rng.uniform(-brightness, brightness),
+            contrast,
+            brightness,
+            flip,
         }
     }
 
@@ -66,12 +75,26 @@ pub fn pack(items: &[(SnippetItem, Augmentation)], width: usize, height: usize) 
             let (r, rest) = frames[base..base + 3 * plane].split_at_mut(plane);
             let (g, bl) = rest.split_at_mut(plane);
             for (p, px) in frame.chunks_exact(3).enumerate() {
+                // Mirrored: column c of a row comes from column W - 1 - c.
+                let p = if aug.flip {
+                    p - p % width + (width - 1 - p % width)
+                } else {
+                    p
+                };
                 r[p] = lut[px[0] as usize];
                 g[p] = lut[px[1] as usize];
                 bl[p] = lut[px[2] as usize];
             }
         }
-        intrinsics.extend(item.intrinsics.iter().map(|v| *v as f32));
+        let mut k = item.intrinsics;
+        if aug.flip {
+            // Convention: integer pixel coordinates are centres (monoba_core::geometry), so
+            // u' = W - 1 - u: the mirrored camera has fx' = fx (mirroring X, not f) and
+            // cx' = W - 1 - cx; a skew term changes sign with the x axis.
+            k[2] = (width - 1) as f64 - k[2];
+            k[1] = -k[1];
+        }
+        intrinsics.extend(k.iter().map(|v| *v as f32));
     }
     HostBatch {
         batch: items.len(),
@@ -153,6 +176,7 @@ mod tests {
         let aug = Augmentation {
             contrast: 1.2,
             brightness: 10.0,
+            flip: false,
         };
         let host = pack(&[(item.clone(), Augmentation::NONE), (item, aug)], 2, 1);
         assert_eq!(host.frames.len(), 2 * 2 * 3 * 2);
@@ -206,11 +230,66 @@ mod tests {
 
     #[test]
     fn augmentation_draws_stay_in_the_paper_ranges() {
+        let mut ranges = AugmentRanges {
+            contrast: (0.8, 1.2),
+            brightness: 10.0,
+            horizontal_flip: false,
+        };
         let mut rng = SplitMix64::keyed(&[3]);
         for _ in 0..1000 {
-            let a = Augmentation::draw(&mut rng, (0.8, 1.2), 10.0);
+            let a = Augmentation::draw(&mut rng, &ranges);
             assert!((0.8..1.2).contains(&a.contrast));
             assert!((-10.0..10.0).contains(&a.brightness));
+            assert!(!a.flip);
         }
+        // With the flip: the same photometric draws, and about half the snippets mirrored.
+        ranges.horizontal_flip = true;
+        let (mut plain, mut flipping) = (SplitMix64::keyed(&[3]), SplitMix64::keyed(&[3]));
+        let mut flips = 0;
+        for _ in 0..1000 {
+            let (a, b) = (
+                Augmentation::draw(
+                    &mut SplitMix64::keyed(&[plain.next_u64()]),
+                    &AugmentRanges {
+                        horizontal_flip: false,
+                        ..ranges
+                    },
+                ),
+                Augmentation::draw(&mut SplitMix64::keyed(&[flipping.next_u64()]), &ranges),
+            );
+            assert_eq!((a.contrast, a.brightness), (b.contrast, b.brightness));
+            flips += usize::from(b.flip);
+        }
+        assert!((400..600).contains(&flips), "{flips} of 1000 mirrored");
+    }
+
+    #[test]
+    fn a_mirrored_snippet_is_a_true_camera_of_the_mirrored_world() {
+        // A 3x1 frame, pixels (1,1,1), (2,2,2), (3,3,3); K with fx 2, skew 0.25, cx 0.7.
+        let frame = Arc::new(vec![1u8, 1, 1, 2, 2, 2, 3, 3, 3]);
+        let k = [2.0, 0.25, 0.7, 0.0, 2.0, 0.0, 0.0, 0.0, 1.0];
+        let item = SnippetItem {
+            frames: vec![frame.clone(), frame],
+            intrinsics: k,
+        };
+        let flip = Augmentation {
+            flip: true,
+            ..Augmentation::NONE
+        };
+        let host = pack(&[(item, flip)], 3, 1);
+        let red: Vec<f32> = host.frames[0..3].iter().map(|v| v * 255.0).collect();
+        assert_eq!(red, [3.0, 2.0, 1.0]);
+        let m: Vec<f64> = host.intrinsics.iter().map(|v| *v as f64).collect();
+        // A point (X, Y, Z) seen at u through K is seen at W - 1 - u (centre convention)
+        // through the mirrored K when the world is mirrored, X -> -X.
+        let (x, y, z) = (0.3, -0.2, 1.7);
+        let u = (k[0] * x + k[1] * y) / z + k[2];
+        let u_mirrored = (m[0] * -x + m[1] * y) / z + m[2];
+        assert!(
+            (u_mirrored - (3.0 - 1.0 - u)).abs() < 1e-6,
+            "{u_mirrored} vs {}",
+            2.0 - u
+        );
+        assert_eq!([m[4], m[5], m[8]], [2.0, 0.0, 1.0]);
     }
 }

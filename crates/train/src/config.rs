@@ -106,6 +106,20 @@ pub struct AugmentConfig {
     /// Brightness offset range ±this, in 0..255 intensity units (paper: ±10).
     #[config(default = 10.0)]
     pub brightness: f64,
+    /// Mirror half the snippets left to right, with the intrinsics mirrored too (monodepth2's
+    /// flip augmentation, Godard et al. 2019 Sec. 4; beyond the paper). A mirrored snippet is
+    /// a true camera's view of the mirrored world, so the objective is unchanged.
+    #[config(default = false)]
+    pub horizontal_flip: bool,
+}
+
+/// The draws of [`AugmentConfig`]: contrast in `[contrast.0, contrast.1)`, brightness in
+/// `[-brightness, brightness)`, and a mirror with probability ½ if `horizontal_flip`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AugmentRanges {
+    pub contrast: (f64, f64),
+    pub brightness: f64,
+    pub horizontal_flip: bool,
 }
 
 /// When checkpoints are written: every `every_steps` steps or `every_minutes`, whichever
@@ -399,10 +413,13 @@ impl AugmentConfig {
         Ok(())
     }
 
-    /// The `(contrast range, brightness)` the loader draws from, if augmenting.
-    pub fn ranges(&self) -> Option<((f64, f64), f64)> {
-        self.enabled
-            .then_some(((self.contrast_min, self.contrast_max), self.brightness))
+    /// What the loader draws from, if augmenting.
+    pub fn ranges(&self) -> Option<AugmentRanges> {
+        self.enabled.then_some(AugmentRanges {
+            contrast: (self.contrast_min, self.contrast_max),
+            brightness: self.brightness,
+            horizontal_flip: self.horizontal_flip,
+        })
     }
 }
 

@@ -24,7 +24,7 @@ pub struct LoaderOptions {
     pub batch_size: usize,
     pub seed: u64,
     /// `None`: no augmentation.
-    pub augmentation: Option<((f64, f64), f64)>,
+    pub augmentation: Option<crate::config::AugmentRanges>,
     pub prefetch: usize,
 }
 
@@ -68,10 +68,10 @@ fn build_from_order(
         .map(|&pos| {
             let item = dataset.get(order[pos])?;
             let aug = match options.augmentation {
-                Some((contrast, brightness)) => {
+                Some(ranges) => {
                     let mut rng =
                         SplitMix64::keyed(&[options.seed, 0x4155_4721, epoch as u64, pos as u64]);
-                    Augmentation::draw(&mut rng, contrast, brightness)
+                    Augmentation::draw(&mut rng, &ranges)
                 }
                 None => Augmentation::NONE,
             };

@@ -118,6 +118,10 @@ pub struct TrainFlags {
     /// Contrast and brightness augmentation (paper Sec. 4.1).
     #[arg(long, action = clap::ArgAction::Set, help_heading = "Run")]
     pub augment: Option<bool>,
+    /// Mirror half the snippets left to right with their intrinsics (monodepth2's flip;
+    /// beyond the paper; off in its presets).
+    #[arg(long, action = clap::ArgAction::Set, help_heading = "Run")]
+    pub horizontal_flip: Option<bool>,
     /// Steps between validations.
     #[arg(long, help_heading = "Run")]
     pub validate_every: Option<usize>,
@@ -205,6 +209,7 @@ impl TrainFlags {
         }
         set!(self.seed, c.seed);
         set!(self.augment, c.augment.enabled);
+        set!(self.horizontal_flip, c.augment.horizontal_flip);
         set!(self.validate_every, c.validation.every_steps);
         set!(self.checkpoint_every, c.checkpoints.every_steps);
         set!(self.checkpoint_minutes, c.checkpoints.every_minutes);

@@ -263,8 +263,14 @@ fn min_reprojection_scores_each_pixel_by_the_source_that_matches_it() {
     assert_eq!(kept.photometric_backward, 0.0);
     // Depth consistency is not a photometric term: unchanged.
     assert_eq!(
-        (kept.depth_consistency_forward, kept.depth_consistency_backward),
-        (plain.depth_consistency_forward, plain.depth_consistency_backward)
+        (
+            kept.depth_consistency_forward,
+            kept.depth_consistency_backward
+        ),
+        (
+            plain.depth_consistency_forward,
+            plain.depth_consistency_backward
+        )
     );
     // A source that does not see a pixel cannot win it: shift the depth so that the warps
     // leave the image (a large forward motion) and the pixels they lose stay out of the term.
@@ -272,8 +278,7 @@ fn min_reprojection_scores_each_pixel_by_the_source_that_matches_it() {
         TensorData::new(vec![0.5f32, 0.0, 0.0, 0.0, 0.0, 0.0], [1, 6]),
         &d,
     ));
-    let (total, moved) =
-        objective_of_outputs(&disparities, &vec![far; n - 1], &batch, &min);
+    let (total, moved) = objective_of_outputs(&disparities, &vec![far; n - 1], &batch, &min);
     assert!(to_f64_vec(total)[0].is_finite());
     assert!(moved.photometric_forward < 1.0, "{moved:?}");
 }

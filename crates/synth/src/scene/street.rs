@@ -61,11 +61,22 @@ impl MovingCar {
 /// A road vehicle's class and size, metres.
 #[derive(Debug, Clone, Copy)]
 pub enum Vehicle {
-    Car { length: f64, width: f64 },
+    Car {
+        length: f64,
+        width: f64,
+    },
     /// A panel van: a car-height body, the cab in front, a cargo box over the rest.
-    Van { length: f64, width: f64, height: f64 },
+    Van {
+        length: f64,
+        width: f64,
+        height: f64,
+    },
     /// A rigid truck: chassis, a tall cab, a cargo box behind it.
-    Truck { length: f64, width: f64, height: f64 },
+    Truck {
+        length: f64,
+        width: f64,
+        height: f64,
+    },
 }
 
 impl Vehicle {
@@ -104,7 +115,14 @@ impl Vehicle {
     }
 
     /// Primitives of the vehicle standing at `base` (road level, centre), heading `yaw`.
-    pub fn prims(&self, base: Vec3, yaw: f64, color: [f32; 3], seed: u32, moving: bool) -> Vec<Prim> {
+    pub fn prims(
+        &self,
+        base: Vec3,
+        yaw: f64,
+        color: [f32; 3],
+        seed: u32,
+        moving: bool,
+    ) -> Vec<Prim> {
         let (s, c) = yaw.sin_cos();
         let along = |offset: f64, z: f64| base + Vec3::new(c * offset, s * offset, z);
         let part = |center: Vec3, half: Vec3, kind: Kind, seed: u32| Prim {
@@ -521,13 +539,7 @@ impl World {
     }
 
     /// The city street: one lane each way, parking strips, facades at the sidewalks.
-    fn city(
-        rng: &mut Rng,
-        x_min: f64,
-        x_max: f64,
-        ego_speed: f64,
-        moving_cars: bool,
-    ) -> Self {
+    fn city(rng: &mut Rng, x_min: f64, x_max: f64, ego_speed: f64, moving_cars: bool) -> Self {
         // Carriageway: two lanes plus a parking strip each side (2.0-2.4 m, RASt 06).
         let parking = rng.range(2.0, 2.4);
         let road_half = LANE_WIDTH + parking;
@@ -605,10 +617,24 @@ impl World {
                 ));
                 x += len + rng.range(0.6, 3.0);
             }
-            let poles = street_lamps(rng, &mut prims, (x_min, x_max), s * (road_half + 0.45), s, (20.0, 32.0));
+            let poles = street_lamps(
+                rng,
+                &mut prims,
+                (x_min, x_max),
+                s * (road_half + 0.45),
+                s,
+                (20.0, 32.0),
+            );
             // Trees on the sidewalk, clear of the lamps.
             let tree_y = s * (road_half + street.sidewalk[side] * 0.55);
-            tree_row(rng, &mut prims, (x_min, x_max), tree_y, &poles, TreeRow::SIDEWALK);
+            tree_row(
+                rng,
+                &mut prims,
+                (x_min, x_max),
+                tree_y,
+                &poles,
+                TreeRow::SIDEWALK,
+            );
         }
         let mut cars = Vec::new();
         if moving_cars {
@@ -710,8 +736,22 @@ impl World {
                     x += len;
                 }
             }
-            let poles = street_lamps(rng, &mut prims, (x_min, x_max), s * (road_half + 0.45), s, (25.0, 40.0));
-            tree_row(rng, &mut prims, (x_min, x_max), s * (road_half + street.sidewalk[side] * 0.5), &poles, TreeRow::SIDEWALK);
+            let poles = street_lamps(
+                rng,
+                &mut prims,
+                (x_min, x_max),
+                s * (road_half + 0.45),
+                s,
+                (25.0, 40.0),
+            );
+            tree_row(
+                rng,
+                &mut prims,
+                (x_min, x_max),
+                s * (road_half + street.sidewalk[side] * 0.5),
+                &poles,
+                TreeRow::SIDEWALK,
+            );
             if setback > 8.0 {
                 let y = s * (edge + rng.range(2.0, setback - 4.0));
                 tree_row(rng, &mut prims, (x_min, x_max), y, &[], TreeRow::VERGE);
@@ -733,7 +773,13 @@ impl World {
                 let len = vehicle.length();
                 let base = Vec3::new(x + len / 2.0, y + rng.range(-0.3, 0.3), 0.0);
                 let color = pick(rng, &CAR_COLORS);
-                prims.extend(vehicle.prims(base, rng.range(-0.02, 0.02), color, rng.next_u64() as u32, false));
+                prims.extend(vehicle.prims(
+                    base,
+                    rng.range(-0.02, 0.02),
+                    color,
+                    rng.next_u64() as u32,
+                    false,
+                ));
                 x += len + rng.range(1.5, 6.0);
             }
         }
@@ -928,25 +974,44 @@ mod tests {
             for p in &w.prims {
                 let (lo, hi) = p.shape.aabb();
                 let overlaps = lo[1] < y + 1.4 && hi[1] > y - 1.4 && lo[2] < 2.5;
-                assert!(!overlaps, "seed {seed}: {:?} blocks the ego lane at y {y}", p.shape);
+                assert!(
+                    !overlaps,
+                    "seed {seed}: {:?} blocks the ego lane at y {y}",
+                    p.shape
+                );
             }
-            stopped += w.prims.iter().filter(|p| p.mat.kind == Kind::CarBody).count();
+            stopped += w
+                .prims
+                .iter()
+                .filter(|p| p.mat.kind == Kind::CarBody)
+                .count();
             trucks += w.prims.iter().filter(|p| p.mat.kind == Kind::Cargo).count();
             for car in &w.cars {
-                assert!(car.y > 0.0 || (car.y - y).abs() < 1e-9, "a car drives in {}", car.y);
+                assert!(
+                    car.y > 0.0 || (car.y - y).abs() < 1e-9,
+                    "a car drives in {}",
+                    car.y
+                );
             }
         }
-        assert!(stopped > 100 && trucks > 20, "{stopped} vehicles, {trucks} vans and trucks");
+        assert!(
+            stopped > 100 && trucks > 20,
+            "{stopped} vehicles, {trucks} vans and trucks"
+        );
     }
 
     #[test]
     fn randomisation_changes_the_look_not_the_layout() {
         let mut style = DriveStyle::draw(&mut Rng::new(3), crate::WorldStyle::City, true);
-        assert_eq!(
-            (style.arterial, style.lanes, style.ego_lane),
-            (false, 1, 0)
+        assert_eq!((style.arterial, style.lanes, style.ego_lane), (false, 1, 0));
+        let plain = World::generate(
+            &mut Rng::new(7),
+            0.0,
+            100.0,
+            10.0,
+            true,
+            &DriveStyle::city(),
         );
-        let plain = World::generate(&mut Rng::new(7), 0.0, 100.0, 10.0, true, &DriveStyle::city());
         let varied = World::generate(&mut Rng::new(7), 0.0, 100.0, 10.0, true, &style);
         assert_eq!(plain.prims.len(), varied.prims.len());
         let mut recoloured = 0;
@@ -954,9 +1019,15 @@ mod tests {
             assert_eq!(a.shape.aabb(), b.shape.aabb());
             recoloured += usize::from(a.mat.color != b.mat.color);
         }
-        assert!(recoloured > plain.prims.len() / 2, "{recoloured} recoloured");
+        assert!(
+            recoloured > plain.prims.len() / 2,
+            "{recoloured} recoloured"
+        );
         assert_ne!(plain.sun, varied.sun);
-        assert_ne!((plain.ambient, plain.street.road_tone), (varied.ambient, varied.street.road_tone));
+        assert_ne!(
+            (plain.ambient, plain.street.road_tone),
+            (varied.ambient, varied.street.road_tone)
+        );
         // Without randomisation the city style is the earlier world, draw for draw.
         style.appearance = None;
         assert_eq!(style, DriveStyle::city());
@@ -964,7 +1035,14 @@ mod tests {
 
     #[test]
     fn ground_levels() {
-        let w = World::generate(&mut Rng::new(1), 0.0, 10.0, 10.0, false, &DriveStyle::city());
+        let w = World::generate(
+            &mut Rng::new(1),
+            0.0,
+            10.0,
+            10.0,
+            false,
+            &DriveStyle::city(),
+        );
         let o = Vec3::new(0.0, 0.0, 1.65);
         let h = w.ground(o, Vec3::new(1.0, 0.0, -0.1), 1e9).expect("road");
         assert_eq!(h.mat.kind, Kind::Road);
