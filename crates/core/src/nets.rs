@@ -133,6 +133,37 @@ fn upsample2_to(x: Tensor<4>, height: usize, width: usize) -> Tensor<4> {
     crop_to(up, height, width)
 }
 
+/// Nearest-neighbour 2x up-sampling: every pixel becomes a 2x2 block.
+///
+/// Convention: output pixel `(r, c)` takes input `(⌊r/2⌋, ⌊c/2⌋)` (burn's nearest
+/// interpolation at exactly twice the size; ONNX `Resize` nearest, `asymmetric`, `floor`).
+fn upsample_nearest2(x: Tensor<4>) -> Tensor<4> {
+    let [_, _, h, w] = x.dims();
+    interpolate(
+        x,
+        InterpolateOptions::new(InterpolateMode::Nearest).with_output_size([2 * h, 2 * w]),
+    )
+}
+
+/// A decoder up-sampling layer of a [`DispNet`]: SfMLearner's stride-2 3x3 transposed
+/// convolution, or a resize-convolution (nearest 2x, then a 3x3 convolution;
+/// [`DispNetConfig::resize_convolution`]).
+#[derive(Debug, Clone, Copy)]
+pub enum UpLayer<'a> {
+    Transposed(&'a ConvTranspose2d),
+    Resize(&'a Conv2d),
+}
+
+impl UpLayer<'_> {
+    /// `x [B,C,H,W]` → `[B,C',2H,2W]`.
+    fn forward(self, x: Tensor<4>) -> Tensor<4> {
+        match self {
+            Self::Transposed(up) => apply_upconv(up, x),
+            Self::Resize(c) => apply_conv(c, upsample_nearest2(x)),
+        }
+    }
+}
+
 /// 2x2 average pooling (stride 2): for an even size this equals bilinear down-sampling by 2
 /// with `align_corners = false` (each output centre lies midway between 2x2 input centres).
 pub fn downsample2(x: Tensor<4>) -> Tensor<4> {
@@ -183,6 +214,12 @@ pub struct DispNetConfig {
     /// The fewest channels a narrowed layer keeps (see [`narrowed`]).
     #[config(default = 4)]
     pub min_channels: usize,
+    /// Up-sample in the decoder and the super-resolution layer by nearest 2x and a 3x3
+    /// convolution instead of a stride-2 transposed convolution, whose uneven overlap leaves
+    /// a checkerboard (Odena et al. 2016, "Deconvolution and checkerboard artifacts";
+    /// monodepth2's decoder). Beyond the paper.
+    #[config(default = false)]
+    pub resize_convolution: bool,
 }
 
 /// Rejects a narrowing no network can use, naming the field.
@@ -217,11 +254,15 @@ impl DispNetConfig {
         // concat(up, skip, [up-sampled coarser disparity]).
         // Skips: cnv6b..cnv1b, none at level 1.
         let skips = [enc[5], enc[4], enc[3], enc[2], enc[1], enc[0], 0];
-        let mut upconvs = Vec::new();
+        let (mut upconvs, mut resize_upconvs) = (Vec::new(), Vec::new());
         let mut iconvs = Vec::new();
         let mut prev = enc[6];
         for (i, c) in dec.iter().enumerate() {
-            upconvs.push(upconv(prev, *c, device));
+            if self.resize_convolution {
+                resize_upconvs.push(conv(prev, *c, 3, 1, device));
+            } else {
+                upconvs.push(upconv(prev, *c, device));
+            }
             let disp_in = if i >= 4 { 1 } else { 0 }; // levels 3, 2, 1 get the coarser disp
             iconvs.push(conv(c + skips[i] + disp_in, *c, 3, 1, device));
             prev = *c;
@@ -238,13 +279,19 @@ impl DispNetConfig {
             .iter()
             .map(|c| conv(*c, 1, 3, 1, device))
             .collect();
-        let super_resolution = self.super_resolution.then(|| upconv(dec[6] + 3, 1, device));
+        let sr_in = dec[6] + 3;
+        let resize = self.resize_convolution;
+        let super_resolution = (self.super_resolution && !resize).then(|| upconv(sr_in, 1, device));
+        let resize_super_resolution =
+            (self.super_resolution && resize).then(|| conv(sr_in, 1, 3, 1, device));
         DispNet {
             encoder,
             upconvs,
             iconvs,
             heads,
             super_resolution,
+            resize_upconvs,
+            resize_super_resolution,
         }
     }
 }
@@ -254,11 +301,16 @@ impl DispNetConfig {
 #[derive(Module, Debug)]
 pub struct DispNet {
     pub(crate) encoder: Vec<EncoderBlock>,
+    /// The decoder's transposed convolutions (none with `resize_convolution`).
     pub(crate) upconvs: Vec<ConvTranspose2d>,
     pub(crate) iconvs: Vec<Conv2d>,
     pub(crate) heads: Vec<Conv2d>,
     /// Transposed conv (3x3, stride 2) on `concat(image, icnv1)`: 19 → 1 channels.
     pub(crate) super_resolution: Option<ConvTranspose2d>,
+    /// With `resize_convolution`, the convolutions after nearest 2x that replace `upconvs`
+    /// and `super_resolution` (separate fields, so earlier checkpoints load unchanged).
+    pub(crate) resize_upconvs: Vec<Conv2d>,
+    pub(crate) resize_super_resolution: Option<Conv2d>,
 }
 
 /// Inverse depths of [`DispNet::forward`], finest first, each `[B,1,h_s,w_s]`.
@@ -272,6 +324,28 @@ pub struct DispOutput {
 }
 
 impl DispNet {
+    /// The decoder's up-sampling layer of level `level` (0 = the coarsest).
+    pub(crate) fn up_layer(&self, level: usize) -> UpLayer<'_> {
+        match self.resize_upconvs.get(level) {
+            Some(c) => UpLayer::Resize(c),
+            None => UpLayer::Transposed(&self.upconvs[level]),
+        }
+    }
+
+    /// The decoder's number of levels.
+    pub(crate) fn levels(&self) -> usize {
+        self.upconvs.len().max(self.resize_upconvs.len())
+    }
+
+    /// The super-resolution layer, if the network has one.
+    pub(crate) fn super_resolution_layer(&self) -> Option<UpLayer<'_>> {
+        match (&self.super_resolution, &self.resize_super_resolution) {
+            (Some(up), _) => Some(UpLayer::Transposed(up)),
+            (None, Some(c)) => Some(UpLayer::Resize(c)),
+            (None, None) => None,
+        }
+    }
+
     /// `image [B,3,H,W]` (RGB in `[0, 1]`, as the losses see it) → 4 inverse-depth scales.
     ///
     /// With super-resolution the 4 training scales are the SR output (2H x 2W) and its 2x2
@@ -303,7 +377,7 @@ impl DispNet {
             } else {
                 (h, w)
             };
-            let up = crop_to(relu(apply_upconv(&self.upconvs[level], x)), th, tw);
+            let up = crop_to(relu(self.up_layer(level).forward(x)), th, tw);
             let mut parts = vec![up];
             if level < 6 {
                 parts.push(skips[5 - level].clone());
@@ -319,9 +393,9 @@ impl DispNet {
             }
         }
         heads_out.reverse(); // finest first: disp1 (H), disp2, disp3, disp4 (H/8)
-        match &self.super_resolution {
+        match self.super_resolution_layer() {
             Some(sr) => {
-                let finest = disp_head(apply_upconv(sr, Tensor::cat(vec![image, x], 1)));
+                let finest = disp_head(sr.forward(Tensor::cat(vec![image, x], 1)));
                 let mut disparities = vec![finest];
                 for _ in 0..3 {
                     let next = downsample2(disparities.last().unwrap().clone());

@@ -56,6 +56,10 @@ pub struct TrainFlags {
     /// Super-resolution depth (paper Sec. 3.3). `false` for the ablation.
     #[arg(long, action = clap::ArgAction::Set, help_heading = "Model")]
     pub super_resolution: Option<bool>,
+    /// Up-sample by nearest 2x and a 3x3 convolution instead of transposed convolutions in
+    /// the decoder and the SR layer (no checkerboard; beyond the paper; off in its presets).
+    #[arg(long, action = clap::ArgAction::Set, help_heading = "Model")]
+    pub resize_convolution: Option<bool>,
     /// Scale of the pose CNN's output (SfMLearner: 0.01).
     #[arg(long, help_heading = "Model")]
     pub pose_output_scale: Option<f64>,
@@ -180,6 +184,7 @@ impl TrainFlags {
             c.model.pose_net.min_channels = m;
         }
         set!(self.super_resolution, c.model.depth_net.super_resolution);
+        set!(self.resize_convolution, c.model.depth_net.resize_convolution);
         set!(self.pose_output_scale, c.model.pose_net.output_scale);
         set!(
             self.pose_initial_forward,

@@ -6,7 +6,7 @@ use burn::tensor::Tensor;
 
 use super::proto::ModelProto;
 use super::{int, ints, string, ExportError, Graph, Value};
-use crate::nets::{DispNet, PoseNet, DISP_SCALING, MIN_DISP};
+use crate::nets::{DispNet, PoseNet, UpLayer, DISP_SCALING, MIN_DISP};
 
 /// The depth model's input: RGB in `[0, 1]`, `[batch, 3, H, W]`, as `monoba predict` feeds it.
 pub const DEPTH_INPUT: &str = "image";
@@ -214,6 +214,35 @@ fn upsample2_to(g: &mut Graph, x: &Value, height: usize, width: usize) -> Value 
     crop(g, up, height, width)
 }
 
+/// A decoder up-sampling layer ([`UpLayer`]): the transposed convolution, or nearest 2x
+/// (`Resize` nearest, `asymmetric`, `floor`: each pixel a 2x2 block, as burn's) and the
+/// convolution.
+fn up_layer(g: &mut Graph, layer: UpLayer, x: &Value, name: &str) -> Result<Value, ExportError> {
+    match layer {
+        UpLayer::Transposed(up) => conv_transpose(g, up, x, name),
+        UpLayer::Resize(c) => {
+            let scales = g.weight("nearest.scales", &[4], &[1.0, 1.0, 2.0, 2.0]);
+            let up = g.node(
+                "Resize",
+                &[&x.name, "", &scales],
+                vec![
+                    string("mode", "nearest"),
+                    string("coordinate_transformation_mode", "asymmetric"),
+                    string("nearest_mode", "floor"),
+                ],
+                &format!("{name}.nearest"),
+            );
+            let up = Value {
+                name: up,
+                height: 2 * x.height,
+                width: 2 * x.width,
+                ..x.clone()
+            };
+            conv(g, c, &up, name)
+        }
+    }
+}
+
 /// The depth network as an ONNX model for `height x width` inputs (see [`DEPTH_INPUT`],
 /// [`DEPTH_OUTPUTS`]); `metadata` goes into the model's `metadata_props`.
 pub fn depth_model(
@@ -239,7 +268,7 @@ pub fn depth_model(
         x = unary(&mut g, "Relu", &same, &format!("cnv{}b.relu", i + 1));
         skips.push(x.clone());
     }
-    let levels = net.upconvs.len();
+    let levels = net.levels();
     let mut coarse: Option<Value> = None;
     let mut finest_head: Option<Value> = None;
     for level in 0..levels {
@@ -248,7 +277,7 @@ pub fn depth_model(
         let (th, tw) = skip
             .as_ref()
             .map_or((height, width), |s| (s.height, s.width));
-        let up = conv_transpose(&mut g, &net.upconvs[level], &x, &format!("upcnv{n}"))?;
+        let up = up_layer(&mut g, net.up_layer(level), &x, &format!("upcnv{n}"))?;
         let up = unary(&mut g, "Relu", &up, &format!("upcnv{n}.relu"));
         let mut parts = vec![crop(&mut g, up, th, tw)];
         parts.extend(skip);
@@ -265,10 +294,10 @@ pub fn depth_model(
             finest_head = Some(disp);
         }
     }
-    let finest = match &net.super_resolution {
+    let finest = match net.super_resolution_layer() {
         Some(sr) => {
             let cat = concat(&mut g, &[image, x], "concat_sr");
-            let raw = conv_transpose(&mut g, sr, &cat, "super_resolution")?;
+            let raw = up_layer(&mut g, sr, &cat, "super_resolution")?;
             disp_head(&mut g, &raw, "disp_sr")
         }
         None => finest_head.ok_or_else(|| ExportError::Layer {

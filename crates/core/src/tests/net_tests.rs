@@ -88,6 +88,33 @@ fn parameter_counts_equal_the_hand_computed_counts() {
     assert_eq!(pose, 1_586_774);
 }
 
+#[test]
+fn resize_convolutions_replace_every_transposed_layer_with_as_many_parameters() {
+    let d = flex();
+    let config = DispNetConfig::new().with_resize_convolution(true);
+    let net = config.init(&d);
+    assert!(net.upconvs.is_empty() && net.super_resolution.is_none());
+    assert_eq!(net.resize_upconvs.len(), 7);
+    assert!(net.resize_super_resolution.is_some());
+    // A 3x3 convolution holds the weights of a 3x3 transposed one with the same channels.
+    assert_eq!(net.num_params(), dispnet_params_by_hand(true));
+    let (h, w) = (64, 192);
+    let x = Tensor::<4>::ones([1, 3, h, w], &d).mul_scalar(0.5);
+    let dims: Vec<[usize; 4]> = net.forward(x).disparities.iter().map(|t| t.dims()).collect();
+    assert_eq!(
+        dims,
+        vec![
+            [1, 1, 2 * h, 2 * w],
+            [1, 1, h, w],
+            [1, 1, h / 2, w / 2],
+            [1, 1, h / 4, w / 4]
+        ]
+    );
+    let plain = config.with_super_resolution(false).init(&d);
+    assert!(plain.resize_super_resolution.is_none() && plain.super_resolution.is_none());
+    assert_eq!(plain.num_params(), dispnet_params_by_hand(false));
+}
+
 fn check_shapes(h: usize, w: usize) {
     let d = flex();
     let x = Tensor::<4>::ones([1, 3, h, w], &d).mul_scalar(0.5);

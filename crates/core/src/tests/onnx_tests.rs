@@ -110,10 +110,20 @@ fn spread(v: &[f32]) -> f32 {
     hi - lo
 }
 
-fn check_depth(super_resolution: bool, divisor: usize, (h, w): (usize, usize)) {
+fn check_depth(super_resolution: bool, divisor: usize, size: (usize, usize)) {
+    check_depth_with(super_resolution, false, divisor, size);
+}
+
+fn check_depth_with(
+    super_resolution: bool,
+    resize_convolution: bool,
+    divisor: usize,
+    (h, w): (usize, usize),
+) {
     let device = Device::flex();
     let net = DispNetConfig::new()
         .with_super_resolution(super_resolution)
+        .with_resize_convolution(resize_convolution)
         .with_channel_divisor(divisor)
         .init(&device);
     let shape = [2, 3, h, w];
@@ -153,6 +163,15 @@ fn exported_depth_network_with_super_resolution_equals_monoba() {
     }
     // The CPU presets' narrow network at a size that needs every decoder crop.
     check_depth(true, 8, (37, 90));
+}
+
+#[test]
+fn exported_depth_network_with_resize_convolutions_equals_monoba() {
+    if let Some(why) = runtime_missing() {
+        println!("skipped: {why}");
+        return;
+    }
+    check_depth_with(true, true, 8, (37, 90));
 }
 
 #[test]
