@@ -24,7 +24,7 @@ struct Cli {
 #[derive(Subcommand)]
 enum Command {
     /// The whole job on the built-in synthetic world: synth, ground truth, prepare, train,
-    /// predict, evaluate (the training budget is --minutes).
+    /// predict, evaluate (the training budget is --steps; --minutes adds a time limit).
     Demo(cmd::demo::Args),
     /// Generate the built-in synthetic street world in KITTI raw layout (exact depth and pose truth).
     Synth(cmd::synth::Args),

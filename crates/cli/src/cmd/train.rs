@@ -184,7 +184,10 @@ impl TrainFlags {
             c.model.pose_net.min_channels = m;
         }
         set!(self.super_resolution, c.model.depth_net.super_resolution);
-        set!(self.resize_convolution, c.model.depth_net.resize_convolution);
+        set!(
+            self.resize_convolution,
+            c.model.depth_net.resize_convolution
+        );
         set!(self.pose_output_scale, c.model.pose_net.output_scale);
         set!(
             self.pose_initial_forward,

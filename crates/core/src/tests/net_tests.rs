@@ -100,7 +100,12 @@ fn resize_convolutions_replace_every_transposed_layer_with_as_many_parameters() 
     assert_eq!(net.num_params(), dispnet_params_by_hand(true));
     let (h, w) = (64, 192);
     let x = Tensor::<4>::ones([1, 3, h, w], &d).mul_scalar(0.5);
-    let dims: Vec<[usize; 4]> = net.forward(x).disparities.iter().map(|t| t.dims()).collect();
+    let dims: Vec<[usize; 4]> = net
+        .forward(x)
+        .disparities
+        .iter()
+        .map(|t| t.dims())
+        .collect();
     assert_eq!(
         dims,
         vec![

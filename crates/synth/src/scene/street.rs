@@ -374,6 +374,21 @@ const WALL_COLORS: [[f32; 3]; 8] = [
     [0.66, 0.70, 0.60],
 ];
 
+/// Unit vector towards a sun at elevation `el` and azimuth `az` (radians, from +x to +y).
+fn sun_direction(el: f64, az: f64) -> Vec3 {
+    Vec3::new(el.cos() * az.cos(), el.cos() * az.sin(), el.sin())
+}
+
+/// A facade: a wall colour, window spacing 2.2-3.5 m, floor height 2.9-3.6 m, plaster or
+/// (40 %) brick.
+fn facade_material(rng: &mut Rng) -> Material {
+    let mut mat = Material::new(Kind::Facade, pick(rng, &WALL_COLORS), rng.next_u64() as u32);
+    mat.a = rng.range(2.2, 3.5) as f32;
+    mat.b = rng.range(2.9, 3.6) as f32;
+    mat.style = u8::from(rng.chance(0.4));
+    mat
+}
+
 fn pick(rng: &mut Rng, colors: &[[f32; 3]]) -> [f32; 3] {
     let c = colors[rng.int(0, colors.len() as u64 - 1) as usize];
     let j = rng.range(0.9, 1.1) as f32;
@@ -534,8 +549,7 @@ impl World {
         self.street.road_tone = a.road_tone;
         self.ambient = a.ambient;
         self.sun_strength = a.sun_strength;
-        let (el, az) = (a.sun_elevation, a.sun_azimuth);
-        self.sun = Vec3::new(el.cos() * az.cos(), el.cos() * az.sin(), el.sin());
+        self.sun = sun_direction(a.sun_elevation, a.sun_azimuth);
     }
 
     /// The city street: one lane each way, parking strips, facades at the sidewalks.
@@ -573,11 +587,7 @@ impl World {
                     let depth = rng.range(8.0, 14.0);
                     let h = rng.range(h_range.0, h_range.1);
                     let y0 = facade + offset + setback;
-                    let mut mat =
-                        Material::new(Kind::Facade, pick(rng, &WALL_COLORS), rng.next_u64() as u32);
-                    mat.a = rng.range(2.2, 3.5) as f32;
-                    mat.b = rng.range(2.9, 3.6) as f32;
-                    mat.style = u8::from(rng.chance(0.4));
+                    let mat = facade_material(rng);
                     prims.push(Prim {
                         shape: yaw_box(
                             Vec3::new(x + len / 2.0, s * (y0 + depth / 2.0), h / 2.0),
@@ -669,20 +679,7 @@ impl World {
                 x += rng.range(12.0, 30.0);
             }
         }
-        let az = rng.range(0.0, std::f64::consts::TAU);
-        let el = rng.range(35f64, 55.0).to_radians();
-        let sun = Vec3::new(el.cos() * az.cos(), el.cos() * az.sin(), el.sin());
-        let bvh = Bvh::build(&prims);
-        Self {
-            street,
-            prims,
-            bvh,
-            cars,
-            sun,
-            sky_seed: rng.next_u64() as u32,
-            ambient: CITY_AMBIENT,
-            sun_strength: CITY_SUN_STRENGTH,
-        }
+        Self::finish(rng, street, prims, cars)
     }
 
     /// An arterial road: `style.lanes` lanes each way and a shoulder; queues of stopped cars,
@@ -719,11 +716,7 @@ impl World {
                     let len = rng.range(10.0, 40.0);
                     let depth = rng.range(10.0, 20.0);
                     let h = rng.range(4.0, 22.0);
-                    let mut mat =
-                        Material::new(Kind::Facade, pick(rng, &WALL_COLORS), rng.next_u64() as u32);
-                    mat.a = rng.range(2.2, 3.5) as f32;
-                    mat.b = rng.range(2.9, 3.6) as f32;
-                    mat.style = u8::from(rng.chance(0.4));
+                    let mat = facade_material(rng);
                     prims.push(Prim {
                         shape: yaw_box(
                             Vec3::new(x + len / 2.0, s * (edge + setback + depth / 2.0), h / 2.0),
@@ -848,16 +841,21 @@ impl World {
                 x += len + rng.range(12.0, 30.0);
             }
         }
+        Self::finish(rng, street, prims, cars)
+    }
+
+    /// The world of a layout: the sun (azimuth free, elevation 35-55°), the bounding-volume
+    /// hierarchy, the sky's seed and the city's lighting.
+    fn finish(rng: &mut Rng, street: Street, prims: Vec<Prim>, cars: Vec<MovingCar>) -> Self {
         let az = rng.range(0.0, std::f64::consts::TAU);
         let el = rng.range(35f64, 55.0).to_radians();
-        let sun = Vec3::new(el.cos() * az.cos(), el.cos() * az.sin(), el.sin());
         let bvh = Bvh::build(&prims);
         Self {
             street,
             prims,
             bvh,
             cars,
-            sun,
+            sun: sun_direction(el, az),
             sky_seed: rng.next_u64() as u32,
             ambient: CITY_AMBIENT,
             sun_strength: CITY_SUN_STRENGTH,
