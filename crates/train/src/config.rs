@@ -176,11 +176,12 @@ impl TrainConfig {
     }
 
     /// The CPU demo preset: the paper's objective with every term on, on a network with a
-    /// quarter of the channels at 32x104 input, and three choices beyond the paper; each
+    /// quarter of the channels at 32x104 input, and four choices beyond the paper; each
     /// choice and the study behind it is listed in docs/training.md ("The cpu-demo preset").
     pub fn cpu_demo() -> Self {
         let mut c = Self::new();
         c.model = ModelConfig::new().at_size(32, 104).narrowed(4, 4);
+        c.model.depth_net.resize_convolution = true;
         // Depth is DDVO-normalised, so ~1 m per frame is ~0.1 units: 10 raw units at 0.01.
         c.model.pose_net.output_scale = 0.1;
         c.model.pose_net.initial_forward_translation = 0.05;
@@ -534,7 +535,7 @@ mod tests {
                 (1.0, 0.01)
             );
             assert_eq!((o.clip_percentile, o.ssim_weight), (95.0, 0.85));
-            assert!(c.model.depth_net.super_resolution);
+            assert!(c.model.depth_net.super_resolution && !c.model.depth_net.resize_convolution);
             assert_eq!((c.budget.epochs, c.schedule.decay_epoch), (20, 15));
         }
         let d = TrainConfig::cpu_demo();
@@ -542,6 +543,7 @@ mod tests {
         assert!(d.objective.extensions.auto_mask && d.objective.clip_loss);
         assert_eq!(d.model.pose_net.initial_forward_translation, 0.05);
         assert_eq!(d.objective.depth_consistency_weight, 0.1);
+        assert!(d.model.depth_net.resize_convolution);
         assert_eq!(
             (
                 d.model.depth_net.channel_divisor,

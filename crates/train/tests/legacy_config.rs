@@ -13,8 +13,12 @@ fn fixture(name: &str) -> PathBuf {
 
 #[test]
 fn flat_configs_of_version_0_1_load_as_the_same_presets() {
+    // The cpu-demo preset of 0.1 had the transposed-convolution decoder: a field its files
+    // lack takes its default, which is what those runs trained.
+    let mut cpu_demo_0_1 = TrainConfig::cpu_demo();
+    cpu_demo_0_1.model.depth_net.resize_convolution = false;
     for (file, preset) in [
-        ("config-0.1-cpu-demo.json", TrainConfig::cpu_demo()),
+        ("config-0.1-cpu-demo.json", cpu_demo_0_1),
         ("config-0.1-paper.json", TrainConfig::paper_128x416()),
         ("config-0.1-paper192x640.json", TrainConfig::paper_192x640()),
     ] {

@@ -151,7 +151,7 @@ pub fn run(args: Args) -> Result<()> {
     };
     let steps = args.steps.to_string();
     step::<super::train::Args>(
-        "4. training (cpu-demo preset: the paper's objective with auto-masking, a forward start and α = 0.1, narrow network)",
+        "4. training (cpu-demo preset: the paper's objective with auto-masking, a forward start and α = 0.1, narrow network with resize-convolutions)",
         "train",
         argv(&[
             "--data",
