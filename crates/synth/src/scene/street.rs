@@ -776,7 +776,8 @@ impl World {
                 x += len + rng.range(1.5, 6.0);
             }
         }
-        // An overpass: a deck 5-6.5 m above the road on piers beside it.
+        // An overpass: a deck 5-6.5 m above the road (German road bridges keep at least 4.7 m,
+        // RAA 2008) on piers beside it.
         if rng.chance(0.5) {
             let x = rng.range(x_min + 40.0, x_max - 20.0);
             let clearance = rng.range(5.0, 6.5);
