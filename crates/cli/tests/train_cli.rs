@@ -91,6 +91,37 @@ fn predict_input(run: &Path, input: &Path, out: &Path, extra: &[&str]) -> Comman
     c
 }
 
+/// `monoba predict --checkpoint RUN --split SPLIT --kitti-raw ROOT --out OUT` and any
+/// further flags.
+fn predict_split(run: &Path, split: &Path, root: &Path, out: &Path, extra: &[&str]) -> Command {
+    let mut c = monoba(&[
+        "predict",
+        "--checkpoint",
+        s(run),
+        "--split",
+        s(split),
+        "--kitti-raw",
+        s(root),
+        "--out",
+        s(out),
+    ]);
+    c.args(extra);
+    c
+}
+
+/// `monoba export-gt --kitti-raw ROOT --split SPLIT --out GT`.
+fn export_gt(root: &Path, split: &Path, gt: &Path) -> Command {
+    monoba(&[
+        "export-gt",
+        "--kitti-raw",
+        s(root),
+        "--split",
+        s(split),
+        "--out",
+        s(gt),
+    ])
+}
+
 /// Whether the `ffmpeg` program runs here (the video tests skip, saying so, without it).
 fn has_ffmpeg() -> bool {
     Command::new("ffmpeg")
@@ -201,17 +232,7 @@ fn predict_writes_colour_maps_depth_point_clouds_and_an_evaluable_stack() {
     let split = world.join("splits/test_files.txt");
     let n_frames = std::fs::read_to_string(&split).unwrap().lines().count();
     let pred = tmp.path().join("pred");
-    ok(monoba(&[
-        "predict",
-        "--checkpoint",
-        s(&run),
-        "--split",
-        s(&split),
-        "--kitti-raw",
-        s(&world),
-        "--out",
-        s(&pred),
-    ]));
+    ok(predict_split(&run, &split, &world, &pred, &[]));
     let pngs = std::fs::read_dir(&pred)
         .unwrap()
         .filter(|e| {
@@ -248,15 +269,7 @@ fn predict_writes_colour_maps_depth_point_clouds_and_an_evaluable_stack() {
     assert!(depth.iter().all(|d| d.is_finite() && *d > 0.0));
     // The stack evaluates against ground truth exported from the world's lidar.
     let gt = tmp.path().join("gt.npz");
-    ok(monoba(&[
-        "export-gt",
-        "--kitti-raw",
-        s(&world),
-        "--split",
-        s(&split),
-        "--out",
-        s(&gt),
-    ]));
+    ok(export_gt(&world, &split, &gt));
     let table = ok(monoba(&[
         "eval",
         "--gt",
@@ -1114,20 +1127,13 @@ fn scale_from_oxts_scales_each_drives_depth_by_its_motion() {
     let split = world.join("splits/test_files.txt");
     let n_frames = std::fs::read_to_string(&split).unwrap().lines().count();
     let out = tmp.path().join("oxts");
-    ok(monoba(&[
-        "predict",
-        "--checkpoint",
-        s(&run),
-        "--split",
-        s(&split),
-        "--kitti-raw",
-        s(&world),
-        "--out",
-        s(&out),
-        "--scale-from-oxts",
-        "--png",
-        "false",
-    ]));
+    ok(predict_split(
+        &run,
+        &split,
+        &world,
+        &out,
+        &["--scale-from-oxts", "--png", "false"],
+    ));
     // One scale per drive and camera, from every frame of the drive in the split.
     let scales = std::fs::read_to_string(out.join("scales.txt")).unwrap();
     let rows: Vec<Vec<&str>> = scales
@@ -1152,15 +1158,7 @@ fn scale_from_oxts_scales_each_drives_depth_by_its_motion() {
     }
     // `eval` scores them as metric depth; `camera-height` and `metric` spell `none`.
     let gt = tmp.path().join("gt.npz");
-    ok(monoba(&[
-        "export-gt",
-        "--kitti-raw",
-        s(&world),
-        "--split",
-        s(&split),
-        "--out",
-        s(&gt),
-    ]));
+    ok(export_gt(&world, &split, &gt));
     let depths_npy = out.join("depths.npy");
     let eval = |scaling: &str| {
         ok(monoba(&[
@@ -1187,20 +1185,9 @@ fn scale_from_oxts_scales_each_drives_depth_by_its_motion() {
     let (drive, frame) = (first.next().unwrap(), first.next().unwrap());
     let packet = broken.join(drive).join(format!("oxts/data/{frame}.txt"));
     std::fs::remove_file(&packet).unwrap();
-    let err = monoba(&[
-        "predict",
-        "--checkpoint",
-        s(&run),
-        "--split",
-        s(&split),
-        "--kitti-raw",
-        s(&broken),
-        "--out",
-        s(&out),
-        "--scale-from-oxts",
-    ])
-    .output()
-    .unwrap();
+    let err = predict_split(&run, &split, &broken, &out, &["--scale-from-oxts"])
+        .output()
+        .unwrap();
     let text = String::from_utf8_lossy(&err.stderr);
     assert!(!err.status.success(), "a missing oxts packet was accepted");
     assert!(text.contains(&format!("{frame}.txt")), "{text}");

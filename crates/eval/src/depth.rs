@@ -376,13 +376,13 @@ pub fn evaluate_image(
     // `pred[pred < MIN] = MIN; pred[pred > MAX] = MAX` after scaling.
     let scaled =
         |&(g, p): &(f64, f64)| (g, (p * factor).clamp(options.min_depth, options.max_depth));
-    let metrics = DepthMetrics::from_pairs(pairs.iter().map(scaled));
+    // The ranges' sums ride along the metrics' one pass over the pairs.
     let mut by_range = [RangeSum::default(); DEPTH_RANGES];
-    for (g, p) in pairs.iter().map(scaled) {
+    let metrics = DepthMetrics::from_pairs(pairs.iter().map(scaled).inspect(|&(g, p)| {
         let range = &mut by_range[depth_range(g)];
         range.abs_rel_sum += (g - p).abs() / g;
         range.pixels += 1;
-    }
+    }));
     Ok(ImageResult {
         metrics,
         scale_ratio,

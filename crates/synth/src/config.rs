@@ -185,3 +185,20 @@ impl SynthConfig {
         Ok(())
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn world_styles_parse_by_name_and_an_unknown_one_is_named() {
+        assert_eq!("city".parse(), Ok(WorldStyle::City));
+        assert_eq!("arterial".parse(), Ok(WorldStyle::Arterial));
+        assert_eq!("mixed".parse(), Ok(WorldStyle::Mixed));
+        let err = "highway".parse::<WorldStyle>().unwrap_err();
+        assert!(
+            err.contains("`highway`") && err.contains("city, arterial or mixed"),
+            "{err}"
+        );
+    }
+}

@@ -20,6 +20,7 @@ pub(super) struct ScaleData {
 
 /// How [`pair_costs`] scores the photometric term: its SSIM weight and, when it auto-masks,
 /// the unwarped source's cost against the target.
+#[derive(Clone)]
 pub(super) struct PhotometricOptions {
     pub ssim_weight: f64,
     pub identity: Option<Tensor<4>>,

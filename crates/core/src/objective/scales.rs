@@ -167,17 +167,13 @@ pub(super) fn objective_of_outputs(
         };
         for (i, next_from_i) in next_from_current.iter().enumerate() {
             let options = photo_options(i, i + 1);
-            let photo_options = || PhotometricOptions {
-                ssim_weight: options.ssim_weight,
-                identity: options.identity.clone(),
-            };
             let forward = pair_costs(
                 &data,
                 i,
                 i + 1,
                 next_from_i.clone(),
                 &grid,
-                Some(photo_options()),
+                Some(options.clone()),
                 dc,
             );
             match min_reprojection {
@@ -191,7 +187,7 @@ pub(super) fn objective_of_outputs(
                     i,
                     invert_rigid(next_from_i.clone()),
                     &grid,
-                    Some(photo_options()),
+                    Some(options),
                     dc,
                 );
                 match min_reprojection {
@@ -205,7 +201,8 @@ pub(super) fn objective_of_outputs(
         if dc || min_reprojection {
             for t in 0..n {
                 for t2 in t + 2..n {
-                    let photo = || min_reprojection.then(|| photo_options(t, t2));
+                    // One unwarped cost serves both directions of the pair.
+                    let photo = min_reprojection.then(|| photo_options(t, t2));
                     let t2_from_t = chain_transforms(next_from_current, t, t2);
                     if config.backward_sequence {
                         let backward = pair_costs(
@@ -214,12 +211,12 @@ pub(super) fn objective_of_outputs(
                             t,
                             invert_rigid(t2_from_t.clone()),
                             &grid,
-                            photo(),
+                            photo.clone(),
                             dc,
                         );
                         push(backward, &mut photo_of_target[t2], &mut dc_b);
                     }
-                    let forward = pair_costs(&data, t, t2, t2_from_t, &grid, photo(), dc);
+                    let forward = pair_costs(&data, t, t2, t2_from_t, &grid, photo, dc);
                     push(forward, &mut photo_of_target[t], &mut dc_f);
                 }
             }

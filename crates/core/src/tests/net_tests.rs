@@ -98,32 +98,26 @@ fn resize_convolutions_replace_every_transposed_layer_with_as_many_parameters() 
     assert!(net.resize_super_resolution.is_some());
     // A 3x3 convolution holds the weights of a 3x3 transposed one with the same channels.
     assert_eq!(net.num_params(), dispnet_params_by_hand(true));
-    let (h, w) = (64, 192);
-    let x = Tensor::<4>::ones([1, 3, h, w], &d).mul_scalar(0.5);
-    let dims: Vec<[usize; 4]> = net
-        .forward(x)
-        .disparities
-        .iter()
-        .map(|t| t.dims())
-        .collect();
-    assert_eq!(
-        dims,
-        vec![
-            [1, 1, 2 * h, 2 * w],
-            [1, 1, h, w],
-            [1, 1, h / 2, w / 2],
-            [1, 1, h / 4, w / 4]
-        ]
-    );
+    check_shapes_of(&config, 64, 192);
     let plain = config.with_super_resolution(false).init(&d);
     assert!(plain.resize_super_resolution.is_none() && plain.super_resolution.is_none());
     assert_eq!(plain.num_params(), dispnet_params_by_hand(false));
 }
 
 fn check_shapes(h: usize, w: usize) {
+    check_shapes_of(&DispNetConfig::new(), h, w);
+}
+
+/// The scales of `config`'s network with and without super-resolution at `h x w`, and the
+/// disparity range of the plain one.
+fn check_shapes_of(config: &DispNetConfig, h: usize, w: usize) {
     let d = flex();
     let x = Tensor::<4>::ones([1, 3, h, w], &d).mul_scalar(0.5);
-    let out = DispNetConfig::new().init(&d).forward(x.clone());
+    let out = config
+        .clone()
+        .with_super_resolution(true)
+        .init(&d)
+        .forward(x.clone());
     let dims: Vec<[usize; 4]> = out.disparities.iter().map(|t| t.dims()).collect();
     assert_eq!(
         dims,
@@ -135,7 +129,8 @@ fn check_shapes(h: usize, w: usize) {
         ],
         "super-resolution scales at {h}x{w}"
     );
-    let out = DispNetConfig::new()
+    let out = config
+        .clone()
         .with_super_resolution(false)
         .init(&d)
         .forward(x);

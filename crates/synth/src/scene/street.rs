@@ -395,6 +395,26 @@ fn pick(rng: &mut Rng, colors: &[[f32; 3]]) -> [f32; 3] {
     c.map(|v| (v * j).min(1.0))
 }
 
+/// A static box aligned with the street.
+fn static_box(center: Vec3, half: Vec3, mat: Material) -> Prim {
+    Prim {
+        shape: yaw_box(center, half, 0.0),
+        mat,
+        moving: false,
+    }
+}
+
+/// A building from `x` to `x + len` along the street, its street face at `y_face` (the sign
+/// gives the side), `depth` deep away from the street and `h` high.
+fn building(x: f64, len: f64, y_face: f64, depth: f64, h: f64, mat: Material) -> Prim {
+    let y = y_face + y_face.signum() * depth / 2.0;
+    static_box(
+        Vec3::new(x + len / 2.0, y, h / 2.0),
+        Vec3::new(len / 2.0, depth / 2.0, h / 2.0),
+        mat,
+    )
+}
+
 /// Street lamps along `y = pole_y` (`s`: the side, ±1), every `spacing` metres: a pole, an arm
 /// over the road, a head. Returns the poles' x.
 fn street_lamps(
@@ -422,24 +442,16 @@ fn street_lamps(
             mat: metal,
             moving: false,
         });
-        prims.push(Prim {
-            shape: yaw_box(
-                Vec3::new(x, pole_y - s * 0.9, h - 0.1),
-                Vec3::new(0.06, 0.95, 0.06),
-                0.0,
-            ),
-            mat: metal,
-            moving: false,
-        });
-        prims.push(Prim {
-            shape: yaw_box(
-                Vec3::new(x, pole_y - s * 1.75, h - 0.2),
-                Vec3::new(0.25, 0.15, 0.08),
-                0.0,
-            ),
-            mat: metal,
-            moving: false,
-        });
+        prims.push(static_box(
+            Vec3::new(x, pole_y - s * 0.9, h - 0.1),
+            Vec3::new(0.06, 0.95, 0.06),
+            metal,
+        ));
+        prims.push(static_box(
+            Vec3::new(x, pole_y - s * 1.75, h - 0.2),
+            Vec3::new(0.25, 0.15, 0.08),
+            metal,
+        ));
         x += rng.range(spacing.0, spacing.1);
     }
     poles
@@ -588,15 +600,7 @@ impl World {
                     let h = rng.range(h_range.0, h_range.1);
                     let y0 = facade + offset + setback;
                     let mat = facade_material(rng);
-                    prims.push(Prim {
-                        shape: yaw_box(
-                            Vec3::new(x + len / 2.0, s * (y0 + depth / 2.0), h / 2.0),
-                            Vec3::new(len / 2.0, depth / 2.0, h / 2.0),
-                            0.0,
-                        ),
-                        mat,
-                        moving: false,
-                    });
+                    prims.push(building(x, len, s * y0, depth, h, mat));
                     x += len;
                 }
             }
@@ -717,15 +721,7 @@ impl World {
                     let depth = rng.range(10.0, 20.0);
                     let h = rng.range(4.0, 22.0);
                     let mat = facade_material(rng);
-                    prims.push(Prim {
-                        shape: yaw_box(
-                            Vec3::new(x + len / 2.0, s * (edge + setback + depth / 2.0), h / 2.0),
-                            Vec3::new(len / 2.0, depth / 2.0, h / 2.0),
-                            0.0,
-                        ),
-                        mat,
-                        moving: false,
-                    });
+                    prims.push(building(x, len, s * (edge + setback), depth, h, mat));
                     x += len;
                 }
             }
@@ -784,25 +780,17 @@ impl World {
             let half_x = rng.range(5.0, 9.0);
             let span = road_half + street.sidewalk[0].max(street.sidewalk[1]) + 30.0;
             let concrete = Material::new(Kind::Concrete, [0.62, 0.61, 0.58], rng.next_u64() as u32);
-            prims.push(Prim {
-                shape: yaw_box(
-                    Vec3::new(x, 0.0, clearance + 0.6),
-                    Vec3::new(half_x, span, 0.6),
-                    0.0,
-                ),
-                mat: concrete,
-                moving: false,
-            });
+            prims.push(static_box(
+                Vec3::new(x, 0.0, clearance + 0.6),
+                Vec3::new(half_x, span, 0.6),
+                concrete,
+            ));
             for s in [-1.0, 1.0] {
-                prims.push(Prim {
-                    shape: yaw_box(
-                        Vec3::new(x, s * (road_half + 1.2), clearance / 2.0),
-                        Vec3::new(0.6, 0.6, clearance / 2.0),
-                        0.0,
-                    ),
-                    mat: concrete,
-                    moving: false,
-                });
+                prims.push(static_box(
+                    Vec3::new(x, s * (road_half + 1.2), clearance / 2.0),
+                    Vec3::new(0.6, 0.6, clearance / 2.0),
+                    concrete,
+                ));
             }
         }
         let mut cars = Vec::new();
