@@ -55,7 +55,10 @@ pub use config::{Extensions, InputConfig, ModelConfig, ObjectiveConfig, ScaleLim
 pub use error::ConfigError;
 pub use model::MonobaModel;
 pub use objective::{objective, LossBreakdown};
-pub use step::{automatic_step_threads, objective_gradients};
+pub use step::{
+    automatic_step_threads, objective_gradients, objective_gradients_of_part, OneProcess,
+    ProcessShare,
+};
 
 #[cfg(test)]
 mod tests;

@@ -14,7 +14,7 @@ use burn::optim::{GradientsAccumulator, GradientsParams};
 use crate::batch::Batch;
 use crate::config::ObjectiveConfig;
 use crate::model::MonobaModel;
-use crate::objective::{objective, objective_of_share, BatchShare, LossBreakdown};
+use crate::objective::{objective_of_share, BatchShare, LossBreakdown};
 
 /// The objective's gradients over `batch` and its term values, computed on `threads`
 /// threads, each on its share of the batch (whole snippets) with its own copy of the model and
@@ -30,15 +30,55 @@ pub fn objective_gradients(
     threads: usize,
     config: &ObjectiveConfig,
 ) -> (GradientsParams, LossBreakdown) {
-    let b = batch.len();
+    objective_gradients_of_part(model, batch, threads, config, &OneProcess, batch.len())
+}
+
+/// How one process's part of a global batch meets the other processes' parts in
+/// data-parallel training: [`objective_gradients_of_part`] calls it where the objective
+/// needs a batch-wide statistic.
+pub trait ProcessShare: Sync {
+    /// Every process's `values`, concatenated in rank order (the processes' parts of the
+    /// batch are consecutive in that order).
+    fn gather(&self, values: Vec<f64>) -> Vec<f64>;
+}
+
+/// A process on its own.
+pub struct OneProcess;
+
+impl ProcessShare for OneProcess {
+    fn gather(&self, values: Vec<f64>) -> Vec<f64> {
+        values
+    }
+}
+
+/// [`objective_gradients`] of `part`, this process's snippets of a global batch of
+/// `batch_len` snippets whose other parts other processes compute: the statistics are the
+/// global batch's (through `processes`) and the means are weighted by the part's fraction of
+/// it, so the processes' gradients and terms sum to those of the global batch.
+pub fn objective_gradients_of_part(
+    model: &MonobaModel,
+    part: &Batch,
+    threads: usize,
+    config: &ObjectiveConfig,
+    processes: &dyn ProcessShare,
+    batch_len: usize,
+) -> (GradientsParams, LossBreakdown) {
+    let b = part.len();
     if threads <= 1 || b <= 1 {
-        let (loss, bd) = objective(model, batch, config);
+        let share = ProcessPart {
+            processes,
+            fraction: b as f64 / batch_len as f64,
+        };
+        let (loss, bd) = objective_of_share(model, part, config, &share);
         return (GradientsParams::from_grads(loss.backward(), model), bd);
     }
-    let device = batch.frames.device();
-    let shares = batch.split(threads);
-    let fractions: Vec<f64> = shares.iter().map(|s| s.len() as f64 / b as f64).collect();
-    let exchanges = ShareExchange::for_parts(&fractions);
+    let device = part.frames.device();
+    let shares = part.split(threads);
+    let fractions: Vec<f64> = shares
+        .iter()
+        .map(|s| s.len() as f64 / batch_len as f64)
+        .collect();
+    let exchanges = ShareExchange::for_parts(&fractions, processes);
     let results: Vec<(GradientsParams, LossBreakdown)> = std::thread::scope(|scope| {
         let handles: Vec<_> = shares
             .into_iter()
@@ -65,6 +105,21 @@ pub fn objective_gradients(
     (accumulator.grads(), total)
 }
 
+/// A process's part computed on one thread.
+struct ProcessPart<'a> {
+    processes: &'a dyn ProcessShare,
+    fraction: f64,
+}
+
+impl BatchShare for ProcessPart<'_> {
+    fn gather(&self, values: Vec<f64>) -> Vec<f64> {
+        self.processes.gather(values)
+    }
+    fn fraction(&self) -> f64 {
+        self.fraction
+    }
+}
+
 /// Threads for [`objective_gradients`] on `device` when the user asks for "automatic" (0):
 /// the CPU's cores on Flex, 1 on any other backend (a GPU or LibTorch runs its own threads).
 pub fn automatic_step_threads(device: &burn::tensor::Device) -> usize {
@@ -77,8 +132,9 @@ pub fn automatic_step_threads(device: &burn::tensor::Device) -> usize {
 
 /// One thread's share of a batch split over threads: [`BatchShare::gather`] blocks until
 /// every share has called it, then returns all their values in share order.
-pub struct ShareExchange {
+pub struct ShareExchange<'a> {
     shared: Arc<ExchangeState>,
+    processes: &'a dyn ProcessShare,
     index: usize,
     fraction: f64,
 }
@@ -86,21 +142,26 @@ pub struct ShareExchange {
 struct ExchangeState {
     barrier: Barrier,
     slots: Mutex<Vec<Vec<f64>>>,
+    /// Every process's values, gathered by share 0 for all the shares.
+    gathered: Mutex<Vec<f64>>,
 }
 
-impl ShareExchange {
-    /// One exchange per share, in share order, each with its fraction of the batch.
-    pub fn for_parts(fractions: &[f64]) -> Vec<ShareExchange> {
+impl<'a> ShareExchange<'a> {
+    /// One exchange per share, in share order, each with its fraction of the batch, meeting
+    /// the other processes through `processes`.
+    pub fn for_parts(fractions: &[f64], processes: &'a dyn ProcessShare) -> Vec<Self> {
         let parts = fractions.len();
         let shared = Arc::new(ExchangeState {
             barrier: Barrier::new(parts),
             slots: Mutex::new(vec![Vec::new(); parts]),
+            gathered: Mutex::new(Vec::new()),
         });
         fractions
             .iter()
             .enumerate()
             .map(|(index, &fraction)| ShareExchange {
                 shared: shared.clone(),
+                processes,
                 index,
                 fraction,
             })
@@ -108,7 +169,7 @@ impl ShareExchange {
     }
 }
 
-impl BatchShare for ShareExchange {
+impl BatchShare for ShareExchange<'_> {
     fn gather(&self, values: Vec<f64>) -> Vec<f64> {
         let lock = || {
             self.shared
@@ -118,7 +179,17 @@ impl BatchShare for ShareExchange {
         };
         lock()[self.index] = values;
         self.shared.barrier.wait();
-        let all = lock().concat();
+        let gathered = || {
+            self.shared
+                .gathered
+                .lock()
+                .unwrap_or_else(PoisonError::into_inner)
+        };
+        if self.index == 0 {
+            *gathered() = self.processes.gather(lock().concat());
+        }
+        self.shared.barrier.wait();
+        let all = gathered().clone();
         // No share may overwrite its slot before every share has read them all.
         self.shared.barrier.wait();
         all

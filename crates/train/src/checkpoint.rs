@@ -111,7 +111,7 @@ pub fn checkpoints_dir(run: &Path) -> PathBuf {
     run.join(FOLDER)
 }
 
-fn step_name(step: usize) -> String {
+pub fn step_name(step: usize) -> String {
     format!("step-{step:08}")
 }
 

@@ -33,6 +33,8 @@ pub enum TrainError {
         last: String,
     },
     #[error(transparent)]
+    Group(#[from] crate::group::GroupError),
+    #[error(transparent)]
     Data(#[from] monoba_data::DataError),
     #[error(transparent)]
     Eval(#[from] monoba_eval::EvalError),

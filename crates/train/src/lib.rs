@@ -21,6 +21,7 @@ pub mod config;
 pub mod curves;
 pub mod dataset;
 pub mod error;
+pub mod group;
 pub mod infer;
 pub mod legacy_config;
 pub mod loader;

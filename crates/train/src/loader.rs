@@ -26,6 +26,17 @@ pub struct LoaderOptions {
     /// `None`: no augmentation.
     pub augmentation: Option<crate::config::AugmentRanges>,
     pub prefetch: usize,
+    /// `(rank, processes)`: only this process's part of every batch (data-parallel
+    /// training), split as [`monoba_core::Batch::split`] splits a batch; `None`: all of it.
+    pub part: Option<(usize, usize)>,
+}
+
+/// The positions `[start, end)` within a batch of `batch` snippets that part `rank` of
+/// `parts` takes: whole snippets, the first `batch % parts` parts one more.
+pub fn part_range(batch: usize, rank: usize, parts: usize) -> std::ops::Range<usize> {
+    let (base, extra) = (batch / parts, batch % parts);
+    let start = rank * base + rank.min(extra);
+    start..start + base + usize::from(rank < extra)
 }
 
 /// One batch and where it sits in the run.
@@ -62,7 +73,11 @@ fn build_from_order(
     step_in_epoch: usize,
 ) -> Result<HostBatch> {
     let b = options.batch_size;
-    let positions: Vec<usize> = (step_in_epoch * b..(step_in_epoch + 1) * b).collect();
+    let within = match options.part {
+        Some((rank, parts)) => part_range(b, rank, parts),
+        None => 0..b,
+    };
+    let positions: Vec<usize> = within.map(|i| step_in_epoch * b + i).collect();
     let items = positions
         .par_iter()
         .map(|&pos| {

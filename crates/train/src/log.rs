@@ -28,6 +28,9 @@ pub struct StepRecord {
     pub data_load_s: f64,
     /// Seconds of forward, backward and Adam.
     pub compute_s: f64,
+    /// Seconds in the group's collectives, waiting for slower ranks included (0 on its own).
+    #[serde(default)]
+    pub communication_s: f64,
     /// Training seconds since the run began (over resumes).
     pub elapsed_s: f64,
 }

@@ -16,11 +16,12 @@ use std::time::Instant;
 use burn::module::Module;
 use burn::optim::ModuleOptimizer;
 use burn::tensor::Device;
-use monoba_core::{objective_gradients, MonobaModel};
+use monoba_core::{objective_gradients_of_part, LossBreakdown, MonobaModel};
 
 use crate::batcher::{loss_resolution_factor, to_batch};
 use crate::checkpoint::{self, write_atomic, Checkpoint, TrainState};
 use crate::dataset::SnippetDataset;
+use crate::group::{all_reduce_gradients, weights_checksum, Group, GroupError};
 use crate::infer::DepthPredictor;
 use crate::loader::{steps_per_epoch, Loader, LoaderOptions};
 use crate::log::{Record, RunLog, StepRecord, ValidationRecord};
@@ -63,6 +64,8 @@ pub struct TrainSummary {
     pub last_checkpoint: PathBuf,
     pub mean_compute_s: f64,
     pub mean_data_wait_s: f64,
+    /// Seconds per step in the group's collectives (0 for a process on its own).
+    pub mean_communication_s: f64,
 }
 
 /// A longer budget for a resumed run: each given limit replaces the saved one.
@@ -192,7 +195,8 @@ struct Start {
     state: TrainState,
     /// The checkpoint resumed from, if any.
     resumed_from: Option<PathBuf>,
-    lock: RunLock,
+    /// Rank 0's (or a lone process's) hold on the folder; other ranks do not write it.
+    lock: Option<RunLock>,
     /// Lines for the user about where the run starts.
     notes: Vec<String>,
 }
@@ -211,7 +215,8 @@ pub struct Run<'a> {
     train_set: Arc<SnippetDataset>,
     val_set: Option<SnippetDataset>,
     loader: Option<Loader>,
-    log: RunLog,
+    /// The log, written by rank 0 only.
+    log: Option<RunLog>,
     per_epoch: usize,
     total_steps: usize,
     step_threads: usize,
@@ -221,7 +226,8 @@ pub struct Run<'a> {
     elapsed_before: f64,
     faults: Faults,
     notes: Vec<String>,
-    _lock: RunLock,
+    group: Group,
+    _lock: Option<RunLock>,
 }
 
 impl<'a> Run<'a> {
@@ -234,7 +240,27 @@ impl<'a> Run<'a> {
         eval: Option<&'a EvalSet>,
         device: &Device,
     ) -> Result<Self> {
-        Self::start(config, data, run, eval, device, None)
+        Self::start(config, data, run, eval, device, None, Group::single())
+    }
+
+    /// Starts a new run as rank `group.rank()` of a data-parallel group: every rank takes
+    /// its part of each global batch of `config.batch_size` snippets, the gradients are
+    /// summed over the group, and rank 0 alone writes the run folder (the others only read
+    /// `data`). `weights` as for [`Run::new_initialised`]. Every rank must pass the same
+    /// config and data.
+    pub fn new_member(
+        config: &TrainConfig,
+        data: &Path,
+        run: &Path,
+        eval: Option<&'a EvalSet>,
+        device: &Device,
+        weights: Option<&Checkpoint>,
+        group: Group,
+    ) -> Result<Self> {
+        if let Some(w) = weights {
+            Self::check_weights_fit(config, w)?;
+        }
+        Self::start(config, data, run, eval, device, weights, group)
     }
 
     /// Starts a new run as [`Run::new`] does, with the networks' weights of `weights` (another
@@ -249,6 +275,20 @@ impl<'a> Run<'a> {
         device: &Device,
         weights: &Checkpoint,
     ) -> Result<Self> {
+        Self::check_weights_fit(config, weights)?;
+        Self::start(
+            config,
+            data,
+            run,
+            eval,
+            device,
+            Some(weights),
+            Group::single(),
+        )
+    }
+
+    /// Refuses `weights` whose networks differ from `config`'s, naming the settings.
+    fn check_weights_fit(config: &TrainConfig, weights: &Checkpoint) -> Result<()> {
         let mut theirs = config.clone();
         theirs.model = weights.config.model.clone();
         let differ: Vec<String> = config
@@ -265,7 +305,7 @@ impl<'a> Run<'a> {
                 ),
             ));
         }
-        Self::start(config, data, run, eval, device, Some(weights))
+        Ok(())
     }
 
     fn start(
@@ -275,16 +315,22 @@ impl<'a> Run<'a> {
         eval: Option<&'a EvalSet>,
         device: &Device,
         weights: Option<&Checkpoint>,
+        group: Group,
     ) -> Result<Self> {
-        std::fs::create_dir_all(run).map_err(|e| TrainError::io("create", run, e))?;
-        let lock = RunLock::take(run)?;
-        if let Some(dir) = checkpoint::latest_dir(run)? {
-            return Err(TrainError::checkpoint(
-                &dir,
-                "the run folder already holds checkpoints: pass --resume to continue it, or \
-                 choose another folder (nothing was changed)",
-            ));
-        }
+        let lock = if group.is_leader() {
+            std::fs::create_dir_all(run).map_err(|e| TrainError::io("create", run, e))?;
+            let lock = RunLock::take(run)?;
+            if let Some(dir) = checkpoint::latest_dir(run)? {
+                return Err(TrainError::checkpoint(
+                    &dir,
+                    "the run folder already holds checkpoints: pass --resume to continue it, \
+                     or choose another folder (nothing was changed)",
+                ));
+            }
+            Some(lock)
+        } else {
+            None
+        };
         config.validate()?;
         device.seed(config.seed);
         let (model, notes) = match weights {
@@ -315,7 +361,7 @@ impl<'a> Run<'a> {
             lock,
             notes,
         };
-        Self::open(config.clone(), data, run, eval, device, start)
+        Self::open(config.clone(), data, run, eval, device, start, group)
     }
 
     /// Continues the run in `run` from its latest checkpoint, or from `from` (an earlier
@@ -331,24 +377,47 @@ impl<'a> Run<'a> {
         eval: Option<&'a EvalSet>,
         device: &Device,
     ) -> Result<Self> {
+        Self::resume_member(data, run, from, budget, eval, device, Group::single())
+    }
+
+    /// Continues a group's run as [`Run::resume`] does: every rank reads the checkpoint from
+    /// `run` (a folder that every machine sees, or a copy of rank 0's), rank 0 alone moves
+    /// checkpoints aside and writes; the ranks check that they resume the same step and
+    /// weights.
+    pub fn resume_member(
+        data: &Path,
+        run: &Path,
+        from: Option<&Path>,
+        budget: BudgetExtension,
+        eval: Option<&'a EvalSet>,
+        device: &Device,
+        group: Group,
+    ) -> Result<Self> {
         let no_checkpoint =
             || TrainError::checkpoint(run, "--resume: the run folder holds no checkpoint");
         if !run.is_dir() {
             return Err(no_checkpoint());
         }
-        let lock = RunLock::take(run)?;
+        let lock = match group.is_leader() {
+            true => Some(RunLock::take(run)?),
+            false => None,
+        };
         let mut notes = Vec::new();
         let c = match from {
             Some(dir) => {
                 let c = Checkpoint::read(&checkpoint_of_run(run, dir)?, true)?;
-                if checkpoint::latest_dir(run)?.as_deref() != Some(c.dir.as_path()) {
+                if !group.is_leader() {
+                    // Rank 0 moves the newer checkpoints aside.
+                } else if checkpoint::latest_dir(run)?.as_deref() != Some(c.dir.as_path()) {
                     notes.push(format!(
                         "resuming from {} (step {}), not from the run's latest checkpoint",
                         c.dir.display(),
                         c.state.step
                     ));
                 }
-                notes.extend(checkpoint::rewind_to(run, &c.dir)?);
+                if group.is_leader() {
+                    notes.extend(checkpoint::rewind_to(run, &c.dir)?);
+                }
                 c
             }
             None => match Checkpoint::latest(run, true) {
@@ -369,7 +438,7 @@ impl<'a> Run<'a> {
             lock,
             notes,
         };
-        Self::open(config, data, run, eval, device, start)
+        Self::open(config, data, run, eval, device, start, group)
     }
 
     /// Injects `faults` (tests only).
@@ -386,6 +455,7 @@ impl<'a> Run<'a> {
         eval: Option<&'a EvalSet>,
         device: &Device,
         start: Start,
+        group: Group,
     ) -> Result<Self> {
         let Start {
             model,
@@ -395,10 +465,12 @@ impl<'a> Run<'a> {
             lock,
             notes: start_notes,
         } = start;
-        write_atomic(
-            &run.join(checkpoint::CONFIG_FILE),
-            config.to_json().as_bytes(),
-        )?;
+        if group.is_leader() {
+            write_atomic(
+                &run.join(checkpoint::CONFIG_FILE),
+                config.to_json().as_bytes(),
+            )?;
+        }
         let cache = config.system.cache_mib;
         let train_set = Arc::new(SnippetDataset::open(data, "train.txt", cache)?);
         let mut notes = start_notes;
@@ -452,8 +524,24 @@ impl<'a> Run<'a> {
         }
         let budget = &config.budget;
         let total_steps = (budget.epochs * per_epoch).min(budget.max_steps.unwrap_or(usize::MAX));
-        let (log, log_note) = RunLog::open(run, resumed_from.as_ref().map(|_| state.step))?;
-        notes.extend(log_note);
+        if group.nodes() > config.batch_size {
+            return Err(TrainError::BadConfig {
+                name: "--nodes",
+                value: group.nodes().to_string(),
+                reason: format!(
+                    "more processes than snippets in a batch ({}): each takes a part of it",
+                    config.batch_size
+                ),
+            });
+        }
+        let log = if group.is_leader() {
+            let (log, log_note) = RunLog::open(run, resumed_from.as_ref().map(|_| state.step))?;
+            notes.extend(log_note);
+            Some(log)
+        } else {
+            None
+        };
+        agree_on_start(&group, &config, &state, &model, train_set.len())?;
         let step_threads = config.resolved_step_threads(device);
         let elapsed_before = state.elapsed_seconds;
         Ok(Self {
@@ -478,6 +566,7 @@ impl<'a> Run<'a> {
             elapsed_before,
             faults: Faults::default(),
             notes,
+            group,
             _lock: lock,
         })
     }
@@ -539,6 +628,7 @@ impl<'a> Run<'a> {
                     seed: c.seed,
                     augmentation: c.augment.ranges(),
                     prefetch: c.system.prefetch_batches,
+                    part: (self.group.nodes() > 1).then(|| (self.group.rank(), self.group.nodes())),
                 };
                 let (epoch, at) = (self.state.epoch, self.state.step_in_epoch);
                 self.loader
@@ -553,17 +643,31 @@ impl<'a> Run<'a> {
             (self.state.epoch, self.state.step_in_epoch)
         );
         let t0 = Instant::now();
-        let lr = self
+        let comm_before = self.group.stats().seconds;
+        let mut lr = self
             .config
             .learning_rate_at(loaded.epoch, self.state.step, self.elapsed());
+        if self.group.nodes() > 1 {
+            // A time-based schedule reads the clock: rank 0's reading counts.
+            lr = self.group.leader_values(&[lr])?[0];
+        }
         let input = &self.config.model.input;
         let batch = to_batch(&loaded.host, input.width, input.height, &self.device);
-        let (grads, mut terms) = objective_gradients(
+        let (mut grads, mut terms) = objective_gradients_of_part(
             self.model(),
             &batch,
             self.step_threads,
             &self.config.objective,
+            &self.group,
+            self.config.batch_size,
         );
+        if self.group.nodes() > 1 {
+            if let Some(failure) = self.group.failure() {
+                return Err(failure.into());
+            }
+            all_reduce_gradients(&self.group, self.model(), &mut grads)?;
+            terms = sum_over_group(&self.group, &terms)?;
+        }
         if self.faults.nan_at_step == Some(self.state.step + 1) {
             terms.total = f64::NAN;
         }
@@ -593,7 +697,8 @@ impl<'a> Run<'a> {
             .take()
             .expect("a run holds its model between steps");
         self.model = Some(self.optim.step(lr, model, grads));
-        let compute_s = t0.elapsed().as_secs_f64();
+        let communication_s = self.group.stats().seconds - comm_before;
+        let compute_s = t0.elapsed().as_secs_f64() - communication_s;
         let state = &mut self.state;
         state.step += 1;
         state.step_in_epoch = loaded.step_in_epoch + 1;
@@ -612,9 +717,12 @@ impl<'a> Run<'a> {
             data_wait_s,
             data_load_s: loaded.load_seconds,
             compute_s,
+            communication_s,
             elapsed_s: state.elapsed_seconds,
         };
-        self.log.write(&Record::Step(record.clone()))?;
+        if let Some(log) = &mut self.log {
+            log.write(&Record::Step(record.clone()))?;
+        }
         Ok(record)
     }
 
@@ -649,14 +757,37 @@ impl<'a> Run<'a> {
             val_loss,
             seconds: t0.elapsed().as_secs_f64(),
         };
-        self.log.write(&Record::Validation(record.clone()))?;
+        if let Some(log) = &mut self.log {
+            log.write(&Record::Validation(record.clone()))?;
+        }
         Ok(record)
     }
 
     /// Writes a checkpoint of the model, optimiser and state (crash-safe) and returns its folder.
+    /// In a group every rank calls it: the ranks check that their weights are still equal,
+    /// and rank 0 writes (the others return the folder rank 0 writes).
     pub fn checkpoint(&mut self) -> Result<PathBuf> {
         if self.state.step > 0 || self.resumed_from.is_some() {
             self.state.elapsed_seconds = self.elapsed();
+        }
+        if self.group.nodes() > 1 {
+            let sums = self
+                .group
+                .all_gather_f64(&[f64::from(weights_checksum(self.model()))])?;
+            if let Some(r) = sums.iter().position(|&c| c != sums[0]) {
+                return Err(GroupError::Mismatch(format!(
+                    "rank {r}'s weights differ from rank 0's at step {}: the machines compute \
+                     differently (another build or vector unit?)",
+                    self.state.step
+                ))
+                .into());
+            }
+            if !self.group.is_leader() {
+                let dir = checkpoint::checkpoints_dir(&self.run)
+                    .join(checkpoint::step_name(self.state.step));
+                self.last_checkpoint = Some(dir.clone());
+                return Ok(dir);
+            }
         }
         let dir = checkpoint::save(
             &self.run,
@@ -672,10 +803,15 @@ impl<'a> Run<'a> {
 
     /// Redraws `RUN/curves.png` from the log; `false` if drawn without text (no font found).
     pub fn plot(&self) -> Result<bool> {
-        curves::plot(
-            &crate::log::read(self.log.path())?,
-            &self.run.join("curves.png"),
-        )
+        match &self.log {
+            Some(log) => curves::plot(&crate::log::read(log.path())?, &self.run.join("curves.png")),
+            None => Ok(true),
+        }
+    }
+
+    /// This process's group (a group of one unless started as a member).
+    pub fn group(&self) -> &Group {
+        &self.group
     }
 
     /// The prepared data folder this run trains on.
@@ -691,35 +827,42 @@ impl<'a> Run<'a> {
         }
         observer.on_start(&self.start_info());
         let mut first_validation = None;
+        let leader = self.group.is_leader();
         if self.resumed_from.is_none() {
-            let v = self.validate()?;
-            observer.on_validation(&v);
-            first_validation = Some(v);
+            if leader {
+                let v = self.validate()?;
+                observer.on_validation(&v);
+                first_validation = Some(v);
+            }
             self.checkpoint()?;
         }
         // Training time excludes the first validation and checkpoint.
         self.session_start = Instant::now();
         let mut last_ckpt_time = Instant::now();
-        let (mut compute_sum, mut wait_sum, mut steps_here) = (0.0, 0.0, 0usize);
+        let (mut compute_sum, mut wait_sum, mut comm_sum, mut steps_here) = (0.0, 0.0, 0.0, 0usize);
         let (validate_every, checkpoints) = (
             self.config.validation.every_steps,
             self.config.checkpoints.clone(),
         );
-        while !self.finished() {
+        // In a group, rank 0's clock decides the time budget and timed checkpoints.
+        let mut finishing = self.leader_flags([self.finished(), false])?[0];
+        while !finishing {
             let record = self.step()?;
             compute_sum += record.compute_s;
             wait_sum += record.data_wait_s;
+            comm_sum += record.communication_s;
             steps_here += 1;
             observer.on_step(&record);
             let step = record.step;
-            let finishing = self.finished();
-            if step % validate_every == 0 && !finishing {
+            let due = step % checkpoints.every_steps == 0
+                || last_ckpt_time.elapsed().as_secs_f64() >= checkpoints.every_minutes * 60.0;
+            let [finished, due] = self.leader_flags([self.finished(), due])?;
+            finishing = finished;
+            if step % validate_every == 0 && !finishing && leader {
                 let v = self.validate()?;
                 observer.on_validation(&v);
                 let _ = self.plot();
             }
-            let due = step % checkpoints.every_steps == 0
-                || last_ckpt_time.elapsed().as_secs_f64() >= checkpoints.every_minutes * 60.0;
             if due && !finishing {
                 let dir = self.checkpoint()?;
                 last_ckpt_time = Instant::now();
@@ -729,8 +872,13 @@ impl<'a> Run<'a> {
         self.loader = None;
         let last_checkpoint = self.checkpoint()?;
         observer.on_checkpoint(&last_checkpoint);
-        let v = self.validate()?;
-        observer.on_validation(&v);
+        let last_validation = match leader {
+            true => Some(self.validate()?),
+            false => None,
+        };
+        if let Some(v) = &last_validation {
+            observer.on_validation(v);
+        }
         if !self.plot()? {
             observer.on_message(
                 "curves.png drawn without text: no TrueType font found (set MONOBA_FONT)",
@@ -742,10 +890,95 @@ impl<'a> Run<'a> {
             epochs_completed: self.state.step as f64 / self.per_epoch as f64,
             elapsed_seconds: self.state.elapsed_seconds,
             first_validation,
-            last_validation: Some(v),
+            last_validation,
             last_checkpoint,
             mean_compute_s: compute_sum / n,
             mean_data_wait_s: wait_sum / n,
+            mean_communication_s: comm_sum / n,
         })
     }
+
+    /// `flags` as rank 0 has them (a lone process's own).
+    fn leader_flags(&self, flags: [bool; 2]) -> Result<[bool; 2]> {
+        if self.group.nodes() == 1 {
+            return Ok(flags);
+        }
+        let v = self
+            .group
+            .leader_values(&flags.map(|f| f64::from(u8::from(f))))?;
+        Ok([v[0] != 0.0, v[1] != 0.0])
+    }
+}
+
+/// The group's terms: every rank's, summed in rank order (the same sum on every rank).
+fn sum_over_group(group: &Group, terms: &LossBreakdown) -> Result<LossBreakdown> {
+    let t = terms;
+    let mine = [
+        t.photometric_forward,
+        t.photometric_backward,
+        t.depth_consistency_forward,
+        t.depth_consistency_backward,
+        t.smoothness,
+        t.scale_limit,
+        t.total,
+    ];
+    let all = group.all_gather_f64(&mine)?;
+    let mut sum = LossBreakdown::default();
+    for r in all.chunks_exact(mine.len()) {
+        sum += &LossBreakdown {
+            photometric_forward: r[0],
+            photometric_backward: r[1],
+            depth_consistency_forward: r[2],
+            depth_consistency_backward: r[3],
+            smoothness: r[4],
+            scale_limit: r[5],
+            total: r[6],
+        };
+    }
+    Ok(sum)
+}
+
+/// The ranks of a group check, before the first step, that they train the same run: the
+/// config (its system part aside, which may differ per machine), the training snippets, the
+/// step they start from and the weights.
+fn agree_on_start(
+    group: &Group,
+    config: &TrainConfig,
+    state: &TrainState,
+    model: &MonobaModel,
+    snippets: usize,
+) -> Result<()> {
+    if group.nodes() == 1 {
+        return Ok(());
+    }
+    let mut recipe: serde_json::Value =
+        serde_json::from_str(&config.to_json()).expect("a config's JSON reads back");
+    if let Some(fields) = recipe.as_object_mut() {
+        fields.remove("system");
+    }
+    let recipe = crc32fast::hash(recipe.to_string().as_bytes());
+    let mine = [
+        f64::from(recipe),
+        snippets as f64,
+        state.step as f64,
+        f64::from(weights_checksum(model)),
+    ];
+    let all = group.all_gather_f64(&mine)?;
+    let what = [
+        "config",
+        "number of training snippets",
+        "starting step",
+        "weights",
+    ];
+    for (r, theirs) in all.chunks_exact(mine.len()).enumerate() {
+        if let Some(i) = (0..mine.len()).find(|&i| theirs[i] != all[i]) {
+            return Err(GroupError::Mismatch(format!(
+                "rank {r}'s {} differs from rank 0's ({} against {}): every process must train \
+                 the same run on the same data",
+                what[i], theirs[i], all[i]
+            ))
+            .into());
+        }
+    }
+    Ok(())
 }

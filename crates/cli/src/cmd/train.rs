@@ -3,6 +3,7 @@ use std::time::Instant;
 
 use anyhow::{Context, Result};
 use monoba_train::checkpoint::Checkpoint;
+use monoba_train::group::{Group, GroupOptions};
 use monoba_train::log::{StepRecord, ValidationRecord};
 use monoba_train::trainer::{BudgetExtension, Observer, Run, StartInfo};
 use monoba_train::validation::EvalSet;
@@ -291,6 +292,48 @@ pub struct Args {
     train: TrainFlags,
     #[command(flatten)]
     eval: EvalFlags,
+    #[command(flatten)]
+    group: GroupFlags,
+}
+
+/// Data-parallel training over several processes, on one machine or several: start the same
+/// command once per rank (each with its --node-rank); --batch-size is the global batch.
+#[derive(clap::Args, Clone)]
+pub struct GroupFlags {
+    /// Processes in the group; each takes its part of every batch.
+    #[arg(long, default_value_t = 1, help_heading = "Data-parallel group")]
+    nodes: usize,
+    /// This process's rank, 0 to --nodes - 1; rank 0 writes the run folder.
+    #[arg(long, default_value_t = 0, help_heading = "Data-parallel group")]
+    node_rank: usize,
+    /// HOST:PORT where rank 0 listens and the other ranks connect.
+    #[arg(long, value_name = "HOST:PORT", help_heading = "Data-parallel group")]
+    coordinator: Option<String>,
+    /// Seconds a rank waits for the others (to join, or in a step) before it gives up.
+    #[arg(long, default_value_t = 600, help_heading = "Data-parallel group")]
+    group_timeout_s: u64,
+}
+
+impl GroupFlags {
+    /// The joined group (a group of one without --nodes).
+    fn join(&self) -> Result<Group> {
+        if self.nodes <= 1 && self.node_rank == 0 && self.coordinator.is_none() {
+            return Ok(Group::single());
+        }
+        let Some(coordinator) = &self.coordinator else {
+            anyhow::bail!(
+                "--nodes {} needs --coordinator HOST:PORT (rank 0's address)",
+                self.nodes
+            );
+        };
+        let options = GroupOptions {
+            nodes: self.nodes,
+            rank: self.node_rank,
+            coordinator: coordinator.clone(),
+            timeout: std::time::Duration::from_secs(self.group_timeout_s),
+        };
+        Ok(Group::join(&options)?)
+    }
 }
 
 /// Progress bar and messages on the terminal.
@@ -467,6 +510,19 @@ pub fn run(args: Args) -> Result<()> {
     let eval = eval_flags(&args)?.open()?;
     let device = device(args.train.device)?.autodiff();
     println!("{}", describe(&device));
+    let group = args.group.join()?;
+    if group.nodes() > 1 {
+        println!(
+            "rank {} of {} processes{}",
+            group.rank(),
+            group.nodes(),
+            if group.is_leader() {
+                ", writing the run folder"
+            } else {
+                ""
+            }
+        );
+    }
     let run = if args.resume || args.resume_from.is_some() {
         // The same command again with --resume is fine; a flag that would change the run is
         // refused, not ignored. Without --preset or --config the flags apply to the saved config.
@@ -493,21 +549,30 @@ pub fn run(args: Args) -> Result<()> {
             max_minutes: args.train.max_minutes,
         };
         let from = args.resume_from.as_deref();
-        Run::resume(&args.data, &args.run, from, budget, eval.as_ref(), &device)?
-    } else if let Some(from) = &args.init_from {
+        Run::resume_member(
+            &args.data,
+            &args.run,
+            from,
+            budget,
+            eval.as_ref(),
+            &device,
+            group,
+        )?
+    } else {
         let config = args.train.config()?;
-        let weights = Checkpoint::resolve(from, false)?;
-        Run::new_initialised(
+        let weights = match &args.init_from {
+            Some(from) => Some(Checkpoint::resolve(from, false)?),
+            None => None,
+        };
+        Run::new_member(
             &config,
             &args.data,
             &args.run,
             eval.as_ref(),
             &device,
-            &weights,
+            weights.as_ref(),
+            group,
         )?
-    } else {
-        let config = args.train.config()?;
-        Run::new(&config, &args.data, &args.run, eval.as_ref(), &device)?
     };
     let mut progress = Progress::new();
     let summary = run.train(&mut progress)?;
@@ -522,6 +587,13 @@ pub fn run(args: Args) -> Result<()> {
         summary.mean_data_wait_s,
         summary.last_checkpoint.display()
     );
+    if summary.mean_communication_s > 0.0 {
+        println!(
+            "communication: {:.3} s per step in the group's collectives (waiting for slower \
+             ranks included)",
+            summary.mean_communication_s
+        );
+    }
     println!("log: {}", args.run.join("log.jsonl").display());
     println!("curves: {}", args.run.join("curves.png").display());
     Ok(())

@@ -7,7 +7,11 @@ use super::common::{intrinsics_host, Rng};
 use crate::config::{ModelConfig, ObjectiveConfig, ScaleLimitConfig};
 use crate::geometry::to_f64_vec;
 use crate::objective::*;
-use crate::{objective_gradients, Batch, MonobaModel};
+use crate::{
+    objective_gradients, objective_gradients_of_part, Batch, LossBreakdown, MonobaModel,
+    ProcessShare,
+};
+use burn::module::Module;
 
 fn tiny_batch(device: &Device, b: usize, n: usize, h: usize, w: usize) -> Batch {
     let frames = Rng(7).vec(b * n * 3 * h * w, 0.0, 1.0);
@@ -437,11 +441,13 @@ fn split_batch_keeps_whole_snippets_in_order() {
 }
 
 /// The paper's objective (clip loss at the batch's 95th percentile, masked means over the
-/// batch's valid pixels) computed on 2 threads, each on a share of the batch, equals the
-/// single-threaded one: the terms, and the gradients, checked through one SGD step from each,
-/// which must give the same network (and move it far more than the two differ).
+/// batch's valid pixels) computed on 2 threads, each on a share of the batch, and on two
+/// "processes" (parts of 2 and 1 snippets, the first on 2 threads, meeting through a
+/// [`ProcessShare`]), equals the single-threaded one: the terms, and the gradients, checked
+/// through one SGD step from each, which must give the same network (and move it far more
+/// than they differ).
 #[test]
-fn gradients_on_two_threads_equal_one_thread() {
+fn gradients_on_two_threads_and_two_processes_equal_one_thread() {
     use burn::optim::SgdConfig;
     let ad = Device::flex().autodiff();
     // A scale limit below the initial raw scale, so that its term is in the objective.
@@ -453,20 +459,23 @@ fn gradients_on_two_threads_equal_one_thread() {
     let batch = tiny_batch(&ad, 3, 3, 32, 96);
     let (g1, bd1) = objective_gradients(&model, &batch, 1, &config);
     let (g2, bd2) = objective_gradients(&model, &batch, 2, &config);
+    let (gp, bdp) = on_two_processes(&model, &batch, &config);
     let close = |a: f64, b: f64| (a - b).abs() <= 1e-5 * a.abs().max(1e-3);
-    for (a, b) in [
-        (bd1.total, bd2.total),
-        (bd1.photometric_forward, bd2.photometric_forward),
-        (bd1.photometric_backward, bd2.photometric_backward),
-        (bd1.depth_consistency_forward, bd2.depth_consistency_forward),
-        (
-            bd1.depth_consistency_backward,
-            bd2.depth_consistency_backward,
-        ),
-        (bd1.smoothness, bd2.smoothness),
-        (bd1.scale_limit, bd2.scale_limit),
-    ] {
-        assert!(close(a, b), "{bd1:?}\n{bd2:?}");
+    for bd2 in [&bd2, &bdp] {
+        for (a, b) in [
+            (bd1.total, bd2.total),
+            (bd1.photometric_forward, bd2.photometric_forward),
+            (bd1.photometric_backward, bd2.photometric_backward),
+            (bd1.depth_consistency_forward, bd2.depth_consistency_forward),
+            (
+                bd1.depth_consistency_backward,
+                bd2.depth_consistency_backward,
+            ),
+            (bd1.smoothness, bd2.smoothness),
+            (bd1.scale_limit, bd2.scale_limit),
+        ] {
+            assert!(close(a, b), "{bd1:?}\n{bd2:?}");
+        }
     }
     assert!(
         bd1.scale_limit > 0.0,
@@ -476,10 +485,10 @@ fn gradients_on_two_threads_equal_one_thread() {
         let mut sgd = SgdConfig::new().init();
         sgd.step(1.0, model.clone(), grads)
     };
-    let (m1, m2) = (step(g1), step(g2));
+    let (m1, m2, mp) = (step(g1), step(g2), step(gp));
     let probe = batch.frames.clone().narrow(1, 0, 1).squeeze_dim::<4>(1);
     let out = |m: &MonobaModel| to_f64_vec(m.depth.forward(probe.clone()).disparities[0].clone());
-    let (before, o1, o2) = (out(&model), out(&m1), out(&m2));
+    let (before, o1, o2, op) = (out(&model), out(&m1), out(&m2), out(&mp));
     let max_diff = |a: &[f64], b: &[f64]| {
         a.iter()
             .zip(b)
@@ -488,7 +497,76 @@ fn gradients_on_two_threads_equal_one_thread() {
     };
     let moved = max_diff(&before, &o1);
     let differ = max_diff(&o1, &o2);
-    println!("SGD step moved the disparity by {moved:.3e}; 1 vs 2 threads differ by {differ:.3e}");
+    let differ_p = max_diff(&o1, &op);
+    println!(
+        "SGD step moved the disparity by {moved:.3e}; 1 thread differs from 2 threads by \
+         {differ:.3e}, from 2 processes by {differ_p:.3e}"
+    );
     assert!(moved > 1e-3, "the step did not move the network: {moved}");
     assert!(differ < 1e-3 * moved, "{differ} against {moved}");
+    assert!(differ_p < 1e-3 * moved, "{differ_p} against {moved}");
+}
+
+/// Two "processes" (threads here) meeting at a barrier, as a process group's all-gather does.
+struct TwoProcesses {
+    barrier: std::sync::Barrier,
+    slots: std::sync::Mutex<Vec<Vec<f64>>>,
+}
+
+struct ProcessOf<'a>(&'a TwoProcesses, usize);
+
+impl ProcessShare for ProcessOf<'_> {
+    fn gather(&self, values: Vec<f64>) -> Vec<f64> {
+        self.0.slots.lock().unwrap()[self.1] = values;
+        self.0.barrier.wait();
+        let all = self.0.slots.lock().unwrap().concat();
+        self.0.barrier.wait();
+        all
+    }
+}
+
+/// The batch's gradients as two processes compute them: parts of 2 snippets (on 2 threads)
+/// and 1, their gradients and terms summed as the all-reduce sums them.
+fn on_two_processes(
+    model: &MonobaModel,
+    batch: &Batch,
+    config: &ObjectiveConfig,
+) -> (burn::optim::GradientsParams, LossBreakdown) {
+    let group = TwoProcesses {
+        barrier: std::sync::Barrier::new(2),
+        slots: std::sync::Mutex::new(vec![Vec::new(); 2]),
+    };
+    let parts = batch.split(2);
+    let device = batch.frames.device();
+    let results: Vec<_> = std::thread::scope(|s| {
+        let handles: Vec<_> = parts
+            .iter()
+            .enumerate()
+            .map(|(rank, part)| {
+                let replica = model.clone().fork(&device);
+                let group = &group;
+                s.spawn(move || {
+                    let threads = 2 - rank;
+                    let share = ProcessOf(group, rank);
+                    let (g, bd) = objective_gradients_of_part(
+                        &replica,
+                        part,
+                        threads,
+                        config,
+                        &share,
+                        batch.len(),
+                    );
+                    (g, bd, replica)
+                })
+            })
+            .collect();
+        handles.into_iter().map(|h| h.join().unwrap()).collect()
+    });
+    let mut accumulator = burn::optim::GradientsAccumulator::new();
+    let mut total = LossBreakdown::default();
+    for (g, bd, replica) in results {
+        accumulator.accumulate(&replica, g);
+        total += &bd;
+    }
+    (accumulator.grads(), total)
 }
