@@ -9,9 +9,9 @@ photometric (0.85 SSIM + 0.15 L1, monodepth2's SSIM) forward and backward, depth
 percentile, scale weights 1 / 2^s, alpha = 1, beta = 0.01.
 
 Usage: python3 reference/reference_train_step.py [--batch 4] [--frames 3] [--height 128]
-       [--width 416] [--steps 3] [--threads N]
+       [--width 416] [--steps 3] [--threads N] [--device cpu|cuda]
 Prints one line: `reference_train_step seconds_per_step=<mean> min=<fastest step> torch=<version>
-threads=<n>`.
+threads=<n> device=<device>` (on CUDA also `peak_memory_mib=<allocated peak>`).
 Needs `pip install torch` (PyPI); used only by the benchmark.
 """
 
@@ -258,9 +258,12 @@ def main():
     ap.add_argument("--width", type=int, default=416)
     ap.add_argument("--steps", type=int, default=3)
     ap.add_argument("--threads", type=int, default=0)
+    ap.add_argument("--device", default="cpu", help="cpu or cuda (every tensor is made there)")
     args = ap.parse_args()
     if args.threads > 0:
         torch.set_num_threads(args.threads)
+    # Factory calls without a device (the objective's grids, eyes) land on this one too.
+    torch.set_default_device(args.device)
     torch.manual_seed(0)
     depth_net, pose_net = DispNet(), PoseNet()
     params = list(depth_net.parameters()) + list(pose_net.parameters())
@@ -284,9 +287,12 @@ def main():
         step()
         times.append(time.perf_counter() - t0)
     mean = sum(times) / len(times)
+    memory = ""
+    if args.device.startswith("cuda"):
+        memory = f" peak_memory_mib={torch.cuda.max_memory_allocated() / 2**20:.0f}"
     print(
         f"reference_train_step seconds_per_step={mean:.4f} min={min(times):.4f} "
-        f"torch={torch.__version__} threads={torch.get_num_threads()}"
+        f"torch={torch.__version__} threads={torch.get_num_threads()} device={args.device}{memory}"
     )
 
 

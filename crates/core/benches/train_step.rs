@@ -13,7 +13,9 @@
 //! `MONOBA_BENCH_BASELINE=1` first times the same steps on burn's ops throughout (the code
 //! before monoba had its own kernels) and prints the speed-up;
 //! `MONOBA_BENCH_PROFILE=1` adds a split of the step: networks alone, one warp, SSIM,
-//! `avg_pool2d`, monoba's sampler and burn's `grid_sample_2d`).
+//! `avg_pool2d`, monoba's sampler and burn's `grid_sample_2d`);
+//! `MONOBA_BENCH_DEVICE=vulkan` (built with `--features vulkan`) times the step on the GPU and
+//! `MONOBA_REFERENCE_DEVICE=cuda` the PyTorch step on CUDA, as `scripts/gpu_check.sh` does).
 //!
 //! Results, and where the step's time goes: docs/benchmarks.md.
 
@@ -37,16 +39,21 @@ fn env_usize(name: &str, default: usize) -> usize {
         .unwrap_or(default)
 }
 
-/// `MONOBA_BENCH_DEVICE`: `flex` (default) or, built with `--features tch`, `tch` (LibTorch
-/// on the CPU).
+/// `MONOBA_BENCH_DEVICE`: `flex` (default); built with `--features vulkan`, `vulkan` (the
+/// default GPU); built with `--features tch`, `tch` (LibTorch on the CPU).
 fn bench_device() -> Device {
     match std::env::var("MONOBA_BENCH_DEVICE").as_deref() {
         Ok("flex") | Err(_) => Device::flex(),
+        #[cfg(feature = "vulkan")]
+        Ok("vulkan") => Device::vulkan(burn::tensor::DeviceKind::DefaultDevice),
         // burn marks burn-tch deprecated; it is the optional LibTorch comparison here.
         #[cfg(feature = "tch")]
         #[allow(deprecated)]
         Ok("tch") => Device::libtorch(),
-        Ok(other) => panic!("MONOBA_BENCH_DEVICE={other}: flex, or tch with --features tch"),
+        Ok(other) => panic!(
+            "MONOBA_BENCH_DEVICE={other}: flex, vulkan with --features vulkan, or tch with \
+             --features tch"
+        ),
     }
 }
 
@@ -199,10 +206,16 @@ fn main() {
     }
 
     let python = std::env::var("MONOBA_PYTHON").unwrap_or_else(|_| "python3".into());
-    let script = concat!(
+    let built_at = concat!(
         env!("CARGO_MANIFEST_DIR"),
         "/../../reference/reference_train_step.py"
     );
+    // A bench binary carried to another machine finds the script from the working directory.
+    let script = match std::path::Path::new(built_at).is_file() {
+        true => built_at,
+        false => "reference/reference_train_step.py",
+    };
+    let reference_device = std::env::var("MONOBA_REFERENCE_DEVICE").unwrap_or_else(|_| "cpu".into());
     let out = Command::new(&python)
         .args([
             script,
@@ -212,6 +225,7 @@ fn main() {
             &h.to_string(),
         ])
         .args(["--width", &w.to_string(), "--steps", &steps.to_string()])
+        .args(["--device", &reference_device])
         .output();
     match out {
         Ok(o) if o.status.success() => {
