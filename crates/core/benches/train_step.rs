@@ -215,7 +215,8 @@ fn main() {
         true => built_at,
         false => "reference/reference_train_step.py",
     };
-    let reference_device = std::env::var("MONOBA_REFERENCE_DEVICE").unwrap_or_else(|_| "cpu".into());
+    let reference_device =
+        std::env::var("MONOBA_REFERENCE_DEVICE").unwrap_or_else(|_| "cpu".into());
     let out = Command::new(&python)
         .args([
             script,

@@ -358,7 +358,8 @@ impl Failure {
 }
 
 /// Ring all-reduce of `buffer` in `nodes` chunks: reduce-scatter (after `n − 1` steps rank
-/// `r` holds chunk `r + 1` summed over all ranks), then all-gather of the summed chunks.
+/// `r` holds chunk `r + 1` summed over all ranks), then all-gather of the summed chunks. The
+/// chunks go straight from and into `buffer` (received sums through one scratch chunk).
 fn ring_all_reduce(
     ring: &mut Ring,
     rank: usize,
@@ -367,41 +368,61 @@ fn ring_all_reduce(
     stats: &mut CommStats,
 ) -> Result<(), Failure> {
     let len = buffer.len();
-    let bounds = |c: usize| (c * len / nodes, (c + 1) * len / nodes);
+    let bounds = |c: usize| c * len / nodes..(c + 1) * len / nodes;
     let header = (len as u64).to_le_bytes();
     // The lengths first: a rank with another model would otherwise sum garbage.
-    let (their_len, _) = exchange(ring, &header, 8, stats)?;
-    if their_len != header {
+    let mut theirs = [0u8; 8];
+    exchange(ring, &header, &mut theirs, stats)?;
+    if theirs != header {
         return Err(Failure::Mismatch(format!(
             "rank {} all-reduces {} values, rank {rank} {len}: do the processes train the \
              same model?",
             (rank + nodes - 1) % nodes,
-            u64::from_le_bytes(their_len.try_into().unwrap())
+            u64::from_le_bytes(theirs)
         )));
     }
+    let mut scratch = vec![0f32; len.div_ceil(nodes)];
     for step in 0..nodes - 1 {
-        let send = (rank + nodes - step) % nodes;
-        let recv = (rank + nodes - step - 1) % nodes;
-        let (s0, s1) = bounds(send);
-        let (r0, r1) = bounds(recv);
-        let out: Vec<u8> = bytemuck::cast_slice(&buffer[s0..s1]).to_vec();
-        let (incoming, _) = exchange(ring, &out, (r1 - r0) * 4, stats)?;
-        for (x, b) in buffer[r0..r1].iter_mut().zip(incoming.chunks_exact(4)) {
-            *x += f32::from_le_bytes(b.try_into().unwrap());
+        let send = bounds((rank + nodes - step) % nodes);
+        let recv = bounds((rank + nodes - step - 1) % nodes);
+        let incoming = &mut scratch[..recv.len()];
+        exchange(
+            ring,
+            bytemuck::cast_slice(&buffer[send]),
+            bytemuck::cast_slice_mut(incoming),
+            stats,
+        )?;
+        for (x, y) in buffer[recv].iter_mut().zip(incoming.iter()) {
+            *x += *y;
         }
     }
     for step in 0..nodes - 1 {
-        let send = (rank + 1 + nodes - step) % nodes;
-        let recv = (rank + nodes - step) % nodes;
-        let (s0, s1) = bounds(send);
-        let (r0, r1) = bounds(recv);
-        let out: Vec<u8> = bytemuck::cast_slice(&buffer[s0..s1]).to_vec();
-        let (incoming, _) = exchange(ring, &out, (r1 - r0) * 4, stats)?;
-        for (x, b) in buffer[r0..r1].iter_mut().zip(incoming.chunks_exact(4)) {
-            *x = f32::from_le_bytes(b.try_into().unwrap());
-        }
+        let send = bounds((rank + 1 + nodes - step) % nodes);
+        let recv = bounds((rank + nodes - step) % nodes);
+        let (out, into) = disjoint(buffer, send, recv);
+        exchange(
+            ring,
+            bytemuck::cast_slice(out),
+            bytemuck::cast_slice_mut(into),
+            stats,
+        )?;
     }
     Ok(())
+}
+
+/// `buffer[a]` to read and `buffer[b]` to write, for two ranges that do not overlap.
+fn disjoint(
+    buffer: &mut [f32],
+    a: std::ops::Range<usize>,
+    b: std::ops::Range<usize>,
+) -> (&[f32], &mut [f32]) {
+    if a.end <= b.start {
+        let (low, high) = buffer.split_at_mut(b.start);
+        (&low[a], &mut high[..b.len()])
+    } else {
+        let (low, high) = buffer.split_at_mut(a.start);
+        (&high[..a.len()], &mut low[b])
+    }
 }
 
 /// Ring all-gather of variable-length blocks: each step passes on the block received last.
@@ -424,20 +445,19 @@ fn ring_all_gather(
     Ok(blocks)
 }
 
-/// Sends `out` to the next rank while receiving `expect` bytes from the previous one (both
-/// at once: with blocking sockets, ranks that all send first would fill the buffers and wait
-/// on each other forever).
+/// Sends `out` to the next rank while filling `into` from the previous one (both at once:
+/// with blocking sockets, ranks that all send first would fill the buffers and wait on each
+/// other forever).
 fn exchange(
     ring: &mut Ring,
     out: &[u8],
-    expect: usize,
+    into: &mut [u8],
     stats: &mut CommStats,
-) -> Result<(Vec<u8>, ()), Failure> {
+) -> Result<(), Failure> {
     let Ring { next, prev } = ring;
-    let mut incoming = vec![0u8; expect];
     let (sent, received) = std::thread::scope(|scope| {
         let sender = scope.spawn(|| next.write_all(out));
-        let received = prev.read_exact(&mut incoming);
+        let received = prev.read_exact(into);
         (
             sender.join().expect("the sending thread does not panic"),
             received,
@@ -446,7 +466,7 @@ fn exchange(
     sent.map_err(Failure::Next)?;
     received.map_err(Failure::Prev)?;
     stats.bytes_sent += out.len() as u64;
-    Ok((incoming, ()))
+    Ok(())
 }
 
 /// [`exchange`] of a length-prefixed block whose length the receiver learns first.
@@ -684,7 +704,8 @@ pub fn parameter_values(model: &monoba_core::MonobaModel) -> Vec<Vec<f32>> {
     impl burn::module::ModuleVisitor for Values {
         fn visit_float<const D: usize>(&mut self, param: &burn::module::Param<Tensor<D>>) {
             let data = param.val().to_data().convert::<f32>();
-            self.0.push(data.try_to_vec::<f32>().expect("converted to f32"));
+            self.0
+                .push(data.try_to_vec::<f32>().expect("converted to f32"));
         }
     }
     let mut v = Values(Vec::new());

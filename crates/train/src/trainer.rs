@@ -66,6 +66,8 @@ pub struct TrainSummary {
     pub mean_data_wait_s: f64,
     /// Seconds per step in the group's collectives (0 for a process on its own).
     pub mean_communication_s: f64,
+    /// Bytes this process sent per step in the group's collectives.
+    pub mean_bytes_sent: f64,
 }
 
 /// A longer budget for a resumed run: each given limit replaces the saved one.
@@ -844,6 +846,7 @@ impl<'a> Run<'a> {
             self.config.validation.every_steps,
             self.config.checkpoints.clone(),
         );
+        let bytes_before = self.group.stats().bytes_sent;
         // In a group, rank 0's clock decides the time budget and timed checkpoints.
         let mut finishing = self.leader_flags([self.finished(), false])?[0];
         while !finishing {
@@ -895,6 +898,7 @@ impl<'a> Run<'a> {
             mean_compute_s: compute_sum / n,
             mean_data_wait_s: wait_sum / n,
             mean_communication_s: comm_sum / n,
+            mean_bytes_sent: (self.group.stats().bytes_sent - bytes_before) as f64 / n,
         })
     }
 

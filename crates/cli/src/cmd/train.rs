@@ -589,9 +589,10 @@ pub fn run(args: Args) -> Result<()> {
     );
     if summary.mean_communication_s > 0.0 {
         println!(
-            "communication: {:.3} s per step in the group's collectives (waiting for slower \
-             ranks included)",
-            summary.mean_communication_s
+            "communication: {:.3} s and {:.1} MB sent per step in the group's collectives \
+             (waiting for slower ranks included)",
+            summary.mean_communication_s,
+            summary.mean_bytes_sent / 1e6
         );
     }
     println!("log: {}", args.run.join("log.jsonl").display());
