@@ -20,6 +20,15 @@ set -uo pipefail
 cd "$(dirname "$0")/.."
 bundle=${GPU_BUNDLE:-gpu-bundle}
 
+# The executable of target $1 among cargo's JSON messages on stdin.
+executable() {
+  python3 -c 'import json, sys
+for line in sys.stdin:
+    m = json.loads(line)
+    if m.get("reason") == "compiler-artifact" and m.get("executable") and m["target"]["name"] == sys.argv[1]:
+        print(m["executable"])' "$1"
+}
+
 build() {
   local features=${GPU_FEATURES-monoba-cli/vulkan,monoba-core/vulkan} target=target/gpu-release
   [ -z "$features" ] && target=target
@@ -29,19 +38,11 @@ build() {
   # The test and bench executables' paths come from cargo's JSON messages.
   local exe
   exe=$(cargo test --release --no-run --target-dir "$target" --workspace --features "$features" \
-    --test gpu_backend --message-format=json 2>/dev/null |
-    python3 -c 'import json,sys
-for l in sys.stdin:
-    m=json.loads(l)
-    if m.get("reason")=="compiler-artifact" and m.get("executable") and m["target"]["name"]=="gpu_backend": print(m["executable"])')
+    --test gpu_backend --message-format=json 2>/dev/null | executable gpu_backend)
   [ -n "$exe" ] || { echo "gpu_backend test did not build"; exit 1; }
   cp "$exe" "$bundle/gpu_backend"
   exe=$(cargo bench --no-run --target-dir "$target" --workspace --features "$features" \
-    --bench train_step --message-format=json 2>/dev/null |
-    python3 -c 'import json,sys
-for l in sys.stdin:
-    m=json.loads(l)
-    if m.get("reason")=="compiler-artifact" and m.get("executable") and m["target"]["name"]=="train_step": print(m["executable"])')
+    --bench train_step --message-format=json 2>/dev/null | executable train_step)
   [ -n "$exe" ] || { echo "train_step bench did not build"; exit 1; }
   cp "$exe" "$bundle/train_step"
   strip "$bundle"/monoba "$bundle"/gpu_backend "$bundle"/train_step

@@ -7,43 +7,15 @@ use std::time::{Duration, Instant};
 
 use burn::tensor::Device;
 use monoba_train::checkpoint::Checkpoint;
-use monoba_train::group::parameter_values;
+use monoba_train::group::{loopback_port, parameter_values};
 use monoba_train::log::{read, Record};
 
 mod common;
-use common::{monoba, ok, s};
+use common::{latest_step, monoba, ok, s, tiny_world};
 
-/// World (2 drives x 8 frames, 128x40) and its snippets at 48x16.
+/// A tiny world's snippets (see [`tiny_world`]).
 fn prepared(root: &Path) -> PathBuf {
-    let world = root.join("world");
-    let prepared = root.join("prepared");
-    ok(monoba(&[
-        "synth",
-        "--out",
-        s(&world),
-        "--drives",
-        "2",
-        "--frames",
-        "8",
-        "--width",
-        "128",
-        "--height",
-        "40",
-    ]));
-    ok(monoba(&[
-        "prepare",
-        "--kitti-raw",
-        s(&world),
-        "--out",
-        s(&prepared),
-        "--width",
-        "48",
-        "--height",
-        "16",
-        "--val-percent",
-        "20",
-    ]));
-    prepared
+    tiny_world(root).1
 }
 
 /// `monoba train` of a 3-snippet global batch, as rank `rank` of `nodes` when `nodes > 1`.
@@ -94,17 +66,9 @@ fn train(prepared: &Path, run: &Path, steps: &str, group: Option<(usize, usize, 
     monoba(&args)
 }
 
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
-}
-
 /// Starts every rank of a group; rank 0 first in the list.
 fn start_group(prepared: &Path, run: &Path, steps: &str, nodes: usize, resume: bool) -> Vec<Child> {
-    let port = free_port();
+    let port = loopback_port().unwrap();
     (0..nodes)
         .map(|rank| {
             let mut c = train(prepared, run, steps, Some((nodes, rank, port)));
@@ -195,13 +159,6 @@ fn two_and_three_processes_train_the_weights_one_process_trains() {
         // Rank 0 alone writes: one log, checkpoints of every second step.
         assert!(Checkpoint::latest(&run, true).unwrap().unwrap().state.step == 20);
     }
-}
-
-fn latest_step(run: &Path) -> usize {
-    std::fs::read_to_string(run.join("checkpoints/latest"))
-        .ok()
-        .and_then(|t| t.trim().strip_prefix("step-").and_then(|n| n.parse().ok()))
-        .unwrap_or(0)
 }
 
 #[test]

@@ -9,39 +9,11 @@ use monoba_train::checkpoint::{list, Checkpoint};
 use monoba_train::log::{read, Record};
 
 mod common;
-use common::{monoba, ok, s};
+use common::{latest_step, monoba, ok, s, tiny_world};
 
 /// World (2 drives x 8 frames, 128x40) and its snippets at 48x16.
 fn world(root: &Path) -> (PathBuf, PathBuf) {
-    let world = root.join("world");
-    let prepared = root.join("prepared");
-    ok(monoba(&[
-        "synth",
-        "--out",
-        s(&world),
-        "--drives",
-        "2",
-        "--frames",
-        "8",
-        "--width",
-        "128",
-        "--height",
-        "40",
-    ]));
-    ok(monoba(&[
-        "prepare",
-        "--kitti-raw",
-        s(&world),
-        "--out",
-        s(&prepared),
-        "--width",
-        "48",
-        "--height",
-        "16",
-        "--val-percent",
-        "20",
-    ]));
-    (world, prepared)
+    tiny_world(root)
 }
 
 fn train_args<'a>(prepared: &'a Path, run: &'a Path, steps: &'a str) -> Vec<&'a str> {
@@ -142,13 +114,6 @@ fn lossless_video(frames: &Path, filter: &str, video: &Path) {
         .status()
         .unwrap();
     assert!(status.success());
-}
-
-fn latest_step(run: &Path) -> usize {
-    std::fs::read_to_string(run.join("checkpoints/latest"))
-        .ok()
-        .and_then(|t| t.trim().strip_prefix("step-").and_then(|n| n.parse().ok()))
-        .unwrap_or(0)
 }
 
 #[test]

@@ -9,23 +9,14 @@
 //!
 //! `cargo bench -p monoba-train --bench all_reduce` (env: `MONOBA_BENCH_REPEAT`, default 10).
 
-use std::net::TcpListener;
 use std::process::Command;
 use std::time::{Duration, Instant};
 
-use monoba_train::group::{Group, GroupOptions};
-
-fn free_port() -> u16 {
-    TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
-}
+use monoba_train::group::{loopback_port, Group, GroupOptions};
 
 /// Mean and fastest seconds of one all-reduce of `floats` values among `ranks`.
 fn monoba(ranks: usize, floats: usize, repeat: usize) -> (f64, f64) {
-    let port = free_port();
+    let port = loopback_port().unwrap();
     let times: Vec<Vec<f64>> = std::thread::scope(|s| {
         let handles: Vec<_> = (0..ranks)
             .map(|rank| {
@@ -68,7 +59,7 @@ fn reference(ranks: usize, floats: usize, repeat: usize) -> Option<(f64, f64, St
     let out = Command::new(python)
         .args([script, "--ranks", &ranks.to_string(), "--floats"])
         .args([floats.to_string(), "--repeat".into(), repeat.to_string()])
-        .args(["--port", &free_port().to_string()])
+        .args(["--port", &loopback_port().unwrap().to_string()])
         .output()
         .ok()?;
     let text = String::from_utf8_lossy(&out.stdout).into_owned();

@@ -495,6 +495,11 @@ fn exchange_framed(
     received.map_err(Failure::Prev)
 }
 
+/// A port on 127.0.0.1 that is free now, for a group on one machine (the coordinator's).
+pub fn loopback_port() -> std::io::Result<u16> {
+    Ok(TcpListener::bind("127.0.0.1:0")?.local_addr()?.port())
+}
+
 fn hello(rank: usize, nodes: usize, port: u16) -> Vec<u8> {
     let mut h = MAGIC.to_vec();
     h.extend_from_slice(&1u32.to_ne_bytes());
@@ -772,14 +777,6 @@ impl burn::module::ModuleVisitor for Unflatten<'_> {
 mod tests {
     use super::*;
 
-    fn free_port() -> u16 {
-        TcpListener::bind("127.0.0.1:0")
-            .unwrap()
-            .local_addr()
-            .unwrap()
-            .port()
-    }
-
     fn options(nodes: usize, rank: usize, port: u16) -> GroupOptions {
         GroupOptions {
             nodes,
@@ -791,7 +788,7 @@ mod tests {
 
     /// Runs `body` on `nodes` threads, each a rank of a loopback group.
     fn on_group<T: Send>(nodes: usize, body: impl Fn(&Group) -> T + Sync) -> Vec<T> {
-        let port = free_port();
+        let port = loopback_port().unwrap();
         std::thread::scope(|s| {
             let handles: Vec<_> = (0..nodes)
                 .map(|rank| {
@@ -858,7 +855,7 @@ mod tests {
 
     #[test]
     fn a_wrong_group_is_refused_by_name() {
-        let port = free_port();
+        let port = loopback_port().unwrap();
         let e = std::thread::scope(|s| {
             let lead = s.spawn(|| Group::join(&options(2, 0, port)).err());
             let follower = Group::join(&options(3, 1, port)).err();

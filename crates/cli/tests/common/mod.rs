@@ -3,7 +3,7 @@
 
 #![allow(dead_code)]
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::process::Command;
 
 /// The `monoba` binary of this build with `args`.
@@ -29,4 +29,46 @@ pub fn ok(mut c: Command) -> String {
 /// A path as a command-line argument.
 pub fn s(p: &Path) -> &str {
     p.to_str().expect("test paths are UTF-8")
+}
+
+/// A tiny synthetic world (2 drives x 8 frames, 128x40) in `root/world` and its snippets at
+/// 48x16 in `root/prepared`: `(world, prepared)`.
+pub fn tiny_world(root: &Path) -> (PathBuf, PathBuf) {
+    let world = root.join("world");
+    let prepared = root.join("prepared");
+    ok(monoba(&[
+        "synth",
+        "--out",
+        s(&world),
+        "--drives",
+        "2",
+        "--frames",
+        "8",
+        "--width",
+        "128",
+        "--height",
+        "40",
+    ]));
+    ok(monoba(&[
+        "prepare",
+        "--kitti-raw",
+        s(&world),
+        "--out",
+        s(&prepared),
+        "--width",
+        "48",
+        "--height",
+        "16",
+        "--val-percent",
+        "20",
+    ]));
+    (world, prepared)
+}
+
+/// The step of a run folder's latest checkpoint (0 before the first).
+pub fn latest_step(run: &Path) -> usize {
+    std::fs::read_to_string(run.join("checkpoints/latest"))
+        .ok()
+        .and_then(|t| t.trim().strip_prefix("step-").and_then(|n| n.parse().ok()))
+        .unwrap_or(0)
 }
