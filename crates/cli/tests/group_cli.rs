@@ -237,3 +237,33 @@ fn a_group_flag_without_the_rest_is_refused_before_any_work() {
     assert!(!out.status.success());
     assert!(err.contains("--coordinator"), "{err}");
 }
+
+#[test]
+fn ranks_with_different_configs_are_refused_naming_the_rank() {
+    let tmp = tempfile::tempdir().unwrap();
+    let prepared = prepared(tmp.path());
+    let run = tmp.path().join("run");
+    let port = loopback_port().unwrap();
+    let spawn = |rank: usize, seed: &str| {
+        let mut c = train(&prepared, &run, "5", Some((2, rank, port)));
+        c.args(["--seed", seed]);
+        c.stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap()
+    };
+    let (lead, other) = (spawn(0, "1"), spawn(1, "2"));
+    let lead = lead.wait_with_output().unwrap();
+    let other = other.wait_with_output().unwrap();
+    assert!(!lead.status.success() && !other.status.success());
+    for o in [&lead, &other] {
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(
+            err.contains("rank 1's config differs from rank 0's"),
+            "{err}"
+        );
+    }
+    // Nothing was trained: rank 0 wrote no checkpoint, not even the starting one.
+    let written = monoba_train::checkpoint::list(&run).unwrap_or_default();
+    assert!(written.is_empty(), "{written:?}");
+}
