@@ -46,7 +46,18 @@ build() {
   [ -n "$exe" ] || { echo "train_step bench did not build"; exit 1; }
   cp "$exe" "$bundle/train_step"
   strip "$bundle"/monoba "$bundle"/gpu_backend "$bundle"/train_step
-  du -sh "$bundle"/*
+  # The device tool carries at most 64 MiB: the binaries travel xz-compressed.
+  xz -f -T0 -6 "$bundle"/monoba "$bundle"/gpu_backend "$bundle"/train_step
+  du -ch "$bundle"/*
+}
+
+# The bundle's binaries, decompressed into $1/bin (the carried files may be read-only).
+unpack() {
+  mkdir -p "$1/bin"
+  local f
+  for f in "$bundle"/*.xz; do
+    [ -e "$f" ] && xz -dc "$f" > "$1/bin/$(basename "$f" .xz)" && chmod +x "$1/bin/$(basename "$f" .xz)"
+  done
 }
 
 run() {
@@ -62,9 +73,11 @@ run() {
   done
   local monoba_device=$device
   [ "$device" = flex ] && monoba_device=cpu
+  mkdir -p "$out"
+  unpack "$out"
+  bundle=$out/bin
   local monoba=$bundle/monoba
   [ -x "$monoba" ] || monoba=target/release/monoba
-  mkdir -p "$out"
   local summary=$out/summary.txt
   : > "$summary"
   say() { echo "$*" | tee -a "$summary"; }
