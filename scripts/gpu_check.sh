@@ -10,7 +10,7 @@
 #       (3) a checkpoint written on the GPU resumed on the CPU and back, (4) the paper's step
 #       beside PyTorch CUDA eager at 128x416 batch 4, 192x640 batch 3 and larger batches, with
 #       snippets/s and GPU memory, (5) the paper preset (alpha = 1, no additions) trained for
-#       M minutes (default 4) on a synthetic world of several thousand frames, with its Eigen
+#       M minutes (default 3) on a synthetic world of several thousand frames, with its Eigen
 #       curve on the world's held-out drive. `--device flex` runs it all on the CPU (to test the
 #       script); `--quick` shrinks sizes and the world for that. Output: DIR (default
 #       $OUT or gpu-out), a summary in DIR/summary.txt.
@@ -61,7 +61,7 @@ unpack() {
 }
 
 run() {
-  local device=vulkan minutes=4 quick=0 out=${OUT:-gpu-out}
+  local device=vulkan minutes=3 quick=0 out=${OUT:-gpu-out}
   while [ $# -gt 0 ]; do
     case $1 in
       --device) device=$2; shift 2 ;;
