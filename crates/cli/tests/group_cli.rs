@@ -267,3 +267,42 @@ fn ranks_with_different_configs_are_refused_naming_the_rank() {
     let written = monoba_train::checkpoint::list(&run).unwrap_or_default();
     assert!(written.is_empty(), "{written:?}");
 }
+
+#[test]
+fn a_time_budget_ends_every_rank_at_rank_0s_step() {
+    let tmp = tempfile::tempdir().unwrap();
+    let prepared = prepared(tmp.path());
+    let run = tmp.path().join("run");
+    let port = loopback_port().unwrap();
+    let children: Vec<_> = (0..2)
+        .map(|rank| {
+            let mut c = train(&prepared, &run, "100000", Some((2, rank, port)));
+            c.args(["--max-minutes", "0.03"]);
+            c.stdout(Stdio::piped())
+                .stderr(Stdio::piped())
+                .spawn()
+                .unwrap()
+        })
+        .collect();
+    let trained: Vec<String> = children
+        .into_iter()
+        .map(|c| {
+            let o = c.wait_with_output().unwrap();
+            assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+            let out = String::from_utf8_lossy(&o.stdout).into_owned();
+            let line = out
+                .lines()
+                .find(|l| l.starts_with("trained "))
+                .unwrap()
+                .to_string();
+            line.split(" in ").next().unwrap().to_string()
+        })
+        .collect();
+    assert_eq!(trained[0], trained[1]);
+    let steps = losses(&run).len();
+    assert!(steps > 1, "{steps} steps in the budget");
+    assert!(
+        trained[0].starts_with(&format!("trained {steps} steps")),
+        "{trained:?}"
+    );
+}
