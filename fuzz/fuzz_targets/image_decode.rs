@@ -1,5 +1,6 @@
-//! Fuzzes frame decoding as the readers configure it (`image::open`: PNG and JPEG, the crate's default limits), to RGB8: any bytes give `Ok` or a typed error, never a panic,
-//! an abort, an unbounded allocation or a hang.
+//! Fuzzes frame decoding as the readers configure it (`monoba_data::image_file`: PNG and JPEG,
+//! the crate's default allocation limit and a cap on the declared size), to RGB8: any bytes give
+//! `Ok` or a typed error, never a panic, an abort, an unbounded allocation or a hang.
 
 #![no_main]
 
@@ -7,7 +8,7 @@ use libfuzzer_sys::fuzz_target;
 
 use std::io::Cursor;
 
-use image::{ImageFormat, ImageReader};
+use image::ImageFormat;
 
 fuzz_target!(|data: &[u8]| {
     // The first byte picks the extension `image::open` would see; the rest is the file.
@@ -19,10 +20,8 @@ fuzz_target!(|data: &[u8]| {
     } else {
         ImageFormat::Jpeg
     };
-    // `image::open` = `ImageReader::open(path)?.decode()`: format from the extension,
-    // default `Limits`.
-    let reader = ImageReader::with_format(Cursor::new(bytes), format);
-    if let Ok(img) = reader.decode() {
+    // `open_image` = read the file, then `decode_image` with the format from the extension.
+    if let Ok(img) = monoba_data::image_file::decode_image(Cursor::new(bytes), format) {
         let _ = img.to_rgb8();
     }
 });

@@ -205,7 +205,7 @@ fn frame_file_problem(path: &Path, sensor: &str) -> Option<String> {
             .map(|e| strip_path(&e.to_string(), path));
     }
     if sensor.starts_with("image_") {
-        return image::open(path)
+        return crate::image_file::open_image(path)
             .err()
             .map(|e| format!("an image that does not decode: {e}"));
     }

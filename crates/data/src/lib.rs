@@ -11,6 +11,7 @@
 pub mod calibration;
 pub mod check;
 pub mod error;
+pub mod image_file;
 pub mod prepare;
 pub mod sources;
 pub mod video;

@@ -373,7 +373,7 @@ pub fn prepare(
             .frames
             .par_iter()
             .map(|f| {
-                let img = image::open(&f.image)
+                let img = crate::image_file::open_image(&f.image)
                     .map_err(|e| DataError::Image {
                         path: f.image.clone(),
                         message: e.to_string(),

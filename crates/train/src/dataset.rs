@@ -244,7 +244,7 @@ fn find_frame(dir: &Path, id: u32) -> Result<PathBuf> {
 
 /// Decodes an image file to RGB8 and checks its size.
 pub fn decode_rgb(path: &Path, width: u32, height: u32) -> Result<Vec<u8>> {
-    let img = image::open(path)
+    let img = monoba_data::image_file::open_image(path)
         .map_err(|e| TrainError::bad_input(path, format!("cannot decode image: {e}")))?
         .to_rgb8();
     if (img.width(), img.height()) != (width, height) {

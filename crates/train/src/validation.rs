@@ -50,7 +50,7 @@ impl EvalSet {
         let mut images = Vec::with_capacity(list.entries.len());
         for e in &list.entries {
             let path = e.drive_in(root).image(e.side.camera(), e.frame)?;
-            let img = image::open(&path)
+            let img = monoba_data::image_file::open_image(&path)
                 .map_err(|err| TrainError::bad_input(&path, format!("cannot decode: {err}")))?
                 .to_rgb8();
             images.push(img);

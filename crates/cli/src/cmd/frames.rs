@@ -146,7 +146,7 @@ fn inputs(
 
 /// One image file decoded as RGB8; the error names the file.
 pub fn open_image(path: &Path) -> Result<RgbImage> {
-    Ok(image::open(path)
+    Ok(monoba_data::image_file::open_image(path)
         .with_context(|| format!("{}: cannot decode the image", path.display()))?
         .to_rgb8())
 }
