@@ -42,7 +42,10 @@ pub fn device(arg: DeviceArg) -> Result<Device> {
         }
         return Ok(Device::flex());
     }
-    let d = construct(arg)?;
+    if matches!(arg, DeviceArg::Vulkan | DeviceArg::Wgpu) {
+        return hardware_adapter(arg);
+    }
+    let d = construct(arg, None)?;
     if arg != DeviceArg::Cpu {
         if let Err(why) = monoba_core::device::answers(&d) {
             bail!(
@@ -54,17 +57,47 @@ pub fn device(arg: DeviceArg) -> Result<Device> {
     Ok(d)
 }
 
+/// The first GPU adapter of the Vulkan or wgpu backend that answers: discrete, then
+/// integrated, then virtual. Never the CPU adapter that wgpu's default falls back to (Mesa's
+/// lavapipe): it crashes in monoba's kernels, and the CPU runs faster on Flex anyway.
+fn hardware_adapter(arg: DeviceArg) -> Result<Device> {
+    use burn::tensor::DeviceKind;
+    let mut reasons = Vec::new();
+    for kind in [
+        DeviceKind::DiscreteGpu(0),
+        DeviceKind::IntegratedGpu(0),
+        DeviceKind::VirtualGpu(0),
+    ] {
+        let d = construct(arg, Some(kind.clone()))?;
+        match monoba_core::device::answers(&d) {
+            Ok(()) => return Ok(d),
+            Err(why) => reasons.push(format!("{kind:?}: {why}")),
+        }
+    }
+    bail!(
+        "--device {}: no GPU adapter answers ({}); a CPU Vulkan implementation is not used: \
+         use --device cpu",
+        name(arg),
+        reasons.join("; ")
+    )
+}
+
 fn name(arg: DeviceArg) -> String {
     format!("{arg:?}").to_lowercase()
 }
 
-fn construct(arg: DeviceArg) -> Result<Device> {
+/// The device of `arg`; `kind` picks the adapter of the Vulkan and wgpu backends.
+fn construct(arg: DeviceArg, kind: Option<burn::tensor::DeviceKind>) -> Result<Device> {
+    #[cfg(any(feature = "vulkan", feature = "wgpu"))]
+    let kind = kind.unwrap_or(burn::tensor::DeviceKind::DiscreteGpu(0));
+    #[cfg(not(any(feature = "vulkan", feature = "wgpu")))]
+    let _ = kind;
     match arg {
         DeviceArg::Cpu | DeviceArg::Auto => Ok(Device::flex()),
         #[cfg(feature = "vulkan")]
-        DeviceArg::Vulkan => Ok(Device::vulkan(burn::tensor::DeviceKind::DefaultDevice)),
+        DeviceArg::Vulkan => Ok(Device::vulkan(kind)),
         #[cfg(feature = "wgpu")]
-        DeviceArg::Wgpu => Ok(Device::wgpu(burn::tensor::DeviceKind::DefaultDevice)),
+        DeviceArg::Wgpu => Ok(Device::wgpu(kind)),
         #[cfg(feature = "cuda")]
         DeviceArg::Cuda => Ok(Device::cuda(0)),
         // burn 0.22 marks burn-tch deprecated (kept optional here); `Device::cpu` is CubeCL's.

@@ -45,7 +45,8 @@ fn bench_device() -> Device {
     match std::env::var("MONOBA_BENCH_DEVICE").as_deref() {
         Ok("flex") | Err(_) => Device::flex(),
         #[cfg(feature = "vulkan")]
-        Ok("vulkan") => Device::vulkan(burn::tensor::DeviceKind::DefaultDevice),
+        // The first discrete GPU, never wgpu's fallback to a CPU Vulkan implementation.
+        Ok("vulkan") => Device::vulkan(burn::tensor::DeviceKind::DiscreteGpu(0)),
         // burn marks burn-tch deprecated; it is the optional LibTorch comparison here.
         #[cfg(feature = "tch")]
         #[allow(deprecated)]

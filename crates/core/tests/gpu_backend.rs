@@ -7,11 +7,13 @@ use burn::module::Module;
 use burn::tensor::{Device, DeviceKind, Tensor, TensorData};
 use monoba_core::{objective, Batch, ModelConfig, MonobaModel, ObjectiveConfig};
 
+/// The first discrete GPU: wgpu's default would fall back to a CPU Vulkan implementation
+/// (Mesa's lavapipe), which is no GPU and crashes in these kernels.
 fn gpu() -> Device {
     #[cfg(feature = "vulkan")]
-    return Device::vulkan(DeviceKind::DefaultDevice);
+    return Device::vulkan(DeviceKind::DiscreteGpu(0));
     #[cfg(not(feature = "vulkan"))]
-    return Device::wgpu(DeviceKind::DefaultDevice);
+    return Device::wgpu(DeviceKind::DiscreteGpu(0));
 }
 
 /// A deterministic snippet batch (2 snippets of 3 frames at 32x96), and its frames as a leaf
