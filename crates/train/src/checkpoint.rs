@@ -111,7 +111,12 @@ pub fn checkpoints_dir(run: &Path) -> PathBuf {
     run.join(FOLDER)
 }
 
-pub fn step_name(step: usize) -> String {
+/// The folder of `run`'s checkpoint at `step` (written or not).
+pub fn step_dir(run: &Path, step: usize) -> PathBuf {
+    checkpoints_dir(run).join(step_name(step))
+}
+
+fn step_name(step: usize) -> String {
     format!("step-{step:08}")
 }
 
@@ -128,7 +133,7 @@ pub fn save(
     let folder = checkpoints_dir(run);
     std::fs::create_dir_all(&folder).map_err(|e| TrainError::io("create", &folder, e))?;
     let name = step_name(state.step);
-    let dir = folder.join(&name);
+    let dir = step_dir(run, state.step);
     if dir.is_dir() {
         return Ok(dir); // this step is already saved (e.g. periodic and final coincide)
     }

@@ -263,13 +263,14 @@ impl Group {
 
     /// Every rank's `bytes`, in rank order.
     pub fn all_gather(&self, bytes: Vec<u8>) -> Result<Vec<Vec<u8>>, GroupError> {
-        let mut out = None;
-        let mine = bytes.clone();
+        let (mut mine, mut out) = (Some(bytes), None);
         self.collective(|ring, stats| {
+            let mine = mine.take().expect("a collective runs its operation once");
             out = Some(ring_all_gather(ring, self.rank, self.nodes, mine, stats)?);
             Ok(())
         })?;
-        Ok(out.unwrap_or_else(|| vec![bytes]))
+        // A group of one ran nothing: its own bytes are all there is.
+        Ok(out.unwrap_or_else(|| vec![mine.expect("not taken by a group of one")]))
     }
 
     /// Every rank's `values`, concatenated in rank order.
@@ -425,7 +426,8 @@ fn disjoint(
     }
 }
 
-/// Ring all-gather of variable-length blocks: each step passes on the block received last.
+/// Ring all-gather of variable-length blocks: each step passes on the block received last,
+/// its length first.
 fn ring_all_gather(
     ring: &mut Ring,
     rank: usize,
@@ -438,60 +440,48 @@ fn ring_all_gather(
     for step in 0..nodes - 1 {
         let send = (rank + nodes - step) % nodes;
         let recv = (rank + nodes - step - 1) % nodes;
-        let mut framed = (blocks[send].len() as u64).to_le_bytes().to_vec();
-        framed.extend_from_slice(&blocks[send]);
-        blocks[recv] = exchange_framed(ring, &framed, stats)?;
+        let header = (blocks[send].len() as u64).to_le_bytes();
+        blocks[recv] = exchange_with(ring, &[&header, &blocks[send]], stats, |prev| {
+            let mut len = [0u8; 8];
+            prev.read_exact(&mut len)?;
+            let mut block = vec![0u8; u64::from_le_bytes(len) as usize];
+            prev.read_exact(&mut block)?;
+            Ok(block)
+        })?;
     }
     Ok(blocks)
 }
 
-/// Sends `out` to the next rank while filling `into` from the previous one (both at once:
-/// with blocking sockets, ranks that all send first would fill the buffers and wait on each
-/// other forever).
+/// Sends `out` to the next rank while filling `into` from the previous one.
 fn exchange(
     ring: &mut Ring,
     out: &[u8],
     into: &mut [u8],
     stats: &mut CommStats,
 ) -> Result<(), Failure> {
-    let Ring { next, prev } = ring;
-    let (sent, received) = std::thread::scope(|scope| {
-        let sender = scope.spawn(|| next.write_all(out));
-        let received = prev.read_exact(into);
-        (
-            sender.join().expect("the sending thread does not panic"),
-            received,
-        )
-    });
-    sent.map_err(Failure::Next)?;
-    received.map_err(Failure::Prev)?;
-    stats.bytes_sent += out.len() as u64;
-    Ok(())
+    exchange_with(ring, &[out], stats, |prev| prev.read_exact(into))
 }
 
-/// [`exchange`] of a length-prefixed block whose length the receiver learns first.
-fn exchange_framed(
+/// Sends the `out` pieces to the next rank while `receive` reads from the previous one (both
+/// at once, in one round trip: with blocking sockets, ranks that all send first would fill
+/// the buffers and wait on each other forever).
+fn exchange_with<T>(
     ring: &mut Ring,
-    framed: &[u8],
+    out: &[&[u8]],
     stats: &mut CommStats,
-) -> Result<Vec<u8>, Failure> {
+    receive: impl FnOnce(&mut TcpStream) -> std::io::Result<T>,
+) -> Result<T, Failure> {
     let Ring { next, prev } = ring;
     let (sent, received) = std::thread::scope(|scope| {
-        let sender = scope.spawn(|| next.write_all(framed));
-        let received = (|| {
-            let mut len = [0u8; 8];
-            prev.read_exact(&mut len)?;
-            let mut block = vec![0u8; u64::from_le_bytes(len) as usize];
-            prev.read_exact(&mut block)?;
-            Ok::<_, std::io::Error>(block)
-        })();
+        let sender = scope.spawn(|| out.iter().try_for_each(|piece| next.write_all(piece)));
+        let received = receive(prev);
         (
             sender.join().expect("the sending thread does not panic"),
             received,
         )
     });
     sent.map_err(Failure::Next)?;
-    stats.bytes_sent += framed.len() as u64;
+    stats.bytes_sent += out.iter().map(|p| p.len() as u64).sum::<u64>();
     received.map_err(Failure::Prev)
 }
 

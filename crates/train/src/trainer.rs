@@ -408,16 +408,15 @@ impl<'a> Run<'a> {
         let c = match from {
             Some(dir) => {
                 let c = Checkpoint::read(&checkpoint_of_run(run, dir)?, true)?;
-                if !group.is_leader() {
-                    // Rank 0 moves the newer checkpoints aside.
-                } else if checkpoint::latest_dir(run)?.as_deref() != Some(c.dir.as_path()) {
-                    notes.push(format!(
-                        "resuming from {} (step {}), not from the run's latest checkpoint",
-                        c.dir.display(),
-                        c.state.step
-                    ));
-                }
+                // Rank 0 alone moves the newer checkpoints aside.
                 if group.is_leader() {
+                    if checkpoint::latest_dir(run)?.as_deref() != Some(c.dir.as_path()) {
+                        notes.push(format!(
+                            "resuming from {} (step {}), not from the run's latest checkpoint",
+                            c.dir.display(),
+                            c.state.step
+                        ));
+                    }
                     notes.extend(checkpoint::rewind_to(run, &c.dir)?);
                 }
                 c
@@ -467,6 +466,16 @@ impl<'a> Run<'a> {
             lock,
             notes: start_notes,
         } = start;
+        if group.nodes() > config.batch_size {
+            return Err(TrainError::BadConfig {
+                name: "--nodes",
+                value: group.nodes().to_string(),
+                reason: format!(
+                    "more processes than snippets in a batch ({}): each takes a part of it",
+                    config.batch_size
+                ),
+            });
+        }
         if group.is_leader() {
             write_atomic(
                 &run.join(checkpoint::CONFIG_FILE),
@@ -526,16 +535,6 @@ impl<'a> Run<'a> {
         }
         let budget = &config.budget;
         let total_steps = (budget.epochs * per_epoch).min(budget.max_steps.unwrap_or(usize::MAX));
-        if group.nodes() > config.batch_size {
-            return Err(TrainError::BadConfig {
-                name: "--nodes",
-                value: group.nodes().to_string(),
-                reason: format!(
-                    "more processes than snippets in a batch ({}): each takes a part of it",
-                    config.batch_size
-                ),
-            });
-        }
         let log = if group.is_leader() {
             let (log, log_note) = RunLog::open(run, resumed_from.as_ref().map(|_| state.step))?;
             notes.extend(log_note);
@@ -773,10 +772,8 @@ impl<'a> Run<'a> {
             self.state.elapsed_seconds = self.elapsed();
         }
         if self.group.nodes() > 1 {
-            let sums = self
-                .group
-                .all_gather_f64(&[f64::from(weights_checksum(self.model()))])?;
-            if let Some(r) = sums.iter().position(|&c| c != sums[0]) {
+            let mine = [f64::from(weights_checksum(self.model()))];
+            if let Some((r, ..)) = first_disagreement(&self.group, &mine)? {
                 return Err(GroupError::Mismatch(format!(
                     "rank {r}'s weights differ from rank 0's at step {}: the machines compute \
                      differently (another build or vector unit?)",
@@ -785,8 +782,7 @@ impl<'a> Run<'a> {
                 .into());
             }
             if !self.group.is_leader() {
-                let dir = checkpoint::checkpoints_dir(&self.run)
-                    .join(checkpoint::step_name(self.state.step));
+                let dir = checkpoint::step_dir(&self.run, self.state.step);
                 self.last_checkpoint = Some(dir.clone());
                 return Ok(dir);
             }
@@ -967,22 +963,34 @@ fn agree_on_start(
         state.step as f64,
         f64::from(weights_checksum(model)),
     ];
-    let all = group.all_gather_f64(&mine)?;
     let what = [
         "config",
         "number of training snippets",
         "starting step",
         "weights",
     ];
-    for (r, theirs) in all.chunks_exact(mine.len()).enumerate() {
-        if let Some(i) = (0..mine.len()).find(|&i| theirs[i] != all[i]) {
-            return Err(GroupError::Mismatch(format!(
-                "rank {r}'s {} differs from rank 0's ({} against {}): every process must train \
-                 the same run on the same data",
-                what[i], theirs[i], all[i]
-            ))
-            .into());
-        }
+    if let Some((r, i, theirs, ours)) = first_disagreement(group, &mine)? {
+        return Err(GroupError::Mismatch(format!(
+            "rank {r}'s {} differs from rank 0's ({theirs} against {ours}): every process must \
+             train the same run on the same data",
+            what[i]
+        ))
+        .into());
     }
     Ok(())
+}
+
+/// Gathers every rank's `mine` and returns the first rank, index and value (with rank 0's)
+/// that differ from rank 0's; `None` when all agree.
+fn first_disagreement(group: &Group, mine: &[f64]) -> Result<Option<(usize, usize, f64, f64)>> {
+    let all = group.all_gather_f64(mine)?;
+    let lead = &all[..mine.len()];
+    Ok(all
+        .chunks_exact(mine.len())
+        .enumerate()
+        .find_map(|(r, theirs)| {
+            (0..mine.len())
+                .find(|&i| theirs[i] != lead[i])
+                .map(|i| (r, i, theirs[i], lead[i]))
+        }))
 }
