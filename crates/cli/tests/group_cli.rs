@@ -306,3 +306,24 @@ fn a_time_budget_ends_every_rank_at_rank_0s_step() {
         "{trained:?}"
     );
 }
+
+#[test]
+fn more_processes_than_snippets_in_a_batch_are_refused_before_anything_is_written() {
+    let tmp = tempfile::tempdir().unwrap();
+    let prepared = prepared(tmp.path());
+    let run = tmp.path().join("run");
+    let outputs: Vec<_> = start_group(&prepared, &run, "5", 4, false)
+        .into_iter()
+        .map(|c| c.wait_with_output().unwrap())
+        .collect();
+    for (rank, o) in outputs.iter().enumerate() {
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success(), "rank {rank} succeeded");
+        assert!(
+            err.contains("--nodes") && err.contains("more processes than snippets"),
+            "{err}"
+        );
+    }
+    assert!(!run.join("config.json").exists());
+    assert!(!run.join("log.jsonl").exists());
+}

@@ -856,6 +856,17 @@ mod tests {
         assert!(e.1.unwrap().to_string().contains("refused"));
         let bad = Group::join(&options(2, 2, port)).err().unwrap().to_string();
         assert!(bad.contains("--node-rank 2 with --nodes 2"), "{bad}");
+        let mut zero = options(2, 1, port);
+        zero.timeout = Duration::ZERO;
+        let e = Group::join(&zero).err().unwrap().to_string();
+        assert!(e.contains("--group-timeout-s 0"), "{e}");
+        let mut bad = options(2, 1, port);
+        bad.coordinator = "no-port-here".into();
+        let e = Group::join(&bad).err().unwrap().to_string();
+        assert!(
+            e.contains("no-port-here") && e.contains("not a HOST:PORT"),
+            "{e}"
+        );
         let mut o = options(2, 1, port);
         o.timeout = Duration::from_millis(300);
         let alone = Group::join(&o).err().unwrap().to_string();
