@@ -10,8 +10,9 @@
 //! `MONOBA_BENCH_LAYERS=cnv1b,icnv2` times only the layers whose names end so;
 //! `MONOBA_BENCH_IMAGES=1` gives every layer that batch (batch-1 inference's layers);
 //! `MONOBA_BENCH_ROUNDS` (default 3) interleaved rounds of the inference timings;
-//! `MONOBA_BENCH_PEAK_GFLOPS` the peak to print against, else cores × 2 FMA units × 16 f32
-//! lanes × 2 flops × the clock read from /proc/cpuinfo).
+//! `MONOBA_BENCH_PEAK_GFLOPS` the peak to print against, else cores × 2 FMA units × the f32
+//! lanes of the CPU's widest vectors (16 with AVX-512, 8 with AVX2) × 2 flops × the clock
+//! read from /proc/cpuinfo).
 //!
 //! Where the CPU has the direct forward kernel (`kernels::direct`), the `gemm` column times
 //! monoba's forward with it switched off (im2col + GEMM), and each inference round times that
@@ -26,7 +27,7 @@ use burn::backend::ops::ModuleOps;
 use burn::backend::Flex;
 use burn::tensor::ops::{ConvOptions, ConvTransposeOptions};
 use burn::tensor::{Device, Tensor, TensorData};
-use monoba_core::kernels::{direct, ConvKernels};
+use monoba_core::kernels::{conv, direct, ConvKernels};
 use monoba_core::nets::{
     DISPNET_DECODER_CHANNELS, DISPNET_ENCODER_CHANNELS, DISPNET_ENCODER_KERNELS, POSENET_CHANNELS,
     POSENET_KERNELS,
@@ -320,7 +321,7 @@ fn without_direct<R>(f: impl FnOnce() -> R) -> Option<R> {
     Some(r)
 }
 
-/// Peak f32 GFLOP/s: `MONOBA_BENCH_PEAK_GFLOPS`, else cores × 2 FMA units × 16 lanes × 2 ×
+/// Peak f32 GFLOP/s: `MONOBA_BENCH_PEAK_GFLOPS`, else cores × 2 FMA units × the vector lanes × 2 ×
 /// the clock in /proc/cpuinfo's model name ("@ 2.00GHz") or its "cpu MHz".
 fn peak_gflops() -> (f64, String) {
     if let Some(p) = std::env::var("MONOBA_BENCH_PEAK_GFLOPS")
@@ -343,9 +344,15 @@ fn peak_gflops() -> (f64, String) {
         .and_then(|s| s.trim().parse::<f64>().ok())
         .map(|m| m / 1000.0);
     let ghz = from_name.or(from_mhz).unwrap_or(2.0);
+    // f32 lanes of the widest vectors the GEMMs run on this CPU.
+    let (lanes, unit) = match monoba_core::kernels::simd_level() {
+        "avx512f" => (16.0, "AVX-512"),
+        "avx2+fma" => (8.0, "AVX2"),
+        _ => (4.0, "SSE"),
+    };
     (
-        cores * 2.0 * 16.0 * 2.0 * ghz,
-        format!("{cores} cores x 2 FMA x 16 lanes x 2 x {ghz} GHz (AVX-512)"),
+        cores * 2.0 * lanes * 2.0 * ghz,
+        format!("{cores} cores x 2 FMA x {lanes} lanes x 2 x {ghz:.2} GHz ({unit})"),
     )
 }
 
@@ -419,8 +426,8 @@ fn main() {
 
     println!(
         "\nper layer, ms (fastest of {repeats}); ratio = monoba / PyTorch\n\
-         {:<14} {:>24} | {:>8} {:>8} {:>8} {:>8} | {:>8} {:>8} {:>8} | {:>8} {:>8} {:>8} | {:>5} {:>5} {:>5}",
-        "layer", "shape", "fwd", "gemm", "dx", "dw", "burn fwd", "dx", "dw", "torch fwd", "dx", "dw", "fwd", "dx", "dw"
+         {:<14} {:>24} | {:>8} {:>8} {:>8} {:>8} {:>8} | {:>8} {:>8} {:>8} | {:>8} {:>8} {:>8} | {:>5} {:>5} {:>5}",
+        "layer", "shape", "fwd", "gemm", "dx", "dw", "col2im", "burn fwd", "dx", "dw", "torch fwd", "dx", "dw", "fwd", "dx", "dw"
     );
     let mut sums = [[0.0f64; 3]; 3];
     let mut gemm_sum = 0.0;
@@ -428,6 +435,20 @@ fn main() {
         let ours = time_layer(l, true, repeats, false);
         let gemm = without_direct(|| time_layer(l, true, repeats, true)[0]).unwrap_or(f64::NAN);
         gemm_sum += gemm;
+        // The pass the phase split changes (a transposed layer's forward, a convolution's
+        // input gradient) with the split off: im2col's col2im.
+        let col2im = if l.stride > 1 {
+            conv::set_phase_split(false);
+            let t = time_layer(l, true, repeats, false);
+            conv::set_phase_split(true);
+            if l.transposed {
+                t[0]
+            } else {
+                t[1]
+            }
+        } else {
+            f64::NAN
+        };
         let burn = if with_burn {
             time_layer(l, false, 1, false)
         } else {
@@ -441,10 +462,10 @@ fn main() {
         }
         let ms = |v: f64| v * 1e3;
         println!(
-            "{:<14} {:>24} | {:>8.2} {:>8.2} {:>8.2} {:>8.2} | {:>8.2} {:>8.2} {:>8.2} | {:>8.2} {:>8.2} {:>8.2} | {:>5.2} {:>5.2} {:>5.2}",
+            "{:<14} {:>24} | {:>8.2} {:>8.2} {:>8.2} {:>8.2} {:>8.2} | {:>8.2} {:>8.2} {:>8.2} | {:>8.2} {:>8.2} {:>8.2} | {:>5.2} {:>5.2} {:>5.2}",
             l.name,
             format!("{}x{}>{} k{}s{} {}x{}", l.batch, l.cin, l.cout, l.k, l.stride, l.h, l.w),
-            ms(ours[0]), ms(gemm), ms(ours[1]), ms(ours[2]),
+            ms(ours[0]), ms(gemm), ms(ours[1]), ms(ours[2]), ms(col2im),
             ms(burn[0]), ms(burn[1]), ms(burn[2]),
             ms(torch[0]), ms(torch[1]), ms(torch[2]),
             ours[0] / torch[0], ours[1] / torch[1], ours[2] / torch[2],
@@ -452,9 +473,9 @@ fn main() {
     }
     let ms = |v: f64| v * 1e3;
     println!(
-        "{:<14} {:>24} | {:>8.1} {:>8.1} {:>8.1} {:>8.1} | {:>8.1} {:>8.1} {:>8.1} | {:>8.1} {:>8.1} {:>8.1} | {:>5.2} {:>5.2} {:>5.2}",
+        "{:<14} {:>24} | {:>8.1} {:>8.1} {:>8.1} {:>8.1} {:>8} | {:>8.1} {:>8.1} {:>8.1} | {:>8.1} {:>8.1} {:>8.1} | {:>5.2} {:>5.2} {:>5.2}",
         "total", "",
-        ms(sums[0][0]), ms(gemm_sum), ms(sums[0][1]), ms(sums[0][2]),
+        ms(sums[0][0]), ms(gemm_sum), ms(sums[0][1]), ms(sums[0][2]), "",
         ms(sums[1][0]), ms(sums[1][1]), ms(sums[1][2]),
         ms(sums[2][0]), ms(sums[2][1]), ms(sums[2][2]),
         sums[0][0] / sums[2][0], sums[0][1] / sums[2][1], sums[0][2] / sums[2][2],
@@ -515,6 +536,17 @@ fn main() {
                 std::hint::black_box(out.disparities[0].clone().into_data());
             };
             let ours = fastest(repeats, &mut run);
+            conv::set_phase_split(false);
+            let col2im = fastest(repeats, &mut run);
+            conv::set_phase_split(true);
+            println!(
+                "round {} batch {batch}: monoba {:.1} ms with the phase split, {:.1} ms with \
+                 col2im: {:.2}x",
+                round + 1,
+                ours * 1e3,
+                col2im * 1e3,
+                col2im / ours
+            );
             if let Some(gemm) = without_direct(|| fastest(repeats, &mut run)) {
                 println!(
                     "round {} batch {batch}: monoba {:.1} ms with the direct kernel, {:.1} ms \

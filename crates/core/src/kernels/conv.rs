@@ -879,13 +879,28 @@ pub fn conv2d_input_grad<E: Element>(
     if input_grad_direct(g, images, dy, weight, &mut dx) {
         return dx;
     }
+    if phase_split_enabled() && suits_phases(g) {
+        input_grad_by_phase(g, images, dy, weight, &mut dx);
+        return dx;
+    }
+    input_grad_col2im(g, images, dy, weight, &mut dx);
+    dx
+}
+
+/// The input gradient as `col2im(Wᵀ · dy)`, band by band, into `dx` (overwritten).
+fn input_grad_col2im<E: Element>(
+    g: &ConvGeometry,
+    images: usize,
+    dy: &[E],
+    weight: &[E],
+    dx: &mut [E],
+) {
     let plan = Plan::new(g, images);
     if g.output_plane() > 0 && g.input_plane() > 0 {
         dx.par_chunks_mut(plan.group * g.input_plane())
             .zip(dy.par_chunks(plan.group * g.output_plane()))
             .for_each(|(dxb, dyb)| input_grad_task(g, &plan, dyb, weight, dxb));
     }
-    dx
 }
 
 /// The input gradient of a stride-1 convolution as a forward convolution of `dy` with the
@@ -939,6 +954,214 @@ fn input_grad_direct<E: Element>(
         }
     }
     E::direct_conv2d(&t, images, dy, &turned, None, dx)
+}
+
+/// Fewest input-gradient channels (GEMM rows) and output-gradient pixels per image for which
+/// the phase split beats im2col's `col2im`: below them the split's GEMMs are too thin.
+const PHASE_MIN_CHANNELS: usize = 8;
+/// See [`PHASE_MIN_CHANNELS`].
+const PHASE_MIN_PIXELS: usize = MIN_COLUMNS;
+
+/// 0: unknown yet; 1: off; 2: on.
+static PHASES_ENABLED: std::sync::atomic::AtomicU8 = std::sync::atomic::AtomicU8::new(0);
+
+/// Switches the phase split of strided input gradients ([`input_grad_by_phase`]) on or off
+/// for the whole process (benchmarks compare the two paths; `MONOBA_PHASE_GRAD=0` switches it
+/// off at start-up).
+pub fn set_phase_split(on: bool) {
+    PHASES_ENABLED.store(if on { 2 } else { 1 }, std::sync::atomic::Ordering::Relaxed);
+}
+
+fn phase_split_enabled() -> bool {
+    use std::sync::atomic::Ordering;
+    let mut state = PHASES_ENABLED.load(Ordering::Relaxed);
+    if state == 0 {
+        let off = std::env::var("MONOBA_PHASE_GRAD").is_ok_and(|v| v == "0");
+        state = if off { 1 } else { 2 };
+        PHASES_ENABLED.store(state, Ordering::Relaxed);
+    }
+    state == 2
+}
+
+/// Whether [`input_grad_by_phase`] should run `g`'s input gradient: a strided convolution
+/// (so also every stride-2 transposed convolution's forward pass) with enough channels and
+/// pixels to fill its GEMMs.
+fn suits_phases(g: &ConvGeometry) -> bool {
+    g.stride != [1, 1]
+        && g.channels_in >= PHASE_MIN_CHANNELS
+        && g.output_pixels() >= PHASE_MIN_PIXELS
+        && g.channels_out > 0
+        && g.input_plane() > 0
+}
+
+/// The taps of one dimension that land on input phase `r`: kernel offsets `r, r + s, ..`
+/// below `k`.
+fn phase_taps(k: usize, s: usize, r: usize) -> usize {
+    if r < k {
+        (k - r).div_ceil(s)
+    } else {
+        0
+    }
+}
+
+/// The input positions of phase `r` of one dimension as `q` in `[lo, hi)`, position
+/// `q · s + r − pad` (input size `n`).
+fn phase_range(n: usize, s: usize, pad: usize, r: usize) -> (usize, usize) {
+    let lo = pad.saturating_sub(r).div_ceil(s);
+    let hi = if n + pad > r {
+        (n + pad - r - 1) / s + 1
+    } else {
+        0
+    };
+    (lo, hi.max(lo))
+}
+
+/// The input gradient of a strided convolution, split by sub-pixel phase: into `dx`
+/// (zero-filled, `[images, C_in, H, W]`).
+///
+/// Convention: input position `y` with `(y + pad) mod s = r` is written `q · s + r − pad`;
+/// only kernel rows `r + t · s` reach it, from output row `q − t`. So each of the `s²`
+/// phases is a stride-1 correlation of the output gradient with its `⌈k/s⌉²`-tap part of the
+/// kernel, computed as one accumulated GEMM per tap (`W_tapᵀ [C_in, C_out]` times a shifted
+/// view of the zero-padded output gradient) and written to every `s`-th pixel. im2col's
+/// path instead writes a `C_in · k²`-row patch matrix and scatter-adds it (`col2im`), which
+/// for a stride-2 layer is `k²/s²` times the gradient's size in extra memory traffic.
+///
+/// The views run over whole rows of the padded gradient (`cols` wide), so each tap's view is
+/// one contiguous run; the columns past a phase's width are computed and discarded.
+fn input_grad_by_phase<E: Element>(
+    g: &ConvGeometry,
+    images: usize,
+    dy: &[E],
+    weight: &[E],
+    dx: &mut [E],
+) {
+    let [kh, kw] = g.kernel;
+    let [sy, sx] = g.stride;
+    let [py, px] = g.padding;
+    let [ih, iw] = g.input;
+    let [oh, ow] = g.output;
+    let (cin, cout) = (g.channels_in, g.channels_out);
+    // Phases of each dimension: (phase, taps, q range).
+    let phases = |k, s, pad, n| -> Vec<(usize, usize, (usize, usize))> {
+        (0..s)
+            .map(|r| (r, phase_taps(k, s, r), phase_range(n, s, pad, r)))
+            .filter(|&(_, taps, (lo, hi))| taps > 0 && hi > lo)
+            .collect()
+    };
+    let rows_p = phases(kh, sy, py, ih);
+    let cols_p = phases(kw, sx, px, iw);
+    if rows_p.is_empty() || cols_p.is_empty() {
+        return;
+    }
+    // The padded gradient covers output positions [lo, hi) of each dimension: every
+    // `q − t` a phase reads. Signed, since `q − t` may be negative.
+    let span = |p: &[(usize, usize, (usize, usize))]| {
+        let lo = p
+            .iter()
+            .map(|&(_, taps, (q0, _))| q0 as isize - (taps as isize - 1))
+            .min()
+            .unwrap_or(0);
+        let hi = p
+            .iter()
+            .map(|&(_, _, (_, q1))| q1 as isize)
+            .max()
+            .unwrap_or(0);
+        (lo, hi)
+    };
+    let (ry_lo, ry_hi) = span(&rows_p);
+    let (rx_lo, rx_hi) = span(&cols_p);
+    let rows = (ry_hi - ry_lo) as usize;
+    let cols = (rx_hi - rx_lo) as usize;
+    // One spare row per channel: the last view of a channel runs `cols − 1` past its end.
+    let plane = (rows + 1) * cols;
+    let mut padded = vec![E::zero(); images * cout * plane];
+    padded
+        .par_chunks_mut(plane)
+        .zip(dy.par_chunks(oh * ow))
+        .for_each(|(dst, src)| {
+            // Output positions inside both the gradient and the padded span.
+            let inside = |lo: isize, hi: isize, n: usize| {
+                (
+                    lo.max(0) as usize,
+                    (hi.min(n as isize)).max(lo.max(0)) as usize,
+                )
+            };
+            let (y0, y1) = inside(ry_lo, ry_hi, oh);
+            let (x0, x1) = inside(rx_lo, rx_hi, ow);
+            for oy in y0..y1 {
+                let r = (oy as isize - ry_lo) as usize;
+                let c = (x0 as isize - rx_lo) as usize;
+                dst[r * cols + c..][..x1 - x0].copy_from_slice(&src[oy * ow + x0..][..x1 - x0]);
+            }
+        });
+    // Per tap (ky, kx): W[.., .., ky, kx]ᵀ as a dense [C_in, C_out] matrix.
+    let mut taps = vec![E::zero(); kh * kw * cin * cout];
+    for co in 0..cout {
+        for ci in 0..cin {
+            for t in 0..kh * kw {
+                taps[(t * cin + ci) * cout + co] = weight[(co * cin + ci) * kh * kw + t];
+            }
+        }
+    }
+    // Tasks: (image, row phase, column phase, band of phase rows).
+    let mut tasks = Vec::new();
+    for b in 0..images {
+        for &(ry, ty, (qy0, qy1)) in &rows_p {
+            let band = (BAND_ELEMENTS / (cin * cols).max(1)).max(MIN_COLUMNS.div_ceil(cols));
+            let band = band.clamp(1, qy1 - qy0);
+            for &(rx, tx, (qx0, qx1)) in &cols_p {
+                for a in (qy0..qy1).step_by(band) {
+                    tasks.push((b, (ry, ty), (rx, tx, qx0, qx1), (a, band.min(qy1 - a))));
+                }
+            }
+        }
+    }
+    let out = SharedOut(dx.as_mut_ptr());
+    let dx_len = dx.len();
+    tasks
+        .par_iter()
+        .for_each(|&(b, (ry, ty), (rx, tx, qx0, qx1), (a, n))| {
+            let width = n * cols;
+            let mut acc = Buffer::take();
+            acc.resize(cin * width, E::zero());
+            let image = &padded[b * cout * plane..(b + 1) * cout * plane];
+            let mut first = true;
+            for t in 0..ty {
+                for u in 0..tx {
+                    let (ky, kx) = (ry + t * sy, rx + u * sx);
+                    let lhs = View::dense(
+                        &taps[(ky * kw + kx) * cin * cout..][..cin * cout],
+                        cin,
+                        cout,
+                    );
+                    let row = (a as isize - t as isize - ry_lo) as usize;
+                    let col = (qx0 as isize - u as isize - rx_lo) as usize;
+                    let start = row * cols + col;
+                    let rhs = View::strided(&image[start..], cout, width, plane);
+                    matmul(&mut acc, width, lhs, rhs, !first, Parallelism::None);
+                    first = false;
+                }
+            }
+            // Phase pixel (q, j) is input pixel (q · s + r − pad, (qx0 + j) · s + rx − pad).
+            for ci in 0..cin {
+                for i in 0..n {
+                    let y = (a + i) * sy + ry - py;
+                    let x0 = qx0 * sx + rx - px;
+                    let src = &acc[ci * width + i * cols..][..qx1 - qx0];
+                    let offset = (b * cin + ci) * ih * iw + y * iw + x0;
+                    assert!(
+                        offset + (qx1 - qx0 - 1) * sx < dx_len,
+                        "input gradient: phase outside the plane"
+                    );
+                    for (j, v) in src.iter().enumerate() {
+                        // SAFETY: inside `dx` (checked above); phases and bands write
+                        // disjoint pixels, and `dx` stays borrowed until every task ends.
+                        unsafe { *out.get().add(offset + j * sx) = *v };
+                    }
+                }
+            }
+        });
 }
 
 /// Convolution weight gradient: `[C_out, C_in, kh, kw]` from the input and the output gradient.
@@ -1004,4 +1227,67 @@ pub fn bias_grad<E: Element>(dy: &[E], images: usize, channels: usize) -> Vec<E>
         }
     }
     db
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A small deterministic generator (xorshift) for test data in `[-1, 1)`.
+    fn values(seed: u64, n: usize) -> Vec<f64> {
+        let mut s = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
+        (0..n)
+            .map(|_| {
+                s ^= s << 13;
+                s ^= s >> 7;
+                s ^= s << 17;
+                (s >> 11) as f64 / (1u64 << 52) as f64 - 1.0
+            })
+            .collect()
+    }
+
+    /// The phase split against `col2im` in f64 on strided convolutions: the networks'
+    /// stride-2 3x3, 5x5 and 7x7 layers and their transposed forms (output padding), odd
+    /// sizes, asymmetric and large padding, a kernel smaller than the stride (phases with no
+    /// taps), stride 3 and unequal strides, several bands and images.
+    #[test]
+    fn the_phase_split_input_gradient_equals_col2im() {
+        // (channels, kernel, stride, padding, input size, images)
+        type Case = (
+            [usize; 2],
+            [usize; 2],
+            [usize; 2],
+            [(usize, usize); 2],
+            [usize; 2],
+            usize,
+        );
+        let cases: &[Case] = &[
+            ([8, 6], [3, 3], [2, 2], [(1, 1), (1, 1)], [33, 40], 1),
+            ([9, 5], [5, 5], [2, 2], [(2, 2), (2, 2)], [35, 31], 2),
+            ([8, 4], [7, 7], [2, 2], [(3, 3), (3, 3)], [36, 42], 1),
+            ([8, 3], [3, 3], [2, 2], [(1, 2), (1, 2)], [32, 32], 3),
+            ([10, 3], [3, 3], [2, 2], [(0, 1), (2, 0)], [35, 33], 1),
+            ([8, 2], [1, 1], [2, 2], [(0, 0), (0, 0)], [33, 35], 1),
+            ([8, 3], [4, 5], [3, 3], [(2, 0), (0, 3)], [49, 50], 2),
+            ([12, 4], [3, 5], [2, 3], [(1, 1), (2, 2)], [40, 61], 1),
+            ([8, 2], [3, 3], [2, 2], [(4, 4), (4, 4)], [30, 30], 1),
+            ([16, 3], [3, 3], [2, 2], [(1, 1), (1, 1)], [180, 160], 1),
+        ];
+        for &(channels, kernel, stride, padding, input, images) in cases {
+            let g = ConvGeometry::convolution(channels, kernel, stride, padding, input);
+            assert!(suits_phases(&g), "{g:?} does not take the phase split");
+            let dy = values(1, images * g.output_plane());
+            let w = values(2, g.channels_out * g.patch_len());
+            let mut reference = vec![0.0; images * g.input_plane()];
+            input_grad_col2im(&g, images, &dy, &w, &mut reference);
+            let mut ours = vec![0.0; images * g.input_plane()];
+            input_grad_by_phase(&g, images, &dy, &w, &mut ours);
+            let worst = ours
+                .iter()
+                .zip(&reference)
+                .map(|(a, b)| (a - b).abs())
+                .fold(0.0, f64::max);
+            assert!(worst < 1e-12, "{g:?}: largest difference {worst}");
+        }
+    }
 }

@@ -82,6 +82,9 @@ fn conv_cases() -> Vec<Case> {
         // Rows wide enough for the direct kernel, with partial channel and pixel tiles.
         Case::conv(2, [5, 13], 5, 1, [9, 40]),
         Case::conv(1, [3, 8], 7, 2, [20, 60]),
+        // Strided, with enough channels and pixels for the input gradient's phase split.
+        Case::conv(2, [8, 5], 3, 2, [34, 33]),
+        Case::conv(1, [9, 4], 5, 2, [36, 40]),
     ]
 }
 
@@ -156,6 +159,8 @@ fn transposed_cases() -> Vec<TransposedCase> {
         decoder(1, [5, 3], [1, 1]),
         decoder(3, [19, 1], [4, 7]),
         decoder(2, [16, 8], [24, 40]),
+        // Enough output channels and input pixels for the phase split.
+        decoder(1, [6, 9], [17, 20]),
         TransposedCase {
             batch: 2,
             channels: [3, 4],
