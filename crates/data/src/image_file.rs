@@ -5,20 +5,9 @@
 use std::io::{BufRead, Seek};
 use std::path::Path;
 
-use image::{DynamicImage, ImageFormat, ImageReader, ImageResult, Limits};
+use image::{DynamicImage, ImageFormat, ImageReader, ImageResult};
 
-/// The largest width or height a frame may declare. KITTI's frames are 1242x375,
-/// Cityscapes' 2048x1024 and 8K video's 7680x4320; past this a file is not a camera frame.
-pub const MAX_IMAGE_SIDE: u32 = 16384;
-
-/// The limits every decode runs under: the crate's default allocation limit (512 MiB) and
-/// [`MAX_IMAGE_SIDE`].
-pub fn limits() -> Limits {
-    let mut limits = Limits::default();
-    limits.max_image_width = Some(MAX_IMAGE_SIDE);
-    limits.max_image_height = Some(MAX_IMAGE_SIDE);
-    limits
-}
+pub use monoba_kitti::image_limits::{limits, MAX_IMAGE_SIDE};
 
 /// Decodes the image file at `path` (format from its extension, as `image::open` does) under
 /// [`limits`].

@@ -274,15 +274,17 @@ pub const BENCHMARK_DEPTH_SCALE: f32 = 256.0;
 /// Reads a KITTI depth-benchmark ground-truth PNG (`proj_depth/groundtruth/image_02/*.png`,
 /// uint16 / 256).
 pub fn read_benchmark_depth(path: &Path) -> Result<DepthMap> {
-    let reader = image::ImageReader::open(path).map_err(|e| KittiError::io(path, e))?;
+    let mut reader = image::ImageReader::open(path).map_err(|e| KittiError::io(path, e))?;
+    reader.limits(crate::image_limits::limits());
     benchmark_depth(path, reader.decode())
 }
 
 /// Decodes `bytes`, the contents of the depth-benchmark PNG at `path` (see
 /// [`read_benchmark_depth`]).
 pub fn parse_benchmark_depth(path: &Path, bytes: &[u8]) -> Result<DepthMap> {
-    let reader =
+    let mut reader =
         image::ImageReader::with_format(std::io::Cursor::new(bytes), image::ImageFormat::Png);
+    reader.limits(crate::image_limits::limits());
     benchmark_depth(path, reader.decode())
 }
 

@@ -14,6 +14,7 @@
 pub mod calib;
 pub mod error;
 pub mod gt_depth;
+pub mod image_limits;
 pub mod layout;
 pub mod oxts;
 pub mod splits;

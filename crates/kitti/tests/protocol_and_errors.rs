@@ -334,6 +334,50 @@ fn benchmark_ground_truth_png_is_uint16_over_256() {
     assert!(msg.contains("cannot decode"), "{msg}");
 }
 
+/// A depth PNG that declares a side beyond `image_limits::MAX_IMAGE_SIDE` is refused before
+/// decoding, by both readers, with the file named (a small file may declare a huge picture).
+#[test]
+fn a_benchmark_png_declaring_a_huge_side_is_refused() {
+    use monoba_kitti::gt_depth::{parse_benchmark_depth, read_benchmark_depth};
+    use monoba_kitti::image_limits::MAX_IMAGE_SIDE;
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("0000000007.png");
+    let wide = MAX_IMAGE_SIDE + 1;
+    image::ImageBuffer::<image::Luma<u16>, _>::from_raw(wide, 1, vec![256u16; wide as usize])
+        .unwrap()
+        .save(&path)
+        .unwrap();
+    let bytes = std::fs::read(&path).unwrap();
+    assert!(
+        bytes.len() < 4096,
+        "the test file is small: {} bytes",
+        bytes.len()
+    );
+    for err in [
+        read_benchmark_depth(&path).unwrap_err(),
+        parse_benchmark_depth(&path, &bytes).unwrap_err(),
+    ] {
+        let msg = err.to_string();
+        assert!(
+            msg.contains("0000000007.png") && msg.to_lowercase().contains("limit"),
+            "{msg}"
+        );
+    }
+    // At the cap itself the picture decodes.
+    image::ImageBuffer::<image::Luma<u16>, _>::from_raw(
+        MAX_IMAGE_SIDE,
+        1,
+        vec![256u16; MAX_IMAGE_SIDE as usize],
+    )
+    .unwrap()
+    .save(&path)
+    .unwrap();
+    assert_eq!(
+        read_benchmark_depth(&path).unwrap().width,
+        MAX_IMAGE_SIDE as usize
+    );
+}
+
 #[test]
 fn drive_layout_finds_png_or_jpeg_images() {
     use monoba_kitti::layout::Drive;
