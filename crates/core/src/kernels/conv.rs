@@ -956,8 +956,10 @@ fn input_grad_direct<E: Element>(
     E::direct_conv2d(&t, images, dy, &turned, None, dx)
 }
 
-/// Fewest input-gradient channels (GEMM rows) and output-gradient pixels per image for which
-/// the phase split beats im2col's `col2im`: below them the split's GEMMs are too thin.
+/// Fewest input-gradient channels (the split's GEMM rows) and output-gradient pixels per image
+/// for the phase split. Below 8 rows most of a micro-kernel's rows would idle (DispNet's `cnv1`
+/// and the SR layer have 3 and 1), and planes under [`MIN_COLUMNS`] pixels are the ones im2col
+/// batches across images. Layer timings: experiments/2026-12-22-phase-split-avx2.md.
 const PHASE_MIN_CHANNELS: usize = 8;
 /// See [`PHASE_MIN_CHANNELS`].
 const PHASE_MIN_PIXELS: usize = MIN_COLUMNS;
