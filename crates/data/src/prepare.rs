@@ -167,7 +167,8 @@ pub fn read_snippets(path: &Path) -> Result<Vec<Snippet>> {
 
 /// [`read_snippets`] of `text`, the contents of `path` (named in errors).
 pub fn parse_snippets(path: &Path, text: &str) -> Result<Vec<Snippet>> {
-    text.lines()
+    monoba_kitti::without_bom(text)
+        .lines()
         .enumerate()
         .filter(|(_, l)| !l.trim().is_empty())
         .map(|(i, l)| {

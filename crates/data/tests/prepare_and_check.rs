@@ -467,3 +467,17 @@ fn a_prepare_that_failed_half_way_is_replaced_by_force() {
     prepare(&[seq], &forced, &out, &|| {}).unwrap();
     assert!(out.join(MARKER_FILE).is_file() && !out.join(PARTIAL_MARKER).exists());
 }
+
+/// A byte-order mark at the start of a snippet list (a Windows editor's) is not part of the
+/// first sequence name.
+#[test]
+fn a_snippet_list_with_a_byte_order_mark_reads_its_first_sequence_by_name() {
+    let snippets = monoba_data::prepare::parse_snippets(
+        std::path::Path::new("train.txt"),
+        "\u{feff}drive_a 0000000001 0000000002 0000000003\ndrive_b 4 5 6\n",
+    )
+    .unwrap();
+    assert_eq!(snippets[0].sequence, "drive_a");
+    assert_eq!(snippets[0].frames, vec![1, 2, 3]);
+    assert_eq!(snippets[1].sequence, "drive_b");
+}

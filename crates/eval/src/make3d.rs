@@ -47,7 +47,9 @@ pub fn parse_make3d_depth(path: &Path, bytes: &[u8]) -> Result<DepthMap> {
         .find_by_name("Position3DGrid")
         .ok_or_else(|| bad("no array named `Position3DGrid`".to_string()))?;
     let size = array.size();
-    if size.len() != 3 || size[2] < 4 {
+    // Every Make3D test grid is 55 x 305 x 4; any other size is not one, and evaluating it
+    // would crop and compare the wrong pixels.
+    if size.as_slice() != [GRID_SHAPE.0, GRID_SHAPE.1, 4] {
         return Err(bad(format!(
             "`Position3DGrid` has size {size:?}, expected [55, 305, 4]"
         )));

@@ -182,7 +182,22 @@ fn corrupt_or_wrong_mat_files_are_clear_errors() {
     assert!(msg.contains("Position3DGrid"), "{msg}");
     write_mat(&path, "Position3DGrid", &[2, 2], &[1.0, 2.0, 3.0, 4.0]);
     let msg = read_make3d_depth(&path).unwrap_err().to_string();
-    assert!(msg.contains("[2, 2]"), "{msg}");
+    assert!(
+        msg.contains("[2, 2]") && msg.contains("broken.mat"),
+        "{msg}"
+    );
+    // A whole grid of another size is refused too, not cropped and compared.
+    for dims in [[55, 300, 4], [54, 305, 4], [55, 305, 5]] {
+        let values = vec![1.0; dims.iter().product()];
+        write_mat(&path, "Position3DGrid", &dims, &values);
+        let msg = read_make3d_depth(&path).unwrap_err().to_string();
+        assert!(
+            msg.contains("broken.mat")
+                && msg.contains(&format!("{dims:?}"))
+                && msg.contains("expected [55, 305, 4]"),
+            "{msg}"
+        );
+    }
     let msg = read_make3d_depth(&dir.path().join("missing.mat"))
         .unwrap_err()
         .to_string();

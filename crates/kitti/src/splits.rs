@@ -103,8 +103,8 @@ impl SplitList {
         })
     }
 
-    /// Checks that the file `file_of(entry)` exists for every entry; the first missing one is an
-    /// error naming the split line and the file.
+    /// Checks that the file `file_of(entry)` exists for every entry; the first missing one (or
+    /// a folder or dangling link in its place) is an error naming the split line and the file.
     pub fn check_files(
         &self,
         file_of: impl Fn(&SplitEntry) -> Result<PathBuf>,
@@ -115,18 +115,26 @@ impl SplitList {
             .map(|(i, e)| {
                 let path = file_of(e)?;
                 if path.is_file() {
-                    Ok(path)
-                } else {
-                    Err(KittiError::MissingFile {
-                        path,
-                        context: Some(format!(
-                            "named by line {} of {}: `{}`",
-                            i + 1,
-                            self.path.display(),
-                            e.to_monodepth2_line()
-                        )),
-                    })
+                    return Ok(path);
                 }
+                let context = format!(
+                    "named by line {} of {}: `{}`",
+                    i + 1,
+                    self.path.display(),
+                    e.to_monodepth2_line()
+                );
+                // A folder or a dangling link is not "missing": say what is there.
+                if let Some(KittiError::NotAFile { path, message }) = KittiError::not_a_file(&path)
+                {
+                    return Err(KittiError::NotAFile {
+                        path,
+                        message: format!("{message} ({context})"),
+                    });
+                }
+                Err(KittiError::MissingFile {
+                    path,
+                    context: Some(context),
+                })
             })
             .collect()
     }

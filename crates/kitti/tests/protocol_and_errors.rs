@@ -246,6 +246,28 @@ fn split_line_with_missing_file_names_line_and_file() {
         err.contains("0000000069.bin") && err.contains("line 1") && err.contains("files.txt"),
         "{err}"
     );
+    // A folder where the scan belongs, and a link to nothing, are named as such.
+    let scan = list.entries[0].drive_in(dir.path()).velodyne(69);
+    std::fs::create_dir_all(&scan).unwrap();
+    let check = || {
+        list.check_files(|e| Ok(e.drive_in(dir.path()).velodyne(e.frame)))
+            .unwrap_err()
+            .to_string()
+    };
+    let err = check();
+    assert!(
+        err.contains("a folder where a file belongs")
+            && err.contains("line 1")
+            && !err.contains("missing"),
+        "{err}"
+    );
+    std::fs::remove_dir(&scan).unwrap();
+    std::os::unix::fs::symlink(dir.path().join("nowhere.bin"), &scan).unwrap();
+    let err = check();
+    assert!(
+        err.contains("points nowhere") && err.contains("line 1") && err.contains("0000000069.bin"),
+        "{err}"
+    );
 }
 
 #[test]

@@ -21,13 +21,15 @@ pub struct Args {
 
 pub fn run(args: Args) -> Result<()> {
     let paths: Vec<PathBuf> = match &args.files {
-        Some(list) => std::fs::read_to_string(list)
-            .with_context(|| format!("reading {}", list.display()))?
-            .lines()
-            .map(str::trim)
-            .filter(|l| !l.is_empty())
-            .map(|name| args.gt_dir.join(format!("depth_sph_corr-{name}.mat")))
-            .collect(),
+        Some(list) => monoba_kitti::without_bom(
+            &std::fs::read_to_string(list)
+                .with_context(|| format!("reading {}", list.display()))?,
+        )
+        .lines()
+        .map(str::trim)
+        .filter(|l| !l.is_empty())
+        .map(|name| args.gt_dir.join(format!("depth_sph_corr-{name}.mat")))
+        .collect(),
         None => {
             let mut v: Vec<PathBuf> = std::fs::read_dir(&args.gt_dir)
                 .with_context(|| format!("reading {}", args.gt_dir.display()))?
