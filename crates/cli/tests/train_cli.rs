@@ -499,6 +499,33 @@ fn bad_flags_are_refused_before_any_work_naming_the_flag() {
         ),
         (
             vec![
+                "predict",
+                "--checkpoint",
+                "x",
+                "--input",
+                "y",
+                "--out",
+                s(&out),
+                "--scale=-2",
+            ],
+            "--scale -2",
+        ),
+        (
+            vec![
+                "predict",
+                "--checkpoint",
+                "x",
+                "--input",
+                "y",
+                "--out",
+                s(&out),
+                "--scale",
+                "NaN",
+            ],
+            "--scale NaN",
+        ),
+        (
+            vec![
                 "train",
                 "--data",
                 "d",

@@ -189,6 +189,23 @@ fn singular_poses_are_errors_naming_where_they_are_not_panics() {
         .unwrap_err()
         .to_string();
     assert!(e.contains("pairwise.npy") && e.contains("pose 1"), "{e}");
+    // A NaN or an infinity in an otherwise valid pose is named by its index too.
+    for bad in [f64::NAN, f64::INFINITY] {
+        let mut finite = stack.clone();
+        finite[[1, 1, 1]] = 1.0;
+        finite[[1, 0, 0]] = 1.0;
+        finite[[1, 2, 2]] = 1.0;
+        finite[[1, 3, 3]] = 1.0;
+        finite[[2, 0, 3]] = bad;
+        ndarray_npy::write_npy(&npy, &finite).unwrap();
+        let e = monoba_eval::pose::read_pose_npy(&npy)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("pairwise.npy") && e.contains("pose 2") && e.contains("non-finite"),
+            "{bad}: {e}"
+        );
+    }
     // A zero quaternion in a TUM file.
     let tum = dir.path().join("snippet.txt");
     std::fs::write(&tum, "0.0 0 0 0 0 0 0 1\n0.1 0 0 0 0 0 0 0\n").unwrap();
