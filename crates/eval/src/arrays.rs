@@ -522,6 +522,33 @@ mod tests {
         }
     }
 
+    /// A `shapes` entry larger than the stored maps (or not positive) is refused, naming the
+    /// entry and the data's size, instead of cropping past the data.
+    #[test]
+    fn shapes_that_do_not_fit_the_stored_maps_are_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("gt.npz");
+        let (data, _) = stack(&[m(2, 3, 1.0), m(2, 3, 5.0)]);
+        for (entry, bad_shape) in [(1, [3, 3]), (0, [2, 4]), (1, [0, 2]), (0, [-1, 3])] {
+            let mut shapes = Array2::<i32>::from_elem((2, 2), 2);
+            shapes[[entry, 0]] = bad_shape[0];
+            shapes[[entry, 1]] = bad_shape[1];
+            std::fs::write(&path, npz_bytes(&data, Some(&shapes)).unwrap()).unwrap();
+            let msg = read_maps(&path).unwrap_err().to_string();
+            assert!(
+                msg.contains("gt.npz")
+                    && msg.contains(&format!("shapes[{entry}]"))
+                    && msg.contains("does not fit the 2x3 data"),
+                "{bad_shape:?}: {msg}"
+            );
+        }
+        // Shapes inside the data crop it.
+        let shapes = Array2::<i32>::from_shape_vec((2, 2), vec![2, 3, 1, 2]).unwrap();
+        std::fs::write(&path, npz_bytes(&data, Some(&shapes)).unwrap()).unwrap();
+        let maps = read_maps(&path).unwrap();
+        assert_eq!((maps[1].height, maps[1].width), (1, 2));
+    }
+
     #[test]
     fn ragged_ground_truth_round_trips_through_npz() {
         let dir = tempfile::tempdir().unwrap();
