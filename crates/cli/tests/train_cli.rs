@@ -460,6 +460,20 @@ fn bad_flags_are_refused_before_any_work_naming_the_flag() {
     let demo_out = root.join("demo");
     let out = root.join("out");
     let run = root.join("run");
+    // `predict` on a checkpoint and input that are never read, then `extra`.
+    let predict = |extra: &[&'static str]| -> Vec<&str> {
+        let mut args = vec![
+            "predict",
+            "--checkpoint",
+            "x",
+            "--input",
+            "y",
+            "--out",
+            s(&out),
+        ];
+        args.extend_from_slice(extra);
+        args
+    };
     let cases: Vec<(Vec<&str>, &str)> = vec![
         (
             vec!["demo", "--out", s(&demo_out), "--steps", "0"],
@@ -469,61 +483,10 @@ fn bad_flags_are_refused_before_any_work_naming_the_flag() {
             vec!["demo", "--out", s(&demo_out), "--width", "100"],
             "multiples of 8",
         ),
-        (
-            vec![
-                "predict",
-                "--checkpoint",
-                "x",
-                "--input",
-                "y",
-                "--out",
-                s(&out),
-                "--batch",
-                "0",
-            ],
-            "--batch 0",
-        ),
-        (
-            vec![
-                "predict",
-                "--checkpoint",
-                "x",
-                "--input",
-                "y",
-                "--out",
-                s(&out),
-                "--scale",
-                "0",
-            ],
-            "--scale",
-        ),
-        (
-            vec![
-                "predict",
-                "--checkpoint",
-                "x",
-                "--input",
-                "y",
-                "--out",
-                s(&out),
-                "--scale=-2",
-            ],
-            "--scale -2",
-        ),
-        (
-            vec![
-                "predict",
-                "--checkpoint",
-                "x",
-                "--input",
-                "y",
-                "--out",
-                s(&out),
-                "--scale",
-                "NaN",
-            ],
-            "--scale NaN",
-        ),
+        (predict(&["--batch", "0"]), "--batch 0"),
+        (predict(&["--scale", "0"]), "--scale"),
+        (predict(&["--scale=-2"]), "--scale -2"),
+        (predict(&["--scale", "NaN"]), "--scale NaN"),
         (
             vec![
                 "train",

@@ -439,7 +439,8 @@ fn main() {
         // input gradient) with the split off: im2col's col2im.
         let col2im = if l.stride > 1 {
             conv::set_phase_split(false);
-            let t = time_layer(l, true, repeats, false);
+            // A transposed layer's forward alone; a convolution's input gradient needs all three.
+            let t = time_layer(l, true, repeats, l.transposed);
             conv::set_phase_split(true);
             if l.transposed {
                 t[0]

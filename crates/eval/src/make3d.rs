@@ -51,7 +51,8 @@ pub fn parse_make3d_depth(path: &Path, bytes: &[u8]) -> Result<DepthMap> {
     // would crop and compare the wrong pixels.
     if size.as_slice() != [GRID_SHAPE.0, GRID_SHAPE.1, 4] {
         return Err(bad(format!(
-            "`Position3DGrid` has size {size:?}, expected [55, 305, 4]"
+            "`Position3DGrid` has size {size:?}, expected [{}, {}, 4]",
+            GRID_SHAPE.0, GRID_SHAPE.1
         )));
     }
     let (rows, cols) = (size[0], size[1]);

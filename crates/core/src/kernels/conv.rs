@@ -879,7 +879,7 @@ pub fn conv2d_input_grad<E: Element>(
     if input_grad_direct(g, images, dy, weight, &mut dx) {
         return dx;
     }
-    if phase_split_enabled() && suits_phases(g) {
+    if PHASE_SPLIT.is_on() && suits_phases(g) {
         input_grad_by_phase(g, images, dy, weight, &mut dx);
         return dx;
     }
@@ -964,25 +964,13 @@ const PHASE_MIN_CHANNELS: usize = 8;
 /// See [`PHASE_MIN_CHANNELS`].
 const PHASE_MIN_PIXELS: usize = MIN_COLUMNS;
 
-/// 0: unknown yet; 1: off; 2: on.
-static PHASES_ENABLED: std::sync::atomic::AtomicU8 = std::sync::atomic::AtomicU8::new(0);
+static PHASE_SPLIT: super::Switch = super::Switch::new("MONOBA_PHASE_GRAD");
 
 /// Switches the phase split of strided input gradients ([`input_grad_by_phase`]) on or off
 /// for the whole process (benchmarks compare the two paths; `MONOBA_PHASE_GRAD=0` switches it
 /// off at start-up).
 pub fn set_phase_split(on: bool) {
-    PHASES_ENABLED.store(if on { 2 } else { 1 }, std::sync::atomic::Ordering::Relaxed);
-}
-
-fn phase_split_enabled() -> bool {
-    use std::sync::atomic::Ordering;
-    let mut state = PHASES_ENABLED.load(Ordering::Relaxed);
-    if state == 0 {
-        let off = std::env::var("MONOBA_PHASE_GRAD").is_ok_and(|v| v == "0");
-        state = if off { 1 } else { 2 };
-        PHASES_ENABLED.store(state, Ordering::Relaxed);
-    }
-    state == 2
+    PHASE_SPLIT.set(on);
 }
 
 /// Whether [`input_grad_by_phase`] should run `g`'s input gradient: a strided convolution
@@ -1106,12 +1094,13 @@ fn input_grad_by_phase<E: Element>(
             }
         }
     }
-    // Tasks: (image, row phase, column phase, band of phase rows).
+    // Tasks: (image, row phase, column phase, band of phase rows), a band's sums about the
+    // size of im2col's patch band.
+    let band_rows = (BAND_ELEMENTS / (cin * cols).max(1)).max(MIN_COLUMNS.div_ceil(cols));
     let mut tasks = Vec::new();
     for b in 0..images {
         for &(ry, ty, (qy0, qy1)) in &rows_p {
-            let band = (BAND_ELEMENTS / (cin * cols).max(1)).max(MIN_COLUMNS.div_ceil(cols));
-            let band = band.clamp(1, qy1 - qy0);
+            let band = band_rows.clamp(1, qy1 - qy0);
             for &(rx, tx, (qx0, qx1)) in &cols_p {
                 for a in (qy0..qy1).step_by(band) {
                     tasks.push((b, (ry, ty), (rx, tx, qx0, qx1), (a, band.min(qy1 - a))));
@@ -1146,10 +1135,10 @@ fn input_grad_by_phase<E: Element>(
                 }
             }
             // Phase pixel (q, j) is input pixel (q · s + r − pad, (qx0 + j) · s + rx − pad).
+            let x0 = qx0 * sx + rx - px;
             for ci in 0..cin {
                 for i in 0..n {
                     let y = (a + i) * sy + ry - py;
-                    let x0 = qx0 * sx + rx - px;
                     let src = &acc[ci * width + i * cols..][..qx1 - qx0];
                     let offset = (b * cin + ci) * ih * iw + y * iw + x0;
                     assert!(

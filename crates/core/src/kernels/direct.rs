@@ -21,8 +21,6 @@
 //! The sums run over `(ci, ky, kx)` in that order in fused multiply-adds, so results differ
 //! from the GEMM path by rounding only (the tests hold them to burn's convolution).
 
-use std::sync::atomic::{AtomicU8, Ordering};
-
 use rayon::prelude::*;
 
 use super::conv::ConvGeometry;
@@ -70,25 +68,19 @@ impl Isa {
     }
 }
 
-/// 0: unknown yet; 1: off; 2: on where the CPU has a kernel.
-static ENABLED: AtomicU8 = AtomicU8::new(0);
+/// On where the CPU has a kernel, unless switched off.
+static ENABLED: super::Switch = super::Switch::new("MONOBA_DIRECT_CONV");
 
 /// Switches the direct kernel on or off for the whole process (benchmarks and tests compare
 /// the two paths; `MONOBA_DIRECT_CONV=0` switches it off at start-up).
 pub fn set_enabled(on: bool) {
-    ENABLED.store(if on { 2 } else { 1 }, Ordering::Relaxed);
+    ENABLED.set(on);
 }
 
 /// The ISA the forward convolution uses the direct kernel on, or `None` (off, or no kernel
 /// for this CPU).
 pub fn chosen() -> Option<Isa> {
-    let mut state = ENABLED.load(Ordering::Relaxed);
-    if state == 0 {
-        let off = std::env::var("MONOBA_DIRECT_CONV").is_ok_and(|v| v == "0");
-        state = if off { 1 } else { 2 };
-        ENABLED.store(state, Ordering::Relaxed);
-    }
-    if state == 2 {
+    if ENABLED.is_on() {
         Isa::detect()
     } else {
         None

@@ -190,6 +190,42 @@ impl PathSetting {
     }
 }
 
+const SWITCH_ON: u8 = 1;
+const SWITCH_OFF: u8 = 2;
+
+/// One process-wide on/off switch of a kernel variant, on unless `env=0` at first use or
+/// [`Switch::set`] says otherwise (benchmarks and tests compare a kernel with its fallback).
+pub(crate) struct Switch {
+    state: AtomicU8,
+    env: &'static str,
+}
+
+impl Switch {
+    pub(crate) const fn new(env: &'static str) -> Self {
+        Switch {
+            state: AtomicU8::new(UNSET),
+            env,
+        }
+    }
+
+    pub(crate) fn set(&self, on: bool) {
+        self.state
+            .store(if on { SWITCH_ON } else { SWITCH_OFF }, Ordering::Relaxed);
+    }
+
+    pub(crate) fn is_on(&self) -> bool {
+        match self.state.load(Ordering::Relaxed) {
+            SWITCH_ON => true,
+            SWITCH_OFF => false,
+            _ => {
+                let on = std::env::var(self.env).map_or(true, |v| v != "0");
+                self.set(on);
+                on
+            }
+        }
+    }
+}
+
 static CONV_PATH: PathSetting = PathSetting::new("MONOBA_CONV");
 static LOSS_PATH: PathSetting = PathSetting::new("MONOBA_LOSS_KERNELS");
 
