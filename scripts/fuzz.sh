@@ -20,7 +20,7 @@ train=${MONOBA_FUZZ_TRAIN:-1}
 # Debug assertions on: an integer overflow in a reader is a bug even where release wraps.
 flags=(-O -a)
 # The training crate's readers are serde_json over safe Rust, so its targets build without
-# AddressSanitizer (`-s none`): compiling burn under ASan did not finish in 25 minutes on 2 cores.
+# AddressSanitizer (`-s none`): burn compiled under ASan takes too long on a small machine (docs/fuzzing.md).
 # libFuzzer still stops on a panic, a hang or RSS over the limit.
 train_flags=(-s none --features train --target-dir target/train)
 is_train() { [[ $1 == train_* ]]; }
