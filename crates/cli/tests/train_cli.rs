@@ -145,10 +145,17 @@ fn kill_9_during_training_then_resume_loses_nothing_and_corrupts_nothing() {
             );
             std::thread::sleep(Duration::from_millis(5));
         }
+        // The lock is this child's: the file names it.
+        let lock = run.join("train.lock");
+        let holder = || std::fs::read_to_string(&lock).unwrap().trim().to_string();
+        assert_eq!(holder(), child.id().to_string(), "round {round}");
         // Mid-step, perhaps mid-checkpoint: SIGKILL, no chance to clean up.
         std::thread::sleep(Duration::from_millis(7 * round as u64));
         child.kill().unwrap();
         child.wait().unwrap();
+        // The file stays behind naming the dead process; the kernel has dropped its lock,
+        // so the next round's process takes it at once (it would exit refused otherwise).
+        assert_eq!(holder(), child.id().to_string(), "round {round}");
         resume = true;
         // Every checkpoint under a real name is complete and verifies.
         let dirs = list(&run).unwrap();

@@ -665,6 +665,60 @@ mod tests {
         assert_eq!(read_maps(&path).unwrap()[0].data, vec![1.0, 2.0, 3.0, 4.0]);
     }
 
+    /// Overwrites the uncompressed size of every entry of the zip archive `bytes`, in its local
+    /// headers and its central directory (APPNOTE 4.3.7 and 4.3.12: offsets 22 and 24).
+    fn declare_uncompressed_size(bytes: &mut [u8], size: u32) {
+        let mut i = 0;
+        while i + 4 <= bytes.len() {
+            let offset = match &bytes[i..i + 4] {
+                [0x50, 0x4b, 0x03, 0x04] => Some(22),
+                [0x50, 0x4b, 0x01, 0x02] => Some(24),
+                _ => None,
+            };
+            if let Some(o) = offset {
+                bytes[i + o..i + o + 4].copy_from_slice(&size.to_le_bytes());
+            }
+            i += 1;
+        }
+    }
+
+    #[test]
+    fn an_npz_entry_declaring_more_than_its_compressed_bytes_can_hold_is_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let maps = vec![m(4, 6, 1.0), m(4, 6, 2.0)];
+        for (method, declared) in [
+            // Stored: the entry holds exactly its declared size.
+            (zip::CompressionMethod::Stored, 1 << 30),
+            // Deflated: no stream of this size inflates past 1032 times its length.
+            (zip::CompressionMethod::Deflated, u32::MAX),
+        ] {
+            let npz = dir.path().join("gt.npz");
+            let mut w = zip::ZipWriter::new(File::create(&npz).unwrap());
+            let options = zip::write::SimpleFileOptions::default().compression_method(method);
+            w.start_file("gt_depths.npy", options).unwrap();
+            write_maps_npy(&dir.path().join("one.npy"), &maps).unwrap();
+            let npy = std::fs::read(dir.path().join("one.npy")).unwrap();
+            std::io::Write::write_all(&mut w, &npy).unwrap();
+            w.finish().unwrap();
+            assert_eq!(
+                read_maps(&npz).unwrap(),
+                maps,
+                "{method:?}: the honest archive"
+            );
+            let mut bytes = std::fs::read(&npz).unwrap();
+            declare_uncompressed_size(&mut bytes, declared);
+            std::fs::write(&npz, &bytes).unwrap();
+            let msg = read_maps(&npz).unwrap_err().to_string();
+            assert!(
+                msg.contains("gt.npz")
+                    && msg.contains("gt_depths.npy")
+                    && msg.contains(&format!("declares {declared} bytes from"))
+                    && msg.contains("damaged"),
+                "{method:?}: {msg}"
+            );
+        }
+    }
+
     #[test]
     fn f64_and_nchw_predictions_are_accepted() {
         let dir = tempfile::tempdir().unwrap();

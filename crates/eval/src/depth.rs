@@ -319,6 +319,8 @@ pub fn evaluate_image(
     // buffer, with no copies (the metrics are sums over pairs, so order does not matter).
     let mut pairs: Vec<(f64, f64)> = Vec::with_capacity(16_384);
     let mut broken = 0usize;
+    // (row, column, predicted value) of the first pixel that cannot be evaluated.
+    let mut first_broken: Option<(usize, usize, f64)> = None;
     // KITTI lidar GT is ~95 % empty: skip all-zero runs of 16 pixels in one vectorised test.
     const RUN: usize = 16;
     let right = right.min(gt.width);
@@ -340,7 +342,10 @@ pub fn evaluate_image(
                         PredKind::Disparity => 1.0 / v,
                         PredKind::Depth => v,
                     };
-                    broken += usize::from(!(depth.is_finite() && depth > 0.0));
+                    if !(depth.is_finite() && depth > 0.0) {
+                        broken += 1;
+                        first_broken.get_or_insert((r, c + k, v));
+                    }
                     pairs.push((d, depth));
                 }
             }
@@ -350,11 +355,12 @@ pub fn evaluate_image(
     if pairs.is_empty() {
         return Err(EvalError::EmptyMask { index });
     }
-    if broken > 0 {
+    if let Some((row, column, value)) = first_broken {
         return Err(EvalError::BadPrediction {
             index,
             message: format!(
-                "{broken} of {} evaluated pixels have a non-finite or non-positive {}",
+                "{broken} of {} evaluated pixels have a non-finite or non-positive {} \
+                 (the first is {value} at ground-truth row {row}, column {column})",
                 pairs.len(),
                 match options.pred_kind {
                     PredKind::Disparity => "depth (disparity 0, negative, NaN or Inf)",
@@ -726,7 +732,10 @@ mod tests {
         .unwrap_err()
         .to_string();
         // Bilinear resizing spreads the NaN to its 4 neighbours, as OpenCV does.
-        assert!(err.contains("image 1") && err.contains("4 of"), "{err}");
+        assert!(
+            err.contains("image 1") && err.contains("4 of") && err.contains("the first is NaN at"),
+            "{err}"
+        );
         let zero = constant(20, 20, 0.0);
         let err = evaluate(
             std::slice::from_ref(&g),
@@ -734,7 +743,11 @@ mod tests {
             &DepthEvalOptions::default(),
         )
         .unwrap_err();
-        assert!(err.to_string().contains("disparity 0"), "{err}");
+        assert!(
+            err.to_string().contains("disparity 0")
+                && err.to_string().contains("the first is 0 at"),
+            "{err}"
+        );
     }
 
     #[test]

@@ -256,12 +256,14 @@ pub fn evaluate_image(index: usize, gt: &DepthMap, pred_depth: &DepthMap) -> Res
         return Err(EvalError::EmptyMask { index });
     }
     // The published script would turn these into NaN metrics or a division by zero.
-    let broken = p.iter().filter(|v| !(v.is_finite() && **v > 0.0)).count();
-    if broken > 0 {
+    let is_broken = |v: &f64| !(v.is_finite() && *v > 0.0);
+    let broken = p.iter().filter(|v| is_broken(v)).count();
+    if let Some(first) = p.iter().find(|v| is_broken(v)) {
         return Err(EvalError::BadPrediction {
             index,
             message: format!(
-                "{broken} of {} evaluated pixels have a non-finite or non-positive depth",
+                "{broken} of {} evaluated pixels have a non-finite or non-positive depth \
+                 (the first is {first})",
                 p.len()
             ),
         });

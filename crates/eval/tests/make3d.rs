@@ -4,6 +4,7 @@ use std::path::Path;
 
 use monoba_eval::make3d::{evaluate, parse_make3d_depth, read_make3d_depth, GRID_SHAPE, GT_ROWS};
 use monoba_eval::DepthMap;
+use monoba_testkit::{mat_v5_bytes as mat_bytes, zlib};
 
 /// Writes a MATLAB v5 file with one uncompressed double array (MAT-File Format, MathWorks,
 /// "Level 5 MAT-File Format": 128-byte header, then a miMATRIX element with array flags,
@@ -11,61 +12,6 @@ use monoba_eval::DepthMap;
 fn write_mat(path: &Path, name: &str, dims: &[usize], data: &[f64]) {
     let dims: Vec<i32> = dims.iter().map(|&d| d as i32).collect();
     std::fs::write(path, mat_bytes(name, &dims, data, false)).unwrap();
-}
-
-/// The bytes [`write_mat`] writes, with any `dims` (negative ones too) and the matrix inside
-/// a zlib-compressed element (`miCOMPRESSED`, as MATLAB's `save -v7` writes) if `compressed`.
-fn mat_bytes(name: &str, dims: &[i32], data: &[f64], compressed: bool) -> Vec<u8> {
-    fn element(kind: u32, payload: &[u8]) -> Vec<u8> {
-        let mut v = Vec::new();
-        v.extend_from_slice(&kind.to_le_bytes());
-        v.extend_from_slice(&(payload.len() as u32).to_le_bytes());
-        v.extend_from_slice(payload);
-        while v.len() % 8 != 0 {
-            v.push(0);
-        }
-        v
-    }
-    const MI_INT8: u32 = 1;
-    const MI_INT32: u32 = 5;
-    const MI_UINT32: u32 = 6;
-    const MI_DOUBLE: u32 = 9;
-    const MI_MATRIX: u32 = 14;
-    const MX_DOUBLE_CLASS: u32 = 6;
-    let mut body = Vec::new();
-    let flags: Vec<u8> = [MX_DOUBLE_CLASS, 0]
-        .iter()
-        .flat_map(|v: &u32| v.to_le_bytes())
-        .collect();
-    body.extend(element(MI_UINT32, &flags));
-    let d: Vec<u8> = dims.iter().flat_map(|&v| v.to_le_bytes()).collect();
-    body.extend(element(MI_INT32, &d));
-    body.extend(element(MI_INT8, name.as_bytes()));
-    let r: Vec<u8> = data.iter().flat_map(|v| v.to_le_bytes()).collect();
-    body.extend(element(MI_DOUBLE, &r));
-    let mut file = vec![b' '; 116];
-    let text = b"MATLAB 5.0 MAT-file, written by monoba tests";
-    file[..text.len()].copy_from_slice(text);
-    file.extend_from_slice(&[0u8; 8]);
-    file.extend_from_slice(&0x0100u16.to_le_bytes());
-    file.extend_from_slice(b"IM");
-    let matrix = element(MI_MATRIX, &body);
-    if compressed {
-        file.extend_from_slice(&15u32.to_le_bytes());
-        let packed = zlib(&matrix);
-        file.extend_from_slice(&(packed.len() as u32).to_le_bytes());
-        file.extend(packed);
-    } else {
-        file.extend(matrix);
-    }
-    file
-}
-
-fn zlib(bytes: &[u8]) -> Vec<u8> {
-    use std::io::Write;
-    let mut z = flate2::write::ZlibEncoder::new(Vec::new(), flate2::Compression::fast());
-    z.write_all(bytes).unwrap();
-    z.finish().unwrap()
 }
 
 /// A 55x305x4 grid whose plane 3 (depth) is `depth(r, c)`, column-major.
@@ -166,7 +112,12 @@ fn exact_prediction_scores_zero_and_constant_scores_its_derived_error() {
         let e = evaluate(std::slice::from_ref(&gt), &[pred])
             .unwrap_err()
             .to_string();
-        assert!(e.contains("non-finite or non-positive depth"), "{bad}: {e}");
+        assert!(
+            e.contains("non-finite or non-positive depth")
+                && e.contains(&format!("the first is {}", bad as f64))
+                && e.contains("image 0"),
+            "{bad}: {e}"
+        );
     }
 }
 
@@ -280,4 +231,40 @@ fn a_compressed_grid_reads_like_an_uncompressed_one() {
         &mat_bytes("Position3DGrid", &dims, &data, true),
     );
     assert_eq!(plain.unwrap(), packed.unwrap());
+}
+
+/// A compressed element whose zlib stream is damaged says so, naming the file, instead of
+/// printing the decoder's raw `Custom { kind: InvalidData, .. }`.
+#[test]
+fn a_damaged_zlib_stream_in_a_compressed_mat_is_named_as_such() {
+    let dims = [55, 305, 4];
+    let whole = mat_bytes("Position3DGrid", &dims, &grid(depth_fn), true);
+    // The compressed payload starts after the 128-byte header and its 8-byte tag.
+    let mut wrong_header = whole.clone();
+    wrong_header[136..138].copy_from_slice(b"ZZ");
+    let mut wrong_checksum = whole.clone();
+    let end = wrong_checksum.len();
+    for b in &mut wrong_checksum[end - 4..] {
+        *b ^= 0xFF;
+    }
+    let mut cut_short = whole.clone();
+    // The stream loses its second half; the tag still declares the whole length.
+    let half = 136 + (whole.len() - 136) / 2;
+    cut_short.truncate(half);
+    let declared = (half - 136) as u32;
+    cut_short[132..136].copy_from_slice(&declared.to_le_bytes());
+    for (what, bytes) in [
+        ("a wrong zlib header", wrong_header),
+        ("a wrong checksum", wrong_checksum),
+        ("a stream cut short", cut_short),
+    ] {
+        let msg = mat_error(&bytes);
+        assert!(
+            msg.contains("fuzz.mat")
+                && msg.contains("not a zlib stream")
+                && !msg.contains("Custom {")
+                && !msg.contains("kind:"),
+            "{what}: {msg}"
+        );
+    }
 }

@@ -120,6 +120,76 @@ fn truncated_scan_is_an_error_naming_the_file() {
 }
 
 #[test]
+fn a_non_finite_point_in_a_scan_is_an_error_naming_the_point_field_and_value() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("0000000003.bin");
+    for (field, at, value) in [
+        ("x", 0, f32::NAN),
+        ("z", 2, f32::INFINITY),
+        ("reflectance", 3, f32::NEG_INFINITY),
+    ] {
+        let mut points = vec![[1.0, 2.0, 3.0, 0.5]; 4];
+        points[2][at] = value;
+        std::fs::write(&path, encode_scan(&points)).unwrap();
+        let err = read_scan(&path).unwrap_err();
+        assert!(
+            matches!(err, KittiError::NonFinitePoint { index: 2, .. }),
+            "{err}"
+        );
+        let msg = err.to_string();
+        assert!(
+            msg.contains("0000000003.bin")
+                && msg.contains("point 2 (byte 32)")
+                && msg.contains(&format!("{field} = {value}")),
+            "{field}: {msg}"
+        );
+        // The in-memory decoder the fuzz target drives says the same.
+        let bytes = std::fs::read(&path).unwrap();
+        assert_eq!(
+            monoba_kitti::velodyne::parse_scan(&path, &bytes)
+                .unwrap_err()
+                .to_string(),
+            msg
+        );
+    }
+}
+
+#[test]
+fn a_non_finite_calibration_number_names_the_file_line_key_and_value() {
+    let dir = tempfile::tempdir().unwrap();
+    let velo = dir.path().join("calib_velo_to_cam.txt");
+    std::fs::write(&velo, "calib_time: x\nR: 1 0 0 0 1 0 0 0 1\nT: 0 nan 0\n").unwrap();
+    let msg = monoba_kitti::calib::VeloToCam::from_file(&velo)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        msg.contains("calib_velo_to_cam.txt:3")
+            && msg.contains("`T`")
+            && msg.contains("`nan`")
+            && msg.contains("not a finite number"),
+        "{msg}"
+    );
+    // In the camera file, an infinite focal length in the rectified projection of camera 2.
+    let cam = dir.path().join("calib_cam_to_cam.txt");
+    let text = cam_to_cam_text(721.0, 1242, 375, None)
+        .replace("P_rect_02: 721 0 0 0 0 721", "P_rect_02: 721 0 0 0 0 inf");
+    assert!(text.contains("0 inf"), "the replacement took");
+    let line = text
+        .lines()
+        .position(|l| l.starts_with("P_rect_02"))
+        .unwrap()
+        + 1;
+    std::fs::write(&cam, text).unwrap();
+    let msg = CamToCam::from_file(&cam).unwrap_err().to_string();
+    assert!(
+        msg.contains(&format!("calib_cam_to_cam.txt:{line}"))
+            && msg.contains("`P_rect_02`")
+            && msg.contains("`inf`"),
+        "{msg}"
+    );
+}
+
+#[test]
 fn calibration_without_p_rect_02_names_the_key() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("calib_cam_to_cam.txt");

@@ -5,6 +5,7 @@
 //!   printed reason.
 //! - [`tiny_world`]: a small synthetic world in KITTI raw layout, fast enough for any test.
 //! - [`SplitMix64`]: a seeded generator for test inputs.
+//! - [`mat_v5_bytes`]: a minimal MATLAB v5 writer, for the Make3D ground truth.
 
 use std::path::{Path, PathBuf};
 
@@ -69,4 +70,64 @@ impl SplitMix64 {
     pub fn vec(&mut self, n: usize, lo: f64, hi: f64) -> Vec<f64> {
         (0..n).map(|_| self.uniform(lo, hi)).collect()
     }
+}
+
+/// A MATLAB v5 file holding one double array `name` of size `dims` (any `dims`, negative ones
+/// too, so readers can be tested on lies), `data` column-major. The layout is MathWorks'
+/// "MAT-File Format", Level 5: a 128-byte header, then a miMATRIX element with array flags,
+/// dimensions, name and real part, each sub-element padded to 8 bytes; if `compressed`, the
+/// matrix sits inside a zlib-compressed element (`miCOMPRESSED`, as MATLAB's `save -v7` writes).
+pub fn mat_v5_bytes(name: &str, dims: &[i32], data: &[f64], compressed: bool) -> Vec<u8> {
+    fn element(kind: u32, payload: &[u8]) -> Vec<u8> {
+        let mut v = Vec::new();
+        v.extend_from_slice(&kind.to_le_bytes());
+        v.extend_from_slice(&(payload.len() as u32).to_le_bytes());
+        v.extend_from_slice(payload);
+        while v.len() % 8 != 0 {
+            v.push(0);
+        }
+        v
+    }
+    const MI_INT8: u32 = 1;
+    const MI_INT32: u32 = 5;
+    const MI_UINT32: u32 = 6;
+    const MI_DOUBLE: u32 = 9;
+    const MI_MATRIX: u32 = 14;
+    const MI_COMPRESSED: u32 = 15;
+    const MX_DOUBLE_CLASS: u32 = 6;
+    let mut body = Vec::new();
+    let flags: Vec<u8> = [MX_DOUBLE_CLASS, 0]
+        .iter()
+        .flat_map(|v: &u32| v.to_le_bytes())
+        .collect();
+    body.extend(element(MI_UINT32, &flags));
+    let d: Vec<u8> = dims.iter().flat_map(|&v| v.to_le_bytes()).collect();
+    body.extend(element(MI_INT32, &d));
+    body.extend(element(MI_INT8, name.as_bytes()));
+    let r: Vec<u8> = data.iter().flat_map(|v| v.to_le_bytes()).collect();
+    body.extend(element(MI_DOUBLE, &r));
+    let mut file = vec![b' '; 116];
+    let text = b"MATLAB 5.0 MAT-file, written by monoba tests";
+    file[..text.len()].copy_from_slice(text);
+    file.extend_from_slice(&[0u8; 8]);
+    file.extend_from_slice(&0x0100u16.to_le_bytes());
+    file.extend_from_slice(b"IM");
+    let matrix = element(MI_MATRIX, &body);
+    if compressed {
+        file.extend_from_slice(&MI_COMPRESSED.to_le_bytes());
+        let packed = zlib(&matrix);
+        file.extend_from_slice(&(packed.len() as u32).to_le_bytes());
+        file.extend(packed);
+    } else {
+        file.extend(matrix);
+    }
+    file
+}
+
+/// `bytes` as a zlib stream.
+pub fn zlib(bytes: &[u8]) -> Vec<u8> {
+    use std::io::Write;
+    let mut z = flate2::write::ZlibEncoder::new(Vec::new(), flate2::Compression::fast());
+    z.write_all(bytes).expect("writing to memory");
+    z.finish().expect("writing to memory")
 }

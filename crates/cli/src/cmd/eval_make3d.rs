@@ -50,7 +50,13 @@ pub fn run(args: Args) -> Result<()> {
         .map(|p| read_make3d_depth(p))
         .collect::<Result<Vec<_>, _>>()?;
     let pred = read_maps(&args.pred)?;
-    let m = evaluate(&gt, &pred)?;
+    let m = evaluate(&gt, &pred).with_context(|| {
+        format!(
+            "evaluating {} against the Make3D grids of {}",
+            args.pred.display(),
+            args.gt_dir.display()
+        )
+    })?;
     for name in Make3dMetrics::NAMES {
         print!("{name:>10} | ");
     }

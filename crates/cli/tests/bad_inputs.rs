@@ -1,0 +1,261 @@
+//! Bad inputs through the commands that read them: each is refused with an error naming the
+//! file and what is wrong in it, the process exits with status 1 (no abort, no panic), and a
+//! file already written survives.
+
+mod common;
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+use common::{monoba, ok, s};
+use monoba_eval::arrays::write_maps_npy;
+use monoba_eval::DepthMap;
+use monoba_kitti::velodyne::encode_scan;
+
+/// Runs `c`, which must fail with status 1; its standard error.
+fn refused(mut c: Command) -> String {
+    let out: Output = c.output().expect("monoba runs");
+    let err = String::from_utf8_lossy(&out.stderr).into_owned();
+    assert_eq!(out.status.code(), Some(1), "{c:?}: {err}");
+    assert!(!err.contains("panicked"), "{err}");
+    err
+}
+
+/// The tiny world's first drive, frames 1 to 4, as a split list in `dir`.
+fn split_of_four(dir: &Path) -> std::path::PathBuf {
+    let split = dir.join("split.txt");
+    let lines: String = (1..=4)
+        .map(|f| format!("2011_09_26/2011_09_26_drive_0001_sync {f} l\n"))
+        .collect();
+    std::fs::write(&split, lines).unwrap();
+    split
+}
+
+fn scan_path(world: &Path, frame: usize) -> std::path::PathBuf {
+    world.join(format!(
+        "2011_09_26/2011_09_26_drive_0001_sync/velodyne_points/data/{frame:010}.bin"
+    ))
+}
+
+fn export_gt(world: &Path, split: &Path, out: &Path) -> Command {
+    monoba(&[
+        "export-gt",
+        "--kitti-raw",
+        s(world),
+        "--split",
+        s(split),
+        "--out",
+        s(out),
+    ])
+}
+
+#[test]
+fn export_gt_notes_an_empty_scan_and_refuses_a_non_finite_point() {
+    let dir = tempfile::tempdir().unwrap();
+    let world = dir.path().join("world");
+    monoba_testkit::tiny_world(&world);
+    let split = split_of_four(dir.path());
+    let gt = dir.path().join("gt.npz");
+    // An empty scan is a valid file: its map has no pixel, which the export says by line.
+    std::fs::write(scan_path(&world, 2), b"").unwrap();
+    let out = ok(export_gt(&world, &split, &gt));
+    assert!(
+        out.contains("note: 1 of 4 maps have no valid pixel")
+            && out.contains("line 2 (2011_09_26_drive_0001_sync 2)"),
+        "{out}"
+    );
+    let maps = monoba_eval::arrays::read_maps(&gt).unwrap();
+    assert_eq!(maps.len(), 4);
+    assert_eq!(maps[1].valid_count(), 0);
+    assert!(maps[0].valid_count() > 0);
+    // A NaN coordinate is refused naming the scan, the point and the value; the ground truth
+    // already written is kept as it was.
+    let before = std::fs::read(&gt).unwrap();
+    let scan = scan_path(&world, 3);
+    let mut points = vec![[5.0f32, 0.5, -1.0, 0.3]; 3];
+    points[1][1] = f32::NAN;
+    std::fs::write(&scan, encode_scan(&points)).unwrap();
+    let err = refused(export_gt(&world, &split, &gt));
+    assert!(
+        err.contains("0000000003.bin") && err.contains("point 1") && err.contains("y = NaN"),
+        "{err}"
+    );
+    assert_eq!(std::fs::read(&gt).unwrap(), before);
+}
+
+/// A disk that fills while the ground truth is written: the process may write at most `bytes`
+/// to any file (`RLIMIT_FSIZE`, with `SIGXFSZ` ignored so the write fails with `EFBIG` as
+/// it would with `ENOSPC`, instead of the signal killing the process).
+#[cfg(target_os = "linux")]
+fn with_file_size_limit(c: &mut Command, bytes: u64) {
+    use std::os::unix::process::CommandExt;
+    // SAFETY: between fork and exec the hook calls only `setrlimit` and `signal`, which are
+    // async-signal-safe, and touches no memory shared with the parent.
+    unsafe {
+        c.pre_exec(move || {
+            let limit = libc::rlimit {
+                rlim_cur: bytes,
+                rlim_max: bytes,
+            };
+            if libc::setrlimit(libc::RLIMIT_FSIZE, &limit) != 0 {
+                return Err(std::io::Error::last_os_error());
+            }
+            libc::signal(libc::SIGXFSZ, libc::SIG_IGN);
+            Ok(())
+        });
+    }
+}
+
+#[cfg(target_os = "linux")]
+#[test]
+fn a_disk_that_fills_during_export_gt_keeps_the_old_ground_truth_and_says_why_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let world = dir.path().join("world");
+    monoba_testkit::tiny_world(&world);
+    let split = split_of_four(dir.path());
+    let gt = dir.path().join("gt.npz");
+    ok(export_gt(&world, &split, &gt));
+    let before = std::fs::read(&gt).unwrap();
+    assert!(before.len() > 1024, "the archive outgrows the limit below");
+    let mut c = export_gt(&world, &split, &gt);
+    with_file_size_limit(&mut c, 1024);
+    let err = refused(c);
+    assert!(
+        err.contains("gt.npz") && err.contains("File too large"),
+        "names the file and the OS error: {err}"
+    );
+    assert_eq!(err.matches("os error").count(), 1, "said once: {err}");
+    assert!(!err.contains("ZipWriter") && !err.contains("Io("), "{err}");
+    assert_eq!(
+        std::fs::read(&gt).unwrap(),
+        before,
+        "the old file is intact"
+    );
+    let left: Vec<_> = std::fs::read_dir(dir.path())
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .filter(|n| n.starts_with("gt.npz."))
+        .collect();
+    assert!(left.is_empty(), "no temporary file is left: {left:?}");
+}
+
+/// A 55x305x4 Make3D grid (column-major) whose depth plane is `depth` everywhere.
+fn make3d_grid(depth: f64) -> Vec<f64> {
+    let plane = 55 * 305;
+    let mut v = vec![-1.0; 4 * plane];
+    v[3 * plane..].fill(depth);
+    v
+}
+
+/// An `.npy` of float32 whose header declares `shape` over only 16 bytes of data.
+fn lying_npy(shape: &str) -> Vec<u8> {
+    let mut header = format!("{{'descr': '<f4', 'fortran_order': False, 'shape': {shape}, }}");
+    while (10 + header.len() + 1) % 64 != 0 {
+        header.push(' ');
+    }
+    header.push('\n');
+    let mut bytes = b"\x93NUMPY\x01\x00".to_vec();
+    bytes.extend_from_slice(&(header.len() as u16).to_le_bytes());
+    bytes.extend_from_slice(header.as_bytes());
+    bytes.extend_from_slice(&[0; 16]);
+    bytes
+}
+
+#[test]
+fn eval_make3d_reads_a_list_with_a_byte_order_mark_and_names_bad_predictions() {
+    let dir = tempfile::tempdir().unwrap();
+    let gt_dir = dir.path().join("Gridlaser");
+    std::fs::create_dir(&gt_dir).unwrap();
+    for (name, depth) in [("img-a", 10.0), ("img-b", 20.0)] {
+        let bytes = monoba_testkit::mat_v5_bytes(
+            "Position3DGrid",
+            &[55, 305, 4],
+            &make3d_grid(depth),
+            true,
+        );
+        std::fs::write(gt_dir.join(format!("depth_sph_corr-{name}.mat")), bytes).unwrap();
+    }
+    // The list as Windows tools save it: a byte-order mark, CRLF line ends.
+    let list = dir.path().join("make3d_test_files.txt");
+    std::fs::write(&list, "\u{feff}img-a\r\nimg-b\r\n").unwrap();
+    let map = |v: f32| DepthMap {
+        height: 21,
+        width: 305,
+        data: vec![v; 21 * 305],
+    };
+    let pred = dir.path().join("pred.npy");
+    write_maps_npy(&pred, &[map(3.0), map(7.0)]).unwrap();
+    let eval = |pred: &Path| {
+        monoba(&[
+            "eval-make3d",
+            "--gt-dir",
+            s(&gt_dir),
+            "--files",
+            s(&list),
+            "--pred",
+            s(pred),
+        ])
+    };
+    // Constant predictions of constant grids: median scaling makes them exact.
+    let out = ok(eval(&pred));
+    assert!(
+        out.contains("abs_rel") && out.contains("\"abs_rel\":0.0"),
+        "{out}"
+    );
+    // A NaN prediction names the prediction file, the image and the value.
+    let mut bad = map(7.0);
+    bad.data[100] = f32::NAN;
+    write_maps_npy(&pred, &[map(3.0), bad]).unwrap();
+    let err = refused(eval(&pred));
+    assert!(
+        err.contains("pred.npy") && err.contains("image 1") && err.contains("the first is NaN"),
+        "{err}"
+    );
+    // A header declaring petabytes over 16 bytes of data: refused before allocating.
+    std::fs::write(&pred, lying_npy("(99999999, 99999, 99)")).unwrap();
+    let err = refused(eval(&pred));
+    assert!(
+        err.contains("pred.npy") && err.contains("99999999") && err.contains("16 bytes"),
+        "{err}"
+    );
+    // A name in the list without its grid names the grid's path.
+    std::fs::write(&list, "img-a\nimg-c\n").unwrap();
+    let err = refused(eval(&pred));
+    assert!(err.contains("depth_sph_corr-img-c.mat"), "{err}");
+}
+
+#[test]
+fn eval_refuses_a_huge_declared_array_as_prediction_or_inside_the_ground_truth() {
+    let dir = tempfile::tempdir().unwrap();
+    let maps = vec![
+        DepthMap {
+            height: 4,
+            width: 4,
+            data: vec![5.0; 16],
+        };
+        2
+    ];
+    let gt = dir.path().join("gt.npz");
+    monoba_eval::arrays::write_gt_npz(&gt, &maps).unwrap();
+    let pred = dir.path().join("pred.npy");
+    std::fs::write(&pred, lying_npy("(99999999, 99999, 99)")).unwrap();
+    let eval = |gt: &Path, pred: &Path| monoba(&["eval", "--gt", s(gt), "--pred", s(pred)]);
+    let err = refused(eval(&gt, &pred));
+    assert!(
+        err.contains("pred.npy") && err.contains("99999999"),
+        "{err}"
+    );
+    // The same header inside the ground truth's archive.
+    let lying_gt = dir.path().join("lying_gt.npz");
+    let mut w = zip::ZipWriter::new(std::fs::File::create(&lying_gt).unwrap());
+    w.start_file("data.npy", zip::write::SimpleFileOptions::default())
+        .unwrap();
+    std::io::Write::write_all(&mut w, &lying_npy("(99999999, 99999, 99)")).unwrap();
+    w.finish().unwrap();
+    write_maps_npy(&pred, &maps).unwrap();
+    let err = refused(eval(&lying_gt, &pred));
+    assert!(
+        err.contains("lying_gt.npz") && err.contains("data.npy") && err.contains("99999999"),
+        "{err}"
+    );
+}
