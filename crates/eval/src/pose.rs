@@ -53,8 +53,12 @@ fn numbers(path: &Path, line_no: usize, line: &str, expected: usize) -> Result<V
             format!("{} numbers, expected {expected}", values.len()),
         ));
     }
-    if values.iter().any(|v| !v.is_finite()) {
-        return Err(bad_line(path, line_no, "non-finite value".to_string()));
+    if let Some(i) = values.iter().position(|v| !v.is_finite()) {
+        return Err(bad_line(
+            path,
+            line_no,
+            format!("number {} is {}, not a finite value", i + 1, values[i]),
+        ));
     }
     Ok(values)
 }
@@ -65,8 +69,14 @@ const MIN_POSE_DETERMINANT: f64 = 1e-12;
 
 /// Why `pose` cannot be a camera pose (non-finite, or a singular 3x3 part), if it cannot.
 pub fn pose_problem(pose: &Matrix4<f64>) -> Option<String> {
-    if pose.iter().any(|v| !v.is_finite()) {
-        return Some("non-finite value".to_string());
+    // nalgebra stores column-major: element k is row k % 4, column k / 4.
+    if let Some(k) = pose.iter().position(|v| !v.is_finite()) {
+        return Some(format!(
+            "non-finite value {} at row {}, column {}",
+            pose[k],
+            k % 4,
+            k / 4
+        ));
     }
     let det = pose.fixed_view::<3, 3>(0, 0).determinant();
     if det.abs() <= MIN_POSE_DETERMINANT || pose.try_inverse().is_none() {

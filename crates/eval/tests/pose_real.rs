@@ -113,10 +113,11 @@ fn bad_pose_files_name_the_line() {
         "{msg}"
     );
     std::fs::write(&path, "1 0 0 0 0 1 0 0 0 0 1 nan\n").unwrap();
-    assert!(read_kitti_poses(&path)
-        .unwrap_err()
-        .to_string()
-        .contains("pred.txt:1"));
+    let msg = read_kitti_poses(&path).unwrap_err().to_string();
+    assert!(
+        msg.contains("pred.txt:1") && msg.contains("number 12 is NaN"),
+        "{msg}"
+    );
     std::fs::write(&path, "0.1 1 2 3 0 0 0 x\n").unwrap();
     let msg = monoba_eval::pose::read_tum(&path).unwrap_err().to_string();
     assert!(msg.contains("`x`"), "{msg}");
@@ -202,7 +203,9 @@ fn singular_poses_are_errors_naming_where_they_are_not_panics() {
             .unwrap_err()
             .to_string();
         assert!(
-            e.contains("pairwise.npy") && e.contains("pose 2") && e.contains("non-finite"),
+            e.contains("pairwise.npy")
+                && e.contains("pose 2")
+                && e.contains(&format!("non-finite value {bad} at row 0, column 3")),
             "{bad}: {e}"
         );
     }
