@@ -6,6 +6,8 @@
 #   bash scripts/quality.sh RUN_DIR WORLD_DIR [monoba train flags...]
 # WORLD_DIR is `monoba synth`'s output; its snippets and ground truth are made beside it once.
 # ALSO_WORLDS="DIR..." scores the model on those worlds' held-out drives too.
+# PREPARE_FLAGS="..." prepares the snippets with those flags, into WORLD_DIR.prepared-SUFFIX
+# (SUFFIX from the flags), so runs with different snippets share a world.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 monoba=${MONOBA:-target/release/monoba}
@@ -15,9 +17,12 @@ steps=${STEPS:-2600}
 shared=${MONOBA_SHARED_DATA:-../shared/data}
 split=$world/splits/test_files.txt
 [ -f "$world.gt.npz" ] || "$monoba" export-gt --kitti-raw "$world" --split "$split" --out "$world.gt.npz"
-[ -f "$world.prepared/prepare.json" ] || "$monoba" prepare --kitti-raw "$world" --out "$world.prepared" --width 104 --height 32 --force
+prepare_flags=${PREPARE_FLAGS:-}
+prepared=$world.prepared${prepare_flags:+-$(printf '%s' "$prepare_flags" | tr -c 'a-z0-9' '-')}
+# shellcheck disable=SC2086 # the flags are meant to split into words
+[ -f "$prepared/prepare.json" ] || "$monoba" prepare --kitti-raw "$world" --out "$prepared" --width 104 --height 32 --force $prepare_flags
 rm -rf "$run"
-"$monoba" train --data "$world.prepared" --run "$run" --preset cpu-demo --max-steps "$steps" \
+"$monoba" train --data "$prepared" --run "$run" --preset cpu-demo --max-steps "$steps" \
   --set budget.max_minutes=null --eval-kitti-raw "$world" --eval-split "$split" \
   --eval-gt "$world.gt.npz" "$@" | tail -n 4
 "$monoba" predict --checkpoint "$run" --split "$split" --kitti-raw "$world" --out "$run/pred-test" --png false >/dev/null

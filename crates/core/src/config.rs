@@ -165,6 +165,14 @@ pub struct Extensions {
     /// sees it. The two photometric terms become one (`photometric_forward`).
     #[config(default = false)]
     pub min_reprojection: bool,
+    /// The photometric cost of every pair `(t, t+n)` of the snippet, `n ≥ 2` too (through
+    /// the chained poses, in the directions the objective runs), pooled with the consecutive
+    /// pairs' in each direction's masked mean, as the depth-consistency term pools them. Why: a far point
+    /// moves a fraction of a pixel between consecutive frames at a CPU's resolutions, and the
+    /// wider baselines give it the parallax the depth needs. With `min_reprojection` the
+    /// pairs are there already, as sources of the minimum.
+    #[config(default = false)]
+    pub all_pairs_photometric: bool,
     /// A limit on the raw disparity scale, which the DDVO normalisation leaves free
     /// (experiments/2026-12-15-failure-fixes.md); `None`: none (the paper).
     #[config(default = "None")]

@@ -96,6 +96,10 @@ pub struct TrainFlags {
     /// its presets).
     #[arg(long, action = clap::ArgAction::Set, help_heading = "Objective")]
     pub min_reprojection: Option<bool>,
+    /// The photometric cost of every pair (t, t+n) of a snippet, not only the consecutive
+    /// ones: wider baselines for far points (beyond the paper; off in every preset).
+    #[arg(long, action = clap::ArgAction::Set, help_heading = "Objective")]
+    pub all_pairs_photometric: Option<bool>,
 
     /// Initial learning rate.
     #[arg(long, help_heading = "Schedule and budget")]
@@ -203,6 +207,10 @@ impl TrainFlags {
         set!(self.backward_sequence, o.backward_sequence);
         set!(self.auto_mask, o.extensions.auto_mask);
         set!(self.min_reprojection, o.extensions.min_reprojection);
+        set!(
+            self.all_pairs_photometric,
+            o.extensions.all_pairs_photometric
+        );
         set!(self.learning_rate, c.schedule.learning_rate);
         set!(self.decayed_learning_rate, c.schedule.decayed_learning_rate);
         if self.decay_at_fraction.is_some() {

@@ -146,6 +146,7 @@ pub(super) fn objective_of_outputs(
         // forward (target i, source i+1) and backward (target i+1, source i).
         let dc = config.depth_consistency;
         let min_reprojection = config.extensions.min_reprojection;
+        let all_pairs = min_reprojection || config.extensions.all_pairs_photometric;
         let (mut photo_f, mut photo_b, mut dc_f, mut dc_b) = (vec![], vec![], vec![], vec![]);
         // With min_reprojection, each target's photometric costs over its sources.
         let mut photo_of_target: Vec<Vec<(Tensor<4>, Tensor<4>)>> = vec![vec![]; n];
@@ -197,12 +198,12 @@ pub(super) fn objective_of_outputs(
             }
         }
         // The non-consecutive pairs (t, t+n), n >= 2: depth consistency, and with
-        // min_reprojection the photometric cost too.
-        if dc || min_reprojection {
+        // min_reprojection or all_pairs_photometric the photometric cost too.
+        if dc || all_pairs {
             for t in 0..n {
                 for t2 in t + 2..n {
                     // One unwarped cost serves both directions of the pair.
-                    let photo = min_reprojection.then(|| photo_options(t, t2));
+                    let photo = all_pairs.then(|| photo_options(t, t2));
                     let t2_from_t = chain_transforms(next_from_current, t, t2);
                     if config.backward_sequence {
                         let backward = pair_costs(
@@ -214,10 +215,16 @@ pub(super) fn objective_of_outputs(
                             photo.clone(),
                             dc,
                         );
-                        push(backward, &mut photo_of_target[t2], &mut dc_b);
+                        match min_reprojection {
+                            true => push(backward, &mut photo_of_target[t2], &mut dc_b),
+                            false => push(backward, &mut photo_b, &mut dc_b),
+                        }
                     }
                     let forward = pair_costs(&data, t, t2, t2_from_t, &grid, photo, dc);
-                    push(forward, &mut photo_of_target[t], &mut dc_f);
+                    match min_reprojection {
+                        true => push(forward, &mut photo_of_target[t], &mut dc_f),
+                        false => push(forward, &mut photo_f, &mut dc_f),
+                    }
                 }
             }
         }

@@ -288,6 +288,63 @@ fn min_reprojection_scores_each_pixel_by_the_source_that_matches_it() {
 }
 
 #[test]
+fn all_pairs_photometric_adds_the_chained_pairs_to_both_directions() {
+    let d = super::common::flex();
+    let (b, n, h, w) = (1, 3, 16, 48);
+    let sizes = [(2 * h, 2 * w), (h, w), (h / 2, w / 2), (h / 4, w / 4)];
+    let disparities: Vec<Tensor<4>> = sizes
+        .iter()
+        .map(|&(hs, ws)| Tensor::ones([n * b, 1, hs, ws], &d))
+        .collect();
+    // No motion, frames 0 and 1 one image and frame 2 another, as in the test above.
+    let still = crate::geometry::pose_vector_to_transform(Tensor::zeros([1, 6], &d));
+    let poses = vec![still; n - 1];
+    let a = tiny_batch(&d, b, 1, h, w);
+    let other = Batch::new(
+        tiny_batch(&d, b, 2, h, w).frames.narrow(1, 1, 1),
+        a.intrinsics.clone(),
+    );
+    let batch = Batch::new(
+        Tensor::cat(vec![a.frames.clone(), a.frames, other.frames], 1),
+        a.intrinsics,
+    );
+    let config = paper().with_clip_loss(false);
+    let mut all = config.clone();
+    all.extensions.all_pairs_photometric = true;
+    let (_, plain) = objective_of_outputs(&disparities, &poses, &batch, &config);
+    let (_, pooled) = objective_of_outputs(&disparities, &poses, &batch, &all);
+    // Plain, each direction: pairs (0,1) cost 0 and (1,2) cost c, c/2. All pairs: (0,2)
+    // costs c as well, 2c/3 = 4/3 of plain, in each direction.
+    assert!(plain.photometric_forward > 0.05, "{plain:?}");
+    for (p, q) in [
+        (plain.photometric_forward, pooled.photometric_forward),
+        (plain.photometric_backward, pooled.photometric_backward),
+    ] {
+        assert!((q - p * 4.0 / 3.0).abs() < 1e-5, "{pooled:?} {plain:?}");
+    }
+    assert_eq!(
+        (
+            pooled.depth_consistency_forward,
+            pooled.depth_consistency_backward,
+            pooled.smoothness
+        ),
+        (
+            plain.depth_consistency_forward,
+            plain.depth_consistency_backward,
+            plain.smoothness
+        )
+    );
+    // With the minimum over sources the pairs are there already: the flag changes nothing.
+    let mut min = config.clone();
+    min.extensions.min_reprojection = true;
+    let mut both = min.clone();
+    both.extensions.all_pairs_photometric = true;
+    let (_, m) = objective_of_outputs(&disparities, &poses, &batch, &min);
+    let (_, mb) = objective_of_outputs(&disparities, &poses, &batch, &both);
+    assert_eq!(m.photometric_forward, mb.photometric_forward);
+}
+
+#[test]
 fn auto_mask_drops_what_moves_with_the_camera_and_only_from_the_photometric_terms() {
     let d = super::common::flex();
     let (b, n, h, w) = (1, 3, 16, 48);
