@@ -63,6 +63,7 @@ fn quiet_on_closed_pipe() {
 
 fn main() {
     quiet_on_closed_pipe();
+    monoba_core::kernels::memory::keep_freed_memory();
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Synth(a) => cmd::synth::run(a),

@@ -357,6 +357,11 @@ fn peak_gflops() -> (f64, String) {
 }
 
 fn main() {
+    // As the CLI does (MONOBA_KEEP_FREED_MEMORY=0 for the allocator's defaults).
+    println!(
+        "freed memory kept for reuse: {}",
+        monoba_core::kernels::memory::keep_freed_memory()
+    );
     let repeats = std::env::var("MONOBA_BENCH_REPEATS")
         .ok()
         .and_then(|v| v.parse().ok())

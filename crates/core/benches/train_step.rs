@@ -66,6 +66,11 @@ fn whose(path: KernelPath) -> &'static str {
 }
 
 fn main() {
+    // As the CLI does (MONOBA_KEEP_FREED_MEMORY=0 for the allocator's defaults).
+    println!(
+        "freed memory kept for reuse: {}",
+        monoba_core::kernels::memory::keep_freed_memory()
+    );
     let steps = env_usize("MONOBA_BENCH_STEPS", 3);
     let b = env_usize("MONOBA_BENCH_BATCH", 4);
     let h = env_usize("MONOBA_BENCH_HEIGHT", 128);

@@ -49,6 +49,7 @@ pub mod bilinear;
 pub mod conv;
 pub mod direct;
 pub mod loss_ops;
+pub mod memory;
 pub mod photometric;
 pub mod warp;
 
