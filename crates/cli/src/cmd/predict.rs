@@ -42,6 +42,11 @@ pub struct Args {
     /// Images per forward pass.
     #[arg(long, default_value_t = 8)]
     pub batch: usize,
+    /// Blend each image's inverse depth with that of its mirror image, flipped back
+    /// (monodepth's post-processing: the mean in the middle, each border from the pass that
+    /// saw it with content beside it). Twice the network's work.
+    #[arg(long, default_value_t = false, action = clap::ArgAction::Set)]
+    pub flip_average: bool,
     /// Colour-mapped inverse depth, `<name>_disp.png` (magma, vmax at the 95th percentile).
     #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
     pub png: bool,
@@ -188,7 +193,8 @@ pub fn run(args: Args) -> Result<()> {
     let device = device(args.device)?;
     println!("{}", describe(&device));
     let checkpoint = Checkpoint::resolve(&args.checkpoint, false)?;
-    let predictor = DepthPredictor::from_checkpoint(&checkpoint, &device)?;
+    let predictor =
+        DepthPredictor::from_checkpoint(&checkpoint, &device)?.with_flip_average(args.flip_average);
     let k = args
         .intrinsics
         .as_deref()
