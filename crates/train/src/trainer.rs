@@ -488,6 +488,20 @@ impl<'a> Run<'a> {
         let (w, h) = train_set.size();
         let input = &config.model.input;
         let factor = loss_resolution_factor((w as usize, h as usize), (input.width, input.height));
+        if factor.is_some() && train_set.snippet_frames() != input.snippet_frames {
+            return Err(TrainError::bad_input(
+                data,
+                format!(
+                    "prepared with {}-frame snippets, the config trains on {}-frame ones: train \
+                     with `--set model.input.snippet_frames={}`, or prepare with \
+                     `--snippet-frames {}`",
+                    train_set.snippet_frames(),
+                    input.snippet_frames,
+                    train_set.snippet_frames(),
+                    input.snippet_frames
+                ),
+            ));
+        }
         if factor.is_none() || train_set.snippet_frames() != input.snippet_frames {
             return Err(TrainError::bad_input(
                 data,

@@ -471,6 +471,19 @@ fn data_at_twice_the_network_size_becomes_the_loss_images_and_other_sizes_are_re
         e.contains("96x32") && e.contains("64x16") && e.contains("prepared96"),
         "{e}"
     );
+    // The right size but another snippet length: the message names the setting that fits.
+    let mut five = at(96, 32);
+    five.model.input.snippet_frames = 5;
+    let e = train_at("five", &five, &mut Messages(vec![]))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("prepared96")
+            && e.contains("3-frame snippets")
+            && e.contains("--set model.input.snippet_frames=3")
+            && e.contains("--snippet-frames 5"),
+        "{e}"
+    );
 }
 
 #[test]
