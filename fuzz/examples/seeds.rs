@@ -52,38 +52,11 @@ fn files(dir: &Path, ext: &str) -> Result<Vec<PathBuf>> {
     Ok(v)
 }
 
-/// A MATLAB v5 file with one uncompressed double array (the writer of
-/// `crates/eval/tests/make3d.rs`); `data` is column-major.
+/// A MATLAB v5 file with one uncompressed double array (`monoba_testkit::mat_v5_bytes`, the
+/// writer of the Make3D tests); `data` is column-major.
 fn mat_file(name: &str, dims: &[usize], data: &[f64]) -> Vec<u8> {
-    fn element(kind: u32, payload: &[u8]) -> Vec<u8> {
-        let mut v = Vec::new();
-        v.extend_from_slice(&kind.to_le_bytes());
-        v.extend_from_slice(&(payload.len() as u32).to_le_bytes());
-        v.extend_from_slice(payload);
-        while v.len() % 8 != 0 {
-            v.push(0);
-        }
-        v
-    }
-    let mut body = Vec::new();
-    let flags: Vec<u8> = [6u32, 0].iter().flat_map(|v| v.to_le_bytes()).collect();
-    body.extend(element(6, &flags));
-    let d: Vec<u8> = dims
-        .iter()
-        .flat_map(|&v| (v as i32).to_le_bytes())
-        .collect();
-    body.extend(element(5, &d));
-    body.extend(element(1, name.as_bytes()));
-    let r: Vec<u8> = data.iter().flat_map(|v| v.to_le_bytes()).collect();
-    body.extend(element(9, &r));
-    let mut file = vec![b' '; 116];
-    let text = b"MATLAB 5.0 MAT-file, written by monoba fuzz seeds";
-    file[..text.len()].copy_from_slice(text);
-    file.extend_from_slice(&[0u8; 8]);
-    file.extend_from_slice(&0x0100u16.to_le_bytes());
-    file.extend_from_slice(b"IM");
-    file.extend(element(14, &body));
-    file
+    let dims: Vec<i32> = dims.iter().map(|&d| d as i32).collect();
+    monoba_testkit::mat_v5_bytes(name, &dims, data, false)
 }
 
 fn ppm(width: u32, height: u32, fill: u8) -> Vec<u8> {

@@ -149,16 +149,7 @@ fn make3d_grid(depth: f64) -> Vec<f64> {
 
 /// An `.npy` of float32 whose header declares `shape` over only 16 bytes of data.
 fn lying_npy(shape: &str) -> Vec<u8> {
-    let mut header = format!("{{'descr': '<f4', 'fortran_order': False, 'shape': {shape}, }}");
-    while (10 + header.len() + 1) % 64 != 0 {
-        header.push(' ');
-    }
-    header.push('\n');
-    let mut bytes = b"\x93NUMPY\x01\x00".to_vec();
-    bytes.extend_from_slice(&(header.len() as u16).to_le_bytes());
-    bytes.extend_from_slice(header.as_bytes());
-    bytes.extend_from_slice(&[0; 16]);
-    bytes
+    monoba_testkit::npy_f4_bytes(shape, &[0; 16])
 }
 
 #[test]

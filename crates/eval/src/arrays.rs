@@ -599,19 +599,7 @@ mod tests {
         assert!(read_maps(&txt).unwrap_err().to_string().contains("`txt`"));
     }
 
-    /// A 4-byte-per-value f4 `.npy` header declaring `shape`, with `data` after it.
-    fn npy_with_header(shape: &str, data: &[u8]) -> Vec<u8> {
-        let mut header = format!("{{'descr': '<f4', 'fortran_order': False, 'shape': {shape}, }}");
-        while (10 + header.len() + 1) % 64 != 0 {
-            header.push(' ');
-        }
-        header.push('\n');
-        let mut bytes = b"\x93NUMPY\x01\x00".to_vec();
-        bytes.extend_from_slice(&(header.len() as u16).to_le_bytes());
-        bytes.extend_from_slice(header.as_bytes());
-        bytes.extend_from_slice(data);
-        bytes
-    }
+    use monoba_testkit::npy_f4_bytes as npy_with_header;
 
     #[test]
     fn a_header_declaring_more_data_than_the_file_holds_is_refused_before_allocating() {

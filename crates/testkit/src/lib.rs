@@ -6,6 +6,7 @@
 //! - [`tiny_world`]: a small synthetic world in KITTI raw layout, fast enough for any test.
 //! - [`SplitMix64`]: a seeded generator for test inputs.
 //! - [`mat_v5_bytes`]: a minimal MATLAB v5 writer, for the Make3D ground truth.
+//! - [`npy_f4_bytes`]: a float32 `.npy` with any header, for readers tested on lies.
 
 use std::path::{Path, PathBuf};
 
@@ -130,4 +131,20 @@ pub fn zlib(bytes: &[u8]) -> Vec<u8> {
     let mut z = flate2::write::ZlibEncoder::new(Vec::new(), flate2::Compression::fast());
     z.write_all(bytes).expect("writing to memory");
     z.finish().expect("writing to memory")
+}
+
+/// A float32 `.npy` (format 1.0) whose header declares `shape` (Python tuple syntax, e.g.
+/// `"(2, 3)"`, whatever `data` holds), then `data` as the array's bytes: the header padded with
+/// spaces to a 64-byte boundary and ended by a newline, as numpy writes it.
+pub fn npy_f4_bytes(shape: &str, data: &[u8]) -> Vec<u8> {
+    let mut header = format!("{{'descr': '<f4', 'fortran_order': False, 'shape': {shape}, }}");
+    while (10 + header.len() + 1) % 64 != 0 {
+        header.push(' ');
+    }
+    header.push('\n');
+    let mut bytes = b"\x93NUMPY\x01\x00".to_vec();
+    bytes.extend_from_slice(&(header.len() as u16).to_le_bytes());
+    bytes.extend_from_slice(header.as_bytes());
+    bytes.extend_from_slice(data);
+    bytes
 }

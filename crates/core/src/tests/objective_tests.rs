@@ -227,27 +227,34 @@ fn true_depth_is_depth_consistent_only_under_one_normaliser_per_snippet() {
     assert!(frame_f > 0.05 && frame_b > 0.05, "{frame_f} {frame_b}");
 }
 
-#[test]
-fn min_reprojection_scores_each_pixel_by_the_source_that_matches_it() {
-    let d = super::common::flex();
+/// A still 3-frame snippet (16x48) whose frames 0 and 1 are one image and frame 2 another,
+/// with flat disparities at the 4 scales and identity poses: every warp is the identity.
+fn still_snippet_with_an_odd_last_frame(d: &Device) -> (Vec<Tensor<4>>, Vec<Tensor<3>>, Batch) {
     let (b, n, h, w) = (1, 3, 16, 48);
     let sizes = [(2 * h, 2 * w), (h, w), (h / 2, w / 2), (h / 4, w / 4)];
     let disparities: Vec<Tensor<4>> = sizes
         .iter()
-        .map(|&(hs, ws)| Tensor::ones([n * b, 1, hs, ws], &d))
+        .map(|&(hs, ws)| Tensor::ones([n * b, 1, hs, ws], d))
         .collect();
-    // No motion: every warp is the identity. Frames 0 and 1 are one image, frame 2 another.
-    let still = crate::geometry::pose_vector_to_transform(Tensor::zeros([1, 6], &d));
+    let still = crate::geometry::pose_vector_to_transform(Tensor::zeros([1, 6], d));
     let poses = vec![still; n - 1];
-    let a = tiny_batch(&d, b, 1, h, w);
+    let a = tiny_batch(d, b, 1, h, w);
     let other = Batch::new(
-        tiny_batch(&d, b, 2, h, w).frames.narrow(1, 1, 1),
+        tiny_batch(d, b, 2, h, w).frames.narrow(1, 1, 1),
         a.intrinsics.clone(),
     );
     let batch = Batch::new(
         Tensor::cat(vec![a.frames.clone(), a.frames, other.frames], 1),
         a.intrinsics,
     );
+    (disparities, poses, batch)
+}
+
+#[test]
+fn min_reprojection_scores_each_pixel_by_the_source_that_matches_it() {
+    let d = super::common::flex();
+    let n = 3;
+    let (disparities, poses, batch) = still_snippet_with_an_odd_last_frame(&d);
     let config = paper().with_clip_loss(false);
     let mut min = config.clone();
     min.extensions.min_reprojection = true;
@@ -290,24 +297,7 @@ fn min_reprojection_scores_each_pixel_by_the_source_that_matches_it() {
 #[test]
 fn all_pairs_photometric_adds_the_chained_pairs_to_both_directions() {
     let d = super::common::flex();
-    let (b, n, h, w) = (1, 3, 16, 48);
-    let sizes = [(2 * h, 2 * w), (h, w), (h / 2, w / 2), (h / 4, w / 4)];
-    let disparities: Vec<Tensor<4>> = sizes
-        .iter()
-        .map(|&(hs, ws)| Tensor::ones([n * b, 1, hs, ws], &d))
-        .collect();
-    // No motion, frames 0 and 1 one image and frame 2 another, as in the test above.
-    let still = crate::geometry::pose_vector_to_transform(Tensor::zeros([1, 6], &d));
-    let poses = vec![still; n - 1];
-    let a = tiny_batch(&d, b, 1, h, w);
-    let other = Batch::new(
-        tiny_batch(&d, b, 2, h, w).frames.narrow(1, 1, 1),
-        a.intrinsics.clone(),
-    );
-    let batch = Batch::new(
-        Tensor::cat(vec![a.frames.clone(), a.frames, other.frames], 1),
-        a.intrinsics,
-    );
+    let (disparities, poses, batch) = still_snippet_with_an_odd_last_frame(&d);
     let config = paper().with_clip_loss(false);
     let mut all = config.clone();
     all.extensions.all_pairs_photometric = true;
