@@ -5,7 +5,8 @@
 //! ```text
 //! RUN/config.json                      the run's TrainConfig
 //! RUN/checkpoints/step-00001200/       one checkpoint: model.bpk, optimizer.bpk (burnpack,
-//!                                      data only), state.json, config.json
+//!                                      data only), state.json, config.json, and average.bpk
+//!                                      when the run averages its weights (predicted with)
 //! RUN/checkpoints/latest               the name of the newest complete checkpoint
 //! ```
 //!
@@ -30,6 +31,7 @@ use crate::{Result, TrainConfig, TrainError};
 
 pub const MODEL_FILE: &str = "model.bpk";
 pub const OPTIMIZER_FILE: &str = "optimizer.bpk";
+pub const AVERAGE_FILE: &str = "average.bpk";
 pub const STATE_FILE: &str = "state.json";
 pub const CONFIG_FILE: &str = "config.json";
 pub const LATEST_FILE: &str = "latest";
@@ -63,6 +65,9 @@ struct StateFile {
     state: TrainState,
     model: FileDigest,
     optimizer: FileDigest,
+    /// The moving average of the weights, if the run keeps one.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    average: Option<FileDigest>,
 }
 
 fn fnv1a64(bytes: &[u8]) -> u64 {
@@ -120,11 +125,12 @@ fn step_name(step: usize) -> String {
     format!("step-{step:08}")
 }
 
-/// Saves a checkpoint of `model`, `optimizer` and `state`, then keeps only the newest
-/// `keep` checkpoints. Returns its folder.
+/// Saves a checkpoint of `model`, its moving `average` (if kept), `optimizer` and `state`,
+/// then keeps only the newest `keep` checkpoints. Returns its folder.
 pub fn save(
     run: &Path,
     model: &MonobaModel,
+    average: Option<&MonobaModel>,
     optimizer: &ModuleOptimizer,
     state: &TrainState,
     config: &TrainConfig,
@@ -142,21 +148,24 @@ pub fn save(
         std::fs::remove_dir_all(&tmp).map_err(|e| TrainError::io("clear", &tmp, e))?;
     }
     std::fs::create_dir(&tmp).map_err(|e| TrainError::io("create", &tmp, e))?;
-    let model_bytes = model
-        .clone()
-        .into_record()
-        .into_bytes()
-        .map_err(|e| TrainError::checkpoint(&dir, format!("serialising the model: {e}")))?;
+    let model_bytes = weight_bytes(model, &dir, "the model")?;
+    let average_bytes = average
+        .map(|a| weight_bytes(a, &dir, "the weights' average"))
+        .transpose()?;
     let optim_bytes = optimizer
         .into_bytes()
         .map_err(|e| TrainError::checkpoint(&dir, format!("serialising the optimiser: {e}")))?;
     write_synced(&tmp.join(MODEL_FILE), &model_bytes)?;
     write_synced(&tmp.join(OPTIMIZER_FILE), &optim_bytes)?;
+    if let Some(bytes) = &average_bytes {
+        write_synced(&tmp.join(AVERAGE_FILE), bytes)?;
+    }
     write_synced(&tmp.join(CONFIG_FILE), config.to_json().as_bytes())?;
     let state_file = StateFile {
         state: state.clone(),
         model: digest(&model_bytes),
         optimizer: digest(&optim_bytes),
+        average: average_bytes.as_deref().map(digest),
     };
     write_synced(
         &tmp.join(STATE_FILE),
@@ -170,6 +179,14 @@ pub fn save(
     sync_dir(&folder)?;
     prune(&folder, keep, &name)?;
     Ok(dir)
+}
+
+fn weight_bytes(model: &MonobaModel, dir: &Path, what: &str) -> Result<Bytes> {
+    model
+        .clone()
+        .into_record()
+        .into_bytes()
+        .map_err(|e| TrainError::checkpoint(dir, format!("serialising {what}: {e}")))
 }
 
 /// Complete checkpoint folders, oldest first.
@@ -273,6 +290,7 @@ pub struct Checkpoint {
     pub config: TrainConfig,
     model: Vec<u8>,
     optimizer: Option<Vec<u8>>,
+    average: Option<Vec<u8>>,
 }
 
 fn read_file(path: &Path) -> Result<Vec<u8>> {
@@ -313,12 +331,22 @@ impl Checkpoint {
         } else {
             None
         };
+        let average = match &sf.average {
+            Some(expected) => {
+                let p = dir.join(AVERAGE_FILE);
+                let bytes = read_file(&p)?;
+                verify(&p, &bytes, expected)?;
+                Some(bytes)
+            }
+            None => None,
+        };
         Ok(Self {
             dir: dir.to_path_buf(),
             state: sf.state,
             config,
             model,
             optimizer,
+            average,
         })
     }
 
@@ -378,14 +406,35 @@ impl Checkpoint {
         &self.model
     }
 
-    /// The model of the checkpoint on `device`.
+    /// The model of the checkpoint on `device`: the weights training goes on from.
     pub fn model(&self, device: &Device) -> Result<MonobaModel> {
-        let record = ModuleRecord::from_bytes(Bytes::from_bytes_vec(self.model.clone()))
-            .map_err(|e| TrainError::checkpoint(&self.dir.join(MODEL_FILE), e.to_string()))?;
+        self.load(&self.model, MODEL_FILE, device)
+    }
+
+    /// The moving average of the weights on `device`, if the run keeps one.
+    pub fn average(&self, device: &Device) -> Result<Option<MonobaModel>> {
+        self.average
+            .as_ref()
+            .map(|bytes| self.load(bytes, AVERAGE_FILE, device))
+            .transpose()
+    }
+
+    /// The weights to predict with: the moving average if the run keeps one (what it was
+    /// validated with), else the model.
+    pub fn prediction_model(&self, device: &Device) -> Result<MonobaModel> {
+        match self.average(device)? {
+            Some(average) => Ok(average),
+            None => self.model(device),
+        }
+    }
+
+    fn load(&self, bytes: &[u8], file: &str, device: &Device) -> Result<MonobaModel> {
+        let record = ModuleRecord::from_bytes(Bytes::from_bytes_vec(bytes.to_vec()))
+            .map_err(|e| TrainError::checkpoint(&self.dir.join(file), e.to_string()))?;
         let fresh = MonobaModel::new(&self.config.model, device);
         fresh
             .try_load_record(record)
-            .map_err(|e| TrainError::checkpoint(&self.dir.join(MODEL_FILE), e.to_string()))
+            .map_err(|e| TrainError::checkpoint(&self.dir.join(file), e.to_string()))
     }
 
     /// `optimizer` with the checkpoint's state loaded.

@@ -76,6 +76,13 @@ pub struct ScheduleConfig {
     /// 15 of 20 epochs is 0.75.
     #[config(default = "None")]
     pub decay_at_fraction: Option<f64>,
+    /// Validate, checkpoint for prediction and predict with an exponential moving average of
+    /// the weights instead of the last step's (Polyak averaging, as TensorFlow's
+    /// `ExponentialMovingAverage` with `num_updates`: after step t the average moves by
+    /// `1 - min(decay, (1 + t) / (10 + t))`). Training itself goes on from the last step's
+    /// weights. None: no average (the paper).
+    #[config(default = "None")]
+    pub weight_average_decay: Option<f64>,
 }
 
 /// When the run stops: after `epochs`, `max_steps` or `max_minutes`, whichever comes first.
@@ -362,6 +369,11 @@ impl ScheduleConfig {
         ] {
             if !(v.is_finite() && v > 0.0 && v < 1.0) {
                 return Err(bad(name, v, "must be in (0, 1)"));
+            }
+        }
+        if let Some(d) = self.weight_average_decay {
+            if !(d > 0.0 && d < 1.0) {
+                return Err(bad("weight average decay", d, "must be in (0, 1)"));
             }
         }
         if let Some(f) = self.decay_at_fraction {
@@ -677,6 +689,14 @@ mod tests {
             let err = b.validate().unwrap_err();
             assert!(err.to_string().contains("decay at fraction"), "{err}");
         }
+        for bad in [0.0, 1.0, -0.5, f64::NAN] {
+            let mut b = c.clone();
+            b.schedule.weight_average_decay = Some(bad);
+            let err = b.validate().unwrap_err();
+            assert!(err.to_string().contains("weight average decay"), "{err}");
+        }
+        c.schedule.weight_average_decay = Some(0.995);
+        c.validate().unwrap();
     }
 
     #[test]

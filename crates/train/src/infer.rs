@@ -101,9 +101,9 @@ impl DepthPredictor {
         }
     }
 
-    /// From a checkpoint on `device`.
+    /// From a checkpoint on `device` (its weights' average, if the run keeps one).
     pub fn from_checkpoint(checkpoint: &Checkpoint, device: &Device) -> Result<Self> {
-        let model = checkpoint.model(device)?;
+        let model = checkpoint.prediction_model(device)?;
         Ok(Self::new(&model.depth, checkpoint.config.model.clone()))
     }
 
@@ -193,9 +193,9 @@ impl PosePredictor {
         }
     }
 
-    /// From a checkpoint on `device`.
+    /// From a checkpoint on `device` (its weights' average, if the run keeps one).
     pub fn from_checkpoint(checkpoint: &Checkpoint, device: &Device) -> Result<Self> {
-        let model = checkpoint.model(device)?;
+        let model = checkpoint.prediction_model(device)?;
         Ok(Self::new(&model.pose, checkpoint.config.model.clone()))
     }
 

@@ -5,6 +5,7 @@
 //! - [`dataset`]: snippets of a `monoba prepare` folder as plain data (decoded RGB8 frames).
 //! - [`batcher`]: augmentation (contrast, brightness) and the only place that makes tensors.
 //! - [`loader`]: a background thread that decodes and augments the next batches.
+//! - [`average`]: the moving average of the weights that validation and prediction may use.
 //! - [`checkpoint`]: crash-safe checkpoints (temp folder + rename), config beside the weights.
 //! - [`validation`]: Eigen-protocol metrics of the depth network on a split with ground truth.
 //! - [`trainer`]: a [`trainer::Run`]: new or resumed, its step, validation, checkpoint, and the
@@ -15,6 +16,7 @@
 //! Data flow: `prepare` folder → [`dataset::SnippetDataset`] → [`loader::Loader`] (host
 //! batches) → [`batcher::to_batch`] → `monoba_core::objective` → Adam → [`checkpoint`].
 
+pub mod average;
 pub mod batcher;
 pub mod checkpoint;
 pub mod config;

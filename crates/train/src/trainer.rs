@@ -193,6 +193,8 @@ pub fn adam(config: &TrainConfig) -> ModuleOptimizer {
 /// Where a run starts: fresh weights or a checkpoint's, with the folder's lock already held.
 struct Start {
     model: MonobaModel,
+    /// The moving average of the weights, if the config keeps one.
+    average: Option<MonobaModel>,
     optim: ModuleOptimizer,
     state: TrainState,
     /// The checkpoint resumed from, if any.
@@ -212,6 +214,8 @@ pub struct Run<'a> {
     eval: Option<&'a EvalSet>,
     /// Always `Some` between calls (taken for the optimiser's step only).
     model: Option<MonobaModel>,
+    /// The moving average of the weights (`schedule.weight_average_decay`), validated with.
+    average: Option<MonobaModel>,
     optim: ModuleOptimizer,
     state: TrainState,
     train_set: Arc<SnippetDataset>,
@@ -355,8 +359,10 @@ impl<'a> Run<'a> {
             elapsed_seconds: 0.0,
             last_loss: None,
         };
+        let average = config.schedule.weight_average_decay.map(|_| model.clone());
         let start = Start {
             model,
+            average,
             optim: adam(config),
             state,
             resumed_from: None,
@@ -431,8 +437,15 @@ impl<'a> Run<'a> {
         config.budget.max_steps = budget.max_steps.or(config.budget.max_steps);
         config.budget.max_minutes = budget.max_minutes.or(config.budget.max_minutes);
         config.validate()?;
+        let model = c.model(device)?;
+        let average = match (config.schedule.weight_average_decay, c.average(device)?) {
+            (Some(_), Some(average)) => Some(average),
+            (Some(_), None) => Some(model.clone()),
+            (None, _) => None,
+        };
         let start = Start {
-            model: c.model(device)?,
+            model,
+            average,
             optim: c.optimizer(adam(&config))?,
             state: c.state.clone(),
             resumed_from: Some(c.dir),
@@ -460,6 +473,7 @@ impl<'a> Run<'a> {
     ) -> Result<Self> {
         let Start {
             model,
+            average,
             optim,
             state,
             resumed_from,
@@ -566,6 +580,7 @@ impl<'a> Run<'a> {
             device: device.clone(),
             eval,
             model: Some(model),
+            average,
             optim,
             state,
             train_set,
@@ -596,6 +611,17 @@ impl<'a> Run<'a> {
         self.model
             .as_ref()
             .expect("a run holds its model between steps")
+    }
+
+    /// The moving average of the weights, if the run keeps one.
+    pub fn average(&self) -> Option<&MonobaModel> {
+        self.average.as_ref()
+    }
+
+    /// What the run validates and predicts with: the weights' average if it keeps one, else
+    /// the model.
+    pub fn prediction_model(&self) -> &MonobaModel {
+        self.average.as_ref().unwrap_or_else(|| self.model())
     }
 
     /// Steps taken so far, over resumes.
@@ -711,7 +737,15 @@ impl<'a> Run<'a> {
             .model
             .take()
             .expect("a run holds its model between steps");
-        self.model = Some(self.optim.step(lr, model, grads));
+        let model = self.optim.step(lr, model, grads);
+        if let (Some(decay), Some(average)) = (
+            self.config.schedule.weight_average_decay,
+            self.average.take(),
+        ) {
+            let d = crate::average::decay_after(decay, self.state.step);
+            self.average = Some(crate::average::blend(average, &model, d));
+        }
+        self.model = Some(model);
         let communication_s = self.group.stats().seconds - comm_before;
         let compute_s = t0.elapsed().as_secs_f64() - communication_s;
         let state = &mut self.state;
@@ -741,8 +775,9 @@ impl<'a> Run<'a> {
         Ok(record)
     }
 
-    /// Validates the model as it is: Eigen metrics on the evaluation split (if any), a sample
-    /// depth image, and the objective on the validation snippets; logged.
+    /// Validates the model as it is (its weights' average, if the run keeps one): Eigen
+    /// metrics on the evaluation split (if any), a sample depth image, and the objective on
+    /// the validation snippets; logged.
     pub fn validate(&mut self) -> Result<ValidationRecord> {
         let t0 = Instant::now();
         let elapsed = if self.state.step == 0 {
@@ -750,18 +785,16 @@ impl<'a> Run<'a> {
         } else {
             self.elapsed()
         };
-        let predictor = DepthPredictor::new(&self.model().depth, self.config.model.clone());
+        let validated = self.prediction_model();
+        let predictor = DepthPredictor::new(&validated.depth, self.config.model.clone());
         let report = self.eval.map(|e| e.evaluate(&predictor)).transpose()?;
         if let Some(e) = self.eval {
             write_sample(&predictor, e, &self.run.join("samples"), self.state.step)?;
         }
         let val_loss = match &self.val_set {
-            Some(v) => validation_loss(
-                self.model(),
-                &self.config,
-                v,
-                self.config.validation.snippets,
-            )?,
+            Some(v) => {
+                validation_loss(validated, &self.config, v, self.config.validation.snippets)?
+            }
             None => None,
         };
         let record = ValidationRecord {
@@ -804,6 +837,7 @@ impl<'a> Run<'a> {
         let dir = checkpoint::save(
             &self.run,
             self.model(),
+            self.average.as_ref(),
             &self.optim,
             &self.state,
             &self.config,

@@ -9,6 +9,7 @@ use monoba_data::prepare::{prepare, PrepareConfig};
 use monoba_data::sources::kitti_sequences;
 use monoba_kitti::splits::SplitList;
 use monoba_train::checkpoint::{Checkpoint, MODEL_FILE};
+use monoba_train::group::parameter_values;
 use monoba_train::infer::DepthPredictor;
 use monoba_train::log::{read, Record};
 use monoba_train::trainer::{BudgetExtension, Faults, Run, RunLock, Silent};
@@ -196,6 +197,66 @@ fn a_resumed_run_continues_exactly_where_it_stopped() {
     assert_ne!(depth(&earlier)[0].data, da[0].data);
     assert!(straight.join("curves.png").is_file());
     assert!(stopped.join("samples/step-00000000.png").is_file());
+}
+
+#[test]
+fn a_run_that_averages_its_weights_resumes_exactly_and_predicts_with_the_average() {
+    let f = fixture();
+    let averaged = |steps| {
+        let mut c = for_steps(steps);
+        c.schedule.weight_average_decay = Some(0.5);
+        c
+    };
+    let stopped = run(&f, "avg-stopped", &averaged(3), false).unwrap();
+    let straight = f.root.join("avg-straight");
+    copy_first_checkpoint(&stopped, &straight);
+    run(&f, "avg-straight", &averaged(6), true).unwrap();
+    let resumed = run(&f, "avg-stopped", &averaged(6), true).unwrap();
+    let dev = Device::flex();
+    let first = Checkpoint::read(&straight.join("checkpoints/step-00000000"), false).unwrap();
+    assert_eq!(
+        parameter_values(&first.average(&dev).unwrap().expect("an average is kept")),
+        parameter_values(&first.model(&dev).unwrap()),
+        "before the first step the average is the initial weights"
+    );
+    let eval = EvalSet::open(&f.world, &f.world.join("splits/test_files.txt"), &f.gt).unwrap();
+    let (a, b) = (
+        Checkpoint::latest(&straight, false).unwrap().unwrap(),
+        Checkpoint::latest(&resumed, false).unwrap().unwrap(),
+    );
+    assert_eq!((a.state.step, b.state.step), (6, 6));
+    let predicted = |c: &Checkpoint| {
+        DepthPredictor::from_checkpoint(c, &dev)
+            .unwrap()
+            .inverse_depth(&eval.images, 4)
+    };
+    let (da, db) = (predicted(&a), predicted(&b));
+    for (x, y) in da.iter().zip(&db) {
+        assert_eq!(x.data, y.data, "the average differs between the runs");
+    }
+    // Prediction uses the average, not the last step's weights.
+    let last = DepthPredictor::new(&a.model(&dev).unwrap().depth, a.config.model.clone())
+        .inverse_depth(&eval.images, 4);
+    assert_ne!(last[0].data, da[0].data);
+    // Validation too: the last validations' metrics are equal, and they are the average's.
+    let last_metrics = |run: &Path| {
+        read(&run.join("log.jsonl"))
+            .unwrap()
+            .into_iter()
+            .filter_map(|r| match r {
+                Record::Validation(v) => Some((v.step, v.metrics.expect("evaluated"))),
+                _ => None,
+            })
+            .next_back()
+            .unwrap()
+    };
+    let (ma, mb) = (last_metrics(&straight), last_metrics(&resumed));
+    assert_eq!(ma.0, 6);
+    assert_eq!(format!("{ma:?}"), format!("{mb:?}"));
+    let of_average = eval
+        .evaluate(&DepthPredictor::from_checkpoint(&a, &dev).unwrap())
+        .unwrap();
+    assert_eq!(format!("{:?}", of_average.mean), format!("{:?}", ma.1));
 }
 
 #[test]

@@ -50,7 +50,7 @@ pub fn run(args: Args) -> Result<()> {
     let model_config = &checkpoint.config.model;
     let height = args.height.unwrap_or(model_config.input.height);
     let width = args.width.unwrap_or(model_config.input.width);
-    let model = checkpoint.model(&Device::flex())?;
+    let model = checkpoint.prediction_model(&Device::flex())?;
     let metadata = [
         ("monoba.checkpoint", checkpoint.dir.display().to_string()),
         ("monoba.step", checkpoint.state.step.to_string()),

@@ -111,6 +111,10 @@ pub struct TrainFlags {
     /// --max-minutes) is spent (paper: 15 of 20 epochs, 0.75).
     #[arg(long, help_heading = "Schedule and budget")]
     pub decay_at_fraction: Option<f64>,
+    /// Validate and predict with a moving average of the weights with this decay per step
+    /// (e.g. 0.995); training goes on from the last step's weights (beyond the paper).
+    #[arg(long, help_heading = "Schedule and budget")]
+    pub weight_average_decay: Option<f64>,
     #[arg(long, help_heading = "Schedule and budget")]
     pub epochs: Option<usize>,
     #[arg(long, help_heading = "Schedule and budget")]
@@ -215,6 +219,9 @@ impl TrainFlags {
         set!(self.decayed_learning_rate, c.schedule.decayed_learning_rate);
         if self.decay_at_fraction.is_some() {
             c.schedule.decay_at_fraction = self.decay_at_fraction;
+        }
+        if self.weight_average_decay.is_some() {
+            c.schedule.weight_average_decay = self.weight_average_decay;
         }
         set!(self.epochs, c.budget.epochs);
         set!(self.batch_size, c.batch_size);

@@ -72,7 +72,7 @@ fn main() -> Result<()> {
     let wanted: usize = args.get(3).map(|s| s.parse()).transpose()?.unwrap_or(48);
     let device = Device::flex();
     let checkpoint = Checkpoint::resolve(&run, false)?;
-    let model = checkpoint.model(&device)?;
+    let model = checkpoint.prediction_model(&device)?;
     let config: ObjectiveConfig = match args.get(4) {
         Some(p) => monoba_train::config::TrainConfig::read(Path::new(p))?.objective,
         None => checkpoint.config.objective.clone(),
