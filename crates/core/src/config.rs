@@ -173,6 +173,14 @@ pub struct Extensions {
     /// pairs are there already, as sources of the minimum.
     #[config(default = false)]
     pub all_pairs_photometric: bool,
+    /// monodepth2's full-resolution multi-scale loss (Godard et al. 2019, "Multi-scale
+    /// Estimation"): a scale's inverse depth coarser than the loss frames is bilinearly
+    /// up-sampled to their size before its photometric and depth-consistency costs, so every
+    /// scale is scored on the same pixels; smoothness stays at the scale's own size. Why: a
+    /// coarse scale's cost on down-sampled frames rewards holes and texture-copy in
+    /// low-texture regions, and sees a far point's parallax shrink with it.
+    #[config(default = false)]
+    pub full_resolution_scales: bool,
     /// A limit on the raw disparity scale, which the DDVO normalisation leaves free
     /// (experiments/2026-12-15-failure-fixes.md); `None`: none (the paper).
     #[config(default = "None")]

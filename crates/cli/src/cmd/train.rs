@@ -100,6 +100,10 @@ pub struct TrainFlags {
     /// ones: wider baselines for far points (beyond the paper; off in every preset).
     #[arg(long, action = clap::ArgAction::Set, help_heading = "Objective")]
     pub all_pairs_photometric: Option<bool>,
+    /// Score every scale's pairs at the loss frames' size, its inverse depth up-sampled
+    /// (monodepth2's full-resolution multi-scale; beyond the paper, off in every preset).
+    #[arg(long, action = clap::ArgAction::Set, help_heading = "Objective")]
+    pub full_resolution_scales: Option<bool>,
 
     /// Initial learning rate.
     #[arg(long, help_heading = "Schedule and budget")]
@@ -214,6 +218,10 @@ impl TrainFlags {
         set!(
             self.all_pairs_photometric,
             o.extensions.all_pairs_photometric
+        );
+        set!(
+            self.full_resolution_scales,
+            o.extensions.full_resolution_scales
         );
         set!(self.learning_rate, c.schedule.learning_rate);
         set!(self.decayed_learning_rate, c.schedule.decayed_learning_rate);

@@ -94,6 +94,7 @@ pub(super) fn objective_of_outputs(
         .loss_frames
         .clone()
         .unwrap_or_else(|| batch.frames.clone());
+    let [_, _, _, loss_h, loss_w] = loss_frames.dims();
     {
         let [lb, ln, lc, _, _] = loss_frames.dims();
         assert_eq!(
@@ -117,20 +118,37 @@ pub(super) fn objective_of_outputs(
             Some(mean) => disp.clone() / mean.clone(),
             None => normalize_inverse_depth(disp.clone()),
         };
-        let depth_all = disp_norm.clone().recip();
+        // The size the pairs are scored at: the scale's own, or with full-resolution scales
+        // the loss frames' where the scale is coarser.
+        let (hp, wp) = match config.extensions.full_resolution_scales && hs * ws < loss_h * loss_w {
+            true => (loss_h, loss_w),
+            false => (hs, ws),
+        };
+        let depth_all = match (hp, wp) == (hs, ws) {
+            true => disp_norm.clone(),
+            false => interpolate(
+                disp_norm.clone(),
+                InterpolateOptions::new(InterpolateMode::Bilinear)
+                    .with_align_corners(false)
+                    .with_output_size([hp, wp]),
+            ),
+        }
+        .recip();
         let k = scale_intrinsics(
             batch.intrinsics.clone(),
-            ws as f64 / w as f64,
-            hs as f64 / h as f64,
+            wp as f64 / w as f64,
+            hp as f64 / h as f64,
         );
-        let data = ScaleData {
-            images: (0..n)
+        let frames_at = |height: usize, width: usize| -> Vec<Tensor<4>> {
+            (0..n)
                 .map(|i| {
                     let frame = loss_frames.clone().narrow(1, i, 1);
-                    let [_, _, _, lh, lw] = frame.dims();
-                    resize_image(frame.reshape([b, 3, lh, lw]), hs, ws).detach()
+                    resize_image(frame.reshape([b, 3, loss_h, loss_w]), height, width).detach()
                 })
-                .collect(),
+                .collect()
+        };
+        let data = ScaleData {
+            images: frames_at(hp, wp),
             depths: (0..n)
                 .map(|i| depth_all.clone().narrow(0, i * b, b))
                 .collect(),
@@ -140,7 +158,7 @@ pub(super) fn objective_of_outputs(
             inv_intrinsics: invert_intrinsics(k.clone()),
             intrinsics: k,
         };
-        let grid = pixel_grid(hs, ws, &disp.device(), disp.dtype());
+        let grid = pixel_grid(hp, wp, &disp.device(), disp.dtype());
 
         // Consecutive pairs: photometric (and depth consistency, from the same warp),
         // forward (target i, source i+1) and backward (target i+1, source i).
@@ -250,10 +268,14 @@ pub(super) fn objective_of_outputs(
                 add_term(&mut total, rho(dc_b, clip, share), scale_weight, alpha);
         }
 
-        // Smoothness, averaged over frames.
+        // Smoothness, averaged over frames, at the scale's own size.
+        let own_images = match (hp, wp) == (hs, ws) {
+            true => data.images.clone(),
+            false => frames_at(hs, ws),
+        };
         let mut smooth: Option<Tensor<1>> = None;
         for i in 0..n {
-            let l = smoothness_loss(data.disps[i].clone(), data.images[i].clone());
+            let l = smoothness_loss(data.disps[i].clone(), own_images[i].clone());
             smooth = Some(match smooth {
                 Some(acc) => acc + l,
                 None => l,

@@ -335,6 +335,74 @@ fn all_pairs_photometric_adds_the_chained_pairs_to_both_directions() {
 }
 
 #[test]
+fn full_resolution_scales_score_the_coarse_scales_at_the_loss_frames_size() {
+    let d = super::common::flex();
+    let (disparities, poses, batch) = still_snippet_with_an_odd_last_frame(&d);
+    let config = paper().with_clip_loss(false);
+    let mut full = config.clone();
+    full.extensions.full_resolution_scales = true;
+    let photo = |scales: usize, c: &ObjectiveConfig| {
+        objective_of_outputs(&disparities[..scales], &poses, &batch, c).1
+    };
+    // Scales 0 (twice the frames) and 1 (the frames' size) are scored as they are...
+    let (p0, p01) = (photo(1, &config), photo(2, &config));
+    assert_eq!(photo(2, &full).photometric_forward, p01.photometric_forward);
+    // ...and with the flag scales 2 and 3, constant like scale 1, cost what scale 1 costs:
+    // scale 1's cost c1 times their weights 1/4 and 1/8.
+    let c1 = (p01.photometric_forward - p0.photometric_forward) / 0.5;
+    let (plain, with) = (photo(4, &config), photo(4, &full));
+    let want = p01.photometric_forward + c1 * (0.25 + 0.125);
+    assert!(c1 > 0.05, "{p01:?} {p0:?}");
+    assert!(
+        (with.photometric_forward - want).abs() < 1e-5,
+        "{with:?}: want {want}"
+    );
+    assert!(
+        (plain.photometric_forward - want).abs() > 1e-3,
+        "down-sampled frames cost the same: the test shows nothing ({plain:?})"
+    );
+    assert_eq!(with.smoothness, plain.smoothness);
+}
+
+#[test]
+fn full_resolution_scales_pass_gradients_to_the_coarsest_scale() {
+    let d = super::common::flex().autodiff();
+    let (b, n, h, w) = (1, 3, 16, 48);
+    let coarsest: Tensor<4> = Tensor::from_data(
+        TensorData::new(
+            (0..n * b * (h / 4) * (w / 4))
+                .map(|p| 0.5 + (p % (w / 4)) as f32 / w as f32)
+                .collect::<Vec<f32>>(),
+            [n * b, 1, h / 4, w / 4],
+        ),
+        &d,
+    )
+    .require_grad();
+    let disparities = vec![
+        Tensor::ones([n * b, 1, 2 * h, 2 * w], &d),
+        Tensor::ones([n * b, 1, h, w], &d),
+        Tensor::ones([n * b, 1, h / 2, w / 2], &d),
+        coarsest.clone(),
+    ];
+    let pose = crate::geometry::pose_vector_to_transform(Tensor::from_data(
+        TensorData::new(vec![0.02f32, 0.0, -0.1, 0.0, 0.01, 0.0], [1, 6]),
+        &d,
+    ));
+    let mut config = paper().with_clip_loss(false);
+    config.extensions.full_resolution_scales = true;
+    let batch = tiny_batch(&d, b, n, h, w);
+    let (total, _) = objective_of_outputs(&disparities, &vec![pose; n - 1], &batch, &config);
+    let grads = total.backward();
+    let g = to_f64_vec(
+        coarsest
+            .grad(&grads)
+            .expect("a gradient reaches the coarsest scale"),
+    );
+    assert!(g.iter().all(|v| v.is_finite()));
+    assert!(g.iter().any(|v| v.abs() > 1e-9), "all zero");
+}
+
+#[test]
 fn auto_mask_drops_what_moves_with_the_camera_and_only_from_the_photometric_terms() {
     let d = super::common::flex();
     let (b, n, h, w) = (1, 3, 16, 48);
