@@ -274,8 +274,8 @@ pub(super) fn objective_of_outputs(
             false => frames_at(hs, ws),
         };
         let mut smooth: Option<Tensor<1>> = None;
-        for i in 0..n {
-            let l = smoothness_loss(data.disps[i].clone(), own_images[i].clone());
+        for (disp, image) in data.disps.iter().zip(own_images) {
+            let l = smoothness_loss(disp.clone(), image);
             smooth = Some(match smooth {
                 Some(acc) => acc + l,
                 None => l,
