@@ -8,7 +8,7 @@ use monoba_core::ModelConfig;
 use monoba_data::prepare::{prepare, PrepareConfig};
 use monoba_data::sources::kitti_sequences;
 use monoba_kitti::splits::SplitList;
-use monoba_train::checkpoint::{Checkpoint, MODEL_FILE};
+use monoba_train::checkpoint::{Checkpoint, AVERAGE_FILE, MODEL_FILE};
 use monoba_train::group::parameter_values;
 use monoba_train::infer::DepthPredictor;
 use monoba_train::log::{read, Record};
@@ -257,6 +257,26 @@ fn a_run_that_averages_its_weights_resumes_exactly_and_predicts_with_the_average
         .evaluate(&DepthPredictor::from_checkpoint(&a, &dev).unwrap())
         .unwrap();
     assert_eq!(format!("{:?}", of_average.mean), format!("{:?}", ma.1));
+    // A damaged or missing average is reported, naming its file, never replaced by the model.
+    let average = a.dir.join(AVERAGE_FILE);
+    let mut bytes = std::fs::read(&average).unwrap();
+    let mid = bytes.len() / 2;
+    bytes[mid] ^= 0x40;
+    std::fs::write(&average, &bytes).unwrap();
+    let err = Checkpoint::read(&a.dir, false)
+        .err()
+        .expect("damage detected")
+        .to_string();
+    assert!(
+        err.contains("damaged") && err.contains(AVERAGE_FILE),
+        "{err}"
+    );
+    std::fs::remove_file(&average).unwrap();
+    let err = Checkpoint::read(&a.dir, false)
+        .err()
+        .expect("a missing average")
+        .to_string();
+    assert!(err.contains(AVERAGE_FILE), "{err}");
 }
 
 #[test]
