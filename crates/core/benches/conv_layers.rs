@@ -14,9 +14,9 @@
 //! lanes of the CPU's widest vectors (16 with AVX-512, 8 with AVX2) × 2 flops × the clock
 //! read from /proc/cpuinfo).
 //!
-//! Where the CPU has the direct forward kernel (`kernels::direct`), the `gemm` column times
-//! monoba's forward with it switched off (im2col + GEMM), and each inference round times that
-//! path too, so the two are compared in the same run.
+//! The `gemm` column times monoba's forward with the direct (`kernels::direct`) and Winograd
+//! (`kernels::winograd`) kernels switched off (im2col + GEMM), and each inference round times
+//! the network without Winograd and on im2col + GEMM alone, so the paths compare in one run.
 
 use std::io::Write;
 use std::process::Command;
@@ -27,7 +27,7 @@ use burn::backend::ops::ModuleOps;
 use burn::backend::Flex;
 use burn::tensor::ops::{ConvOptions, ConvTransposeOptions};
 use burn::tensor::{Device, Tensor, TensorData};
-use monoba_core::kernels::{conv, direct, ConvKernels};
+use monoba_core::kernels::{conv as conv_kernels, direct, winograd, ConvKernels};
 use monoba_core::nets::{
     DISPNET_DECODER_CHANNELS, DISPNET_ENCODER_CHANNELS, DISPNET_ENCODER_KERNELS, POSENET_CHANNELS,
     POSENET_KERNELS,
@@ -312,13 +312,15 @@ fn time_layer(l: &Layer, own: bool, repeats: usize, forward_only: bool) -> [f64;
     ]
 }
 
-/// `f()` with the direct forward kernel switched off, if this CPU has one (else `None`).
-fn without_direct<R>(f: impl FnOnce() -> R) -> Option<R> {
-    direct::chosen()?;
+/// `f()` with the direct and the Winograd kernels switched off: im2col + GEMM throughout.
+fn on_gemm_only<R>(f: impl FnOnce() -> R) -> R {
+    let wino = winograd::enabled();
     direct::set_enabled(false);
+    winograd::set_enabled(false);
     let r = f();
     direct::set_enabled(true);
-    Some(r)
+    winograd::set_enabled(wino);
+    r
 }
 
 /// Peak f32 GFLOP/s: `MONOBA_BENCH_PEAK_GFLOPS`, else cores × 2 FMA units × the vector lanes × 2 ×
@@ -438,15 +440,15 @@ fn main() {
     let mut gemm_sum = 0.0;
     for l in &layers {
         let ours = time_layer(l, true, repeats, false);
-        let gemm = without_direct(|| time_layer(l, true, repeats, true)[0]).unwrap_or(f64::NAN);
+        let gemm = on_gemm_only(|| time_layer(l, true, repeats, true)[0]);
         gemm_sum += gemm;
         // The pass the phase split changes (a transposed layer's forward, a convolution's
         // input gradient) with the split off: im2col's col2im.
         let col2im = if l.stride > 1 {
-            conv::set_phase_split(false);
+            conv_kernels::set_phase_split(false);
             // A transposed layer's forward alone; a convolution's input gradient needs all three.
             let t = time_layer(l, true, repeats, l.transposed);
-            conv::set_phase_split(true);
+            conv_kernels::set_phase_split(true);
             if l.transposed {
                 t[0]
             } else {
@@ -542,27 +544,20 @@ fn main() {
                 std::hint::black_box(out.disparities[0].clone().into_data());
             };
             let ours = fastest(repeats, &mut run);
-            conv::set_phase_split(false);
-            let col2im = fastest(repeats, &mut run);
-            conv::set_phase_split(true);
+            winograd::set_enabled(false);
+            let direct_only = fastest(repeats, &mut run);
+            winograd::set_enabled(true);
+            let gemm = on_gemm_only(|| fastest(repeats, &mut run));
             println!(
-                "round {} batch {batch}: monoba {:.1} ms with the phase split, {:.1} ms with \
-                 col2im: {:.2}x",
+                "round {} batch {batch}: monoba {:.1} ms with the direct and Winograd kernels, \
+                 {:.1} ms without Winograd ({:.2}x), {:.1} ms on im2col + GEMM alone ({:.2}x)",
                 round + 1,
                 ours * 1e3,
-                col2im * 1e3,
-                col2im / ours
+                direct_only * 1e3,
+                direct_only / ours,
+                gemm * 1e3,
+                gemm / ours
             );
-            if let Some(gemm) = without_direct(|| fastest(repeats, &mut run)) {
-                println!(
-                    "round {} batch {batch}: monoba {:.1} ms with the direct kernel, {:.1} ms \
-                     without (im2col + GEMM): {:.2}x",
-                    round + 1,
-                    ours * 1e3,
-                    gemm * 1e3,
-                    gemm / ours
-                );
-            }
             let t = torch
                 .lines()
                 .find(|l| l.starts_with(&format!("inference{batch}\t")))

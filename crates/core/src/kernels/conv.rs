@@ -21,7 +21,7 @@ use gemm::Parallelism;
 use num_traits::Float;
 use rayon::prelude::*;
 
-use super::direct;
+use super::{direct, winograd};
 
 /// The element types the kernels run on (`gemm` has kernels for both).
 pub trait Element: Float + Send + Sync + std::fmt::Debug + 'static {
@@ -84,10 +84,10 @@ const SPARE_BUFFERS: usize = 4;
 /// (and the system zeroing) megabytes. Its contents are stale: every user overwrites what it
 /// reads. The pool is borrowed only to take or give back, so a task stolen by this thread
 /// while it waits inside a GEMM gets its own buffer.
-struct Buffer<E: Element>(Vec<E>);
+pub(super) struct Buffer<E: Element>(Vec<E>);
 
 impl<E: Element> Buffer<E> {
-    fn take() -> Self {
+    pub(super) fn take() -> Self {
         Buffer(E::spare_buffers().with(|spare| spare.borrow_mut().pop().unwrap_or_default()))
     }
 }
@@ -395,7 +395,7 @@ fn col2im<E: Element>(
 
 /// A read-only matrix view: element `(i, j)` at `data[i · row_stride + j · col_stride]`.
 #[derive(Clone, Copy)]
-struct View<'a, E> {
+pub(super) struct View<'a, E> {
     data: &'a [E],
     rows: usize,
     cols: usize,
@@ -416,7 +416,7 @@ impl<'a, E> View<'a, E> {
     }
 
     /// Rows of `cols` elements, `row_stride` apart.
-    fn strided(data: &'a [E], rows: usize, cols: usize, row_stride: usize) -> Self {
+    pub(super) fn strided(data: &'a [E], rows: usize, cols: usize, row_stride: usize) -> Self {
         View {
             data,
             rows,
@@ -447,7 +447,7 @@ impl<'a, E> View<'a, E> {
 
 /// `dst = (accumulate ? dst : 0) + lhs · rhs`, `dst` dense row-major with row stride
 /// `dst_stride` (bounds checked here, so the unsafe call below stays inside the slices).
-fn matmul<E: Element>(
+pub(super) fn matmul<E: Element>(
     dst: &mut [E],
     dst_stride: usize,
     lhs: View<E>,
@@ -535,7 +535,7 @@ unsafe fn matmul_raw<E: Element>(
 
 /// A raw pointer that rayon's tasks may share; each task writes only its own elements.
 #[derive(Clone, Copy)]
-struct SharedOut<E>(*mut E);
+pub(super) struct SharedOut<E>(pub(super) *mut E);
 
 // SAFETY: the pointer is only dereferenced through `matmul_raw`, by tasks whose destination
 // blocks are disjoint (see `forward_bands_in_parallel`).
@@ -544,7 +544,7 @@ unsafe impl<E: Send> Sync for SharedOut<E> {}
 
 impl<E> SharedOut<E> {
     /// The pointer (a method, so closures capture the `Sync` wrapper, not the bare pointer).
-    fn get(&self) -> *mut E {
+    pub(super) fn get(&self) -> *mut E {
         self.0
     }
 }
@@ -849,21 +849,38 @@ pub fn conv2d<E: Element>(
     if E::direct_conv2d(g, images, x, weight, bias, &mut y) {
         return y;
     }
+    if winograd::suits(g, images) {
+        winograd::conv2d(g, images, x, weight, bias, &mut y);
+        return y;
+    }
+    conv2d_by_gemm(g, images, x, weight, bias, &mut y);
+    y
+}
+
+/// The forward pass as im2col + GEMM, band by band, into `y` (overwritten): the path of every
+/// convolution the direct and Winograd kernels do not take, and their reference in the tests.
+pub(super) fn conv2d_by_gemm<E: Element>(
+    g: &ConvGeometry,
+    images: usize,
+    x: &[E],
+    weight: &[E],
+    bias: Option<&[E]>,
+    y: &mut [E],
+) {
     let plan = Plan::new(g, images);
     let bands = plan.bands(g, 1);
     let empty = g.output_plane() == 0 || g.input_plane() == 0;
     let spread_bands = plan.group == 1 && plan.tasks < rayon::current_num_threads();
     if !empty && spread_bands && bands.len() > 1 {
-        forward_bands_in_parallel(g, images, x, weight, &bands, &mut y);
+        forward_bands_in_parallel(g, images, x, weight, &bands, y);
     } else if !empty {
         y.par_chunks_mut(plan.group * g.output_plane())
             .zip(x.par_chunks(plan.group * g.input_plane()))
             .for_each(|(yb, xb)| forward_task(g, &plan, xb, weight, yb));
     }
     if let Some(bias) = bias {
-        add_bias(&mut y, bias, g.output_pixels());
+        add_bias(y, bias, g.output_pixels());
     }
-    y
 }
 
 /// Convolution input gradient: `dy [images, C_out, Ho, Wo]` → `dx [images, C_in, H, W]`.
@@ -905,8 +922,8 @@ fn input_grad_col2im<E: Element>(
 
 /// The input gradient of a stride-1 convolution as a forward convolution of `dy` with the
 /// kernel transposed and turned by 180° (`dx[ci] = Σ_co dy[co] ⋆ rot180(W[co, ci])`, padded by
-/// `k − 1 − pad` on each side), into `dx`, where the direct kernel suits that convolution;
-/// `false` (and `dx` untouched) otherwise.
+/// `k − 1 − pad` on each side), into `dx`, where the direct or the Winograd kernel suits that
+/// convolution; `false` (and `dx` untouched) otherwise.
 fn input_grad_direct<E: Element>(
     g: &ConvGeometry,
     images: usize,
@@ -914,46 +931,59 @@ fn input_grad_direct<E: Element>(
     weight: &[E],
     dx: &mut [E],
 ) -> bool {
-    if g.stride != [1, 1] || direct::chosen().is_none() || g.input_plane() == 0 {
+    let Some(t) = turned_convolution(g) else {
         return false;
+    };
+    let direct = direct::chosen().is_some() && direct::suits(&t);
+    if !direct && !winograd::suits(&t, images) {
+        return false;
+    }
+    let turned = turned_weights(g, weight);
+    if direct {
+        E::direct_conv2d(&t, images, dy, &turned, None, dx)
+    } else {
+        winograd::conv2d(&t, images, dy, &turned, None, dx);
+        true
+    }
+}
+
+/// The forward convolution from `g`'s output plane to its input plane that computes a
+/// stride-1 `g`'s input gradient, if its padding is not negative.
+fn turned_convolution(g: &ConvGeometry) -> Option<ConvGeometry> {
+    if g.stride != [1, 1] || g.input_plane() == 0 {
+        return None;
     }
     let [kh, kw] = g.kernel;
     // End padding of the forward convolution: out = in + begin + end − k + 1.
     let end = |d: usize| (g.output[d] + g.kernel[d] - 1).checked_sub(g.input[d] + g.padding[d]);
-    let (Some(end_y), Some(end_x)) = (end(0), end(1)) else {
-        return false;
-    };
     let flip = |k: usize, p: usize| k.checked_sub(1 + p);
-    let (Some(top), Some(left), Some(bottom), Some(right)) = (
-        flip(kh, g.padding[0]),
-        flip(kw, g.padding[1]),
-        flip(kh, end_y),
-        flip(kw, end_x),
-    ) else {
-        return false;
-    };
-    let (cin, cout) = (g.channels_in, g.channels_out);
+    let (top, left) = (flip(kh, g.padding[0])?, flip(kw, g.padding[1])?);
+    let (bottom, right) = (flip(kh, end(0)?)?, flip(kw, end(1)?)?);
     let t = ConvGeometry::convolution(
-        [cout, cin],
+        [g.channels_out, g.channels_in],
         g.kernel,
         [1, 1],
         [(top, bottom), (left, right)],
         g.output,
     );
-    if t.output != g.input || !direct::suits(&t) {
-        return false;
-    }
+    (t.output == g.input).then_some(t)
+}
+
+/// `W [C_out, C_in, kh, kw]` as the turned convolution's `[C_in, C_out, kh, kw]`, each kernel
+/// rotated by 180°.
+fn turned_weights<E: Element>(g: &ConvGeometry, weight: &[E]) -> Vec<E> {
+    let (cin, cout, taps) = (g.channels_in, g.channels_out, g.kernel[0] * g.kernel[1]);
     let mut turned = vec![E::zero(); weight.len()];
     for co in 0..cout {
         for ci in 0..cin {
-            let src = &weight[(co * cin + ci) * kh * kw..][..kh * kw];
-            let dst = &mut turned[(ci * cout + co) * kh * kw..][..kh * kw];
+            let src = &weight[(co * cin + ci) * taps..][..taps];
+            let dst = &mut turned[(ci * cout + co) * taps..][..taps];
             for (d, s) in dst.iter_mut().zip(src.iter().rev()) {
                 *d = *s;
             }
         }
     }
-    E::direct_conv2d(&t, images, dy, &turned, None, dx)
+    turned
 }
 
 /// Fewest input-gradient channels (the split's GEMM rows) and output-gradient pixels per image

@@ -52,6 +52,7 @@ pub mod loss_ops;
 pub mod memory;
 pub mod photometric;
 pub mod warp;
+pub mod winograd;
 
 pub use loss_ops::LossKernels;
 

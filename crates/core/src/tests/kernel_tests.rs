@@ -85,6 +85,18 @@ fn conv_cases() -> Vec<Case> {
         // Strided, with enough channels and pixels for the input gradient's phase split.
         Case::conv(2, [8, 5], 3, 2, [34, 33]),
         Case::conv(1, [9, 4], 5, 2, [36, 40]),
+        // 3x3 stride-1 layers with enough channels and outputs for Winograd (forward and
+        // input gradient), planes not a multiple of its 4x4 tiles, channels not of its lanes.
+        Case::conv(2, [32, 32], 3, 1, [20, 24]),
+        Case::conv(1, [33, 40], 3, 1, [16, 30]),
+        Case {
+            batch: 2,
+            channels: [32, 35],
+            kernel: 3,
+            stride: 1,
+            padding: (0, 2),
+            size: [19, 23],
+        },
     ]
 }
 
@@ -161,6 +173,16 @@ fn transposed_cases() -> Vec<TransposedCase> {
         decoder(2, [16, 8], [24, 40]),
         // Enough output channels and input pixels for the phase split.
         decoder(1, [6, 9], [17, 20]),
+        // Stride 1 with enough channels and pixels that its forward pass runs on Winograd.
+        TransposedCase {
+            batch: 2,
+            channels: [32, 33],
+            kernel: 3,
+            stride: 1,
+            padding: 1,
+            padding_out: 0,
+            size: [17, 20],
+        },
         TransposedCase {
             batch: 2,
             channels: [3, 4],
@@ -287,6 +309,37 @@ fn conv2d_matches_burn_in_value_and_both_gradients() {
         });
         assert_eq!(ours[0].len(), reference[0].len(), "{case:?}: output size");
         assert_close(&format!("{case:?}"), &ours, &reference);
+    }
+}
+
+/// The cases above meant for Winograd take it, so the comparison with burn covers it.
+#[test]
+fn the_winograd_cases_run_on_winograd() {
+    use crate::kernels::{conv::ConvGeometry, winograd};
+    let geometry = |c: &Case| {
+        ConvGeometry::convolution(
+            c.channels,
+            [c.kernel; 2],
+            [c.stride; 2],
+            [c.padding; 2],
+            c.size,
+        )
+    };
+    let taking: Vec<Case> = conv_cases()
+        .into_iter()
+        .filter(|c| winograd::suits(&geometry(c), c.batch))
+        .collect();
+    assert_eq!(taking.len(), 3, "Winograd cases: {taking:?}");
+    // The input gradient's convolution (channels swapped) takes it as well.
+    for c in &taking {
+        let [cin, cout] = c.channels;
+        let turned = Case {
+            channels: [cout, cin],
+            padding: (2 - c.padding.0, 2 - c.padding.1),
+            size: geometry(c).output,
+            ..*c
+        };
+        assert!(winograd::suits(&geometry(&turned), c.batch), "{turned:?}");
     }
 }
 
@@ -423,7 +476,16 @@ fn conv_gradients_match_finite_differences_in_f64() {
 
 #[test]
 fn the_thread_count_changes_no_result_beyond_rounding() {
-    let case = Case::conv(5, [6, 7], 3, 2, [15, 22]);
+    // im2col + GEMM (strided), and Winograd (many blocks of tiles).
+    for case in [
+        Case::conv(5, [6, 7], 3, 2, [15, 22]),
+        Case::conv(3, [32, 36], 3, 1, [40, 52]),
+    ] {
+        results_on_any_thread_count_agree(case);
+    }
+}
+
+fn results_on_any_thread_count_agree(case: Case) {
     let [cin, cout] = case.channels;
     let x_shape = [case.batch, cin, case.size[0], case.size[1]];
     let w_shape = [cout, cin, 3, 3];
@@ -448,7 +510,10 @@ fn the_thread_count_changes_no_result_beyond_rounding() {
         let many = on(threads);
         for (a, b) in many.iter().zip(&one) {
             let e = rel_err(a, b);
-            assert!(e <= 1e-6, "{threads} threads differ from 1 by {e:e}");
+            assert!(
+                e <= 1e-6,
+                "{case:?}: {threads} threads differ from 1 by {e:e}"
+            );
         }
     }
 }
