@@ -333,6 +333,10 @@ fn im2col<E: Element>(
                     let src = &plane[y * iw..(y + 1) * iw];
                     dst[..lo].fill(E::zero());
                     dst[hi..].fill(E::zero());
+                    // A column that reads only padding (a kernel wider than a tiny input).
+                    if lo == hi {
+                        continue;
+                    }
                     let first = lo * sx + kx - g.padding[1];
                     if sx == 1 {
                         dst[lo..hi].copy_from_slice(&src[first..first + (hi - lo)]);

@@ -1,16 +1,21 @@
-//! Winograd's minimal filtering F(4x4, 3x3) for the stride-1 3x3 convolutions: each 4x4 block
-//! of outputs from a 6x6 block of input in 36 multiplies per (input, output) channel pair
-//! instead of 144 (Lavin & Gray, "Fast Algorithms for Convolutional Neural Networks", CVPR
-//! 2016; the transforms are that paper's F(4x4, 3x3) matrices).
+//! Winograd's minimal filtering for the stride-1 3x3 and 5x5 convolutions: F(4x4, 3x3) makes
+//! each 4x4 block of outputs from a 6x6 block of input in 36 multiplies per (input, output)
+//! channel pair instead of 144, F(2x2, 5x5) each 2x2 block in 36 instead of 100 (Lavin & Gray,
+//! "Fast Algorithms for Convolutional Neural Networks", CVPR 2016). Both are Toom-Cook at the
+//! points 0, ±1, ±2 and ∞, so they share the input transform `Bᵀ` (that paper's F(4x4, 3x3)
+//! matrices; F(2x2, 5x5)'s `G` and `Aᵀ` are the same construction's, with `Bᵀ`'s row scales
+//! moved into `G` as the paper does).
 //!
-//! Convention: as [`super::conv`] (NCHW, weights `[C_out, C_in, 3, 3]`, output pixel
-//! `(oy, ox)` reads input `(oy + ky − pad, ox + kx − pad)`, zero outside the image). Output
-//! tile `(ty, tx)` covers outputs `(4·ty .. 4·ty + 4, 4·tx .. 4·tx + 4)` and reads the 6x6 input
-//! block whose corner is `(4·ty − pad_y, 4·tx − pad_x)`.
+//! Convention: as [`super::conv`] (NCHW, weights `[C_out, C_in, r, r]`, output pixel
+//! `(oy, ox)` reads input `(oy + ky − pad, ox + kx − pad)`, zero outside the image). With
+//! output tiles of `m` = 4 (r = 3) or 2 (r = 5), tile `(ty, tx)` covers outputs
+//! `(m·ty .. m·ty + m, m·tx .. m·tx + m)` and reads the 6x6 input block whose corner is
+//! `(m·ty − pad_y, m·tx − pad_x)`.
 //!
-//! Why: a 3x3 layer's GEMM multiply-adds fall to a quarter; the transforms that replace them
-//! are additions by small constants, linear in the data. Half of DispNet's arithmetic is in
-//! such layers (`cnv3b`–`cnv7b` and every `icnv`), and so are the stride-1 input gradients.
+//! Why: a 3x3 layer's GEMM multiply-adds fall to a quarter, a 5x5 layer's to 36 %; the
+//! transforms that replace them are additions by small constants, linear in the data. Over
+//! half of DispNet's arithmetic is in such layers (`cnv2b`, `cnv3b`–`cnv7b` and every `icnv`),
+//! and so are the stride-1 input gradients.
 //!
 //! Per call: (1) the input is copied once into a zero-padded, channels-last plane, so a tile's
 //! 6x6 block of a run of channels is contiguous; (2) the weights are transformed to
@@ -29,9 +34,7 @@ use rayon::prelude::*;
 use super::conv::{matmul, Buffer, ConvGeometry, Element, SharedOut, View};
 use gemm::Parallelism;
 
-/// Outputs per tile side (`m` of F(m x m, 3 x 3)).
-const M: usize = 4;
-/// Inputs per tile side: `m + 3 − 1`.
+/// Inputs per tile side: `m + r − 1` of both F(4x4, 3x3) and F(2x2, 5x5).
 const T: usize = 6;
 /// Points of the transformed tile, one GEMM each.
 const POINTS: usize = T * T;
@@ -69,13 +72,23 @@ pub fn enabled() -> bool {
     ENABLED.is_on()
 }
 
-/// Whether [`conv2d`] can run `g` at all: a 3x3 stride-1 convolution whose padding keeps
-/// every tile's block within two pixels of the image.
+/// Output tile side for a kernel side `r`: F(4x4, 3x3) and F(2x2, 5x5).
+fn tile_side(r: usize) -> Option<usize> {
+    match r {
+        3 => Some(4),
+        5 => Some(2),
+        _ => None,
+    }
+}
+
+/// Whether [`conv2d`] can run `g` at all: a 3x3 or 5x5 stride-1 convolution whose padding
+/// keeps every tile's block within `r − 1` pixels of the image.
 pub fn fits(g: &ConvGeometry) -> bool {
-    g.kernel == [3, 3]
+    g.kernel[0] == g.kernel[1]
+        && tile_side(g.kernel[0]).is_some()
         && g.stride == [1, 1]
-        && g.padding[0] <= 2
-        && g.padding[1] <= 2
+        && g.padding[0] < g.kernel[0]
+        && g.padding[1] < g.kernel[1]
         && g.channels_in > 0
         && g.channels_out > 0
         && g.output[0] > 0
@@ -89,7 +102,7 @@ pub fn suits(g: &ConvGeometry, images: usize) -> bool {
         return false;
     }
     let lay = Layout::new(g);
-    let covered = (lay.tiles_per_image() * M * M) as f64;
+    let covered = (lay.tiles_per_image() * lay.m * lay.m) as f64;
     images * lay.tiles_per_image() >= MIN_TILES
         && (g.output[0] * g.output[1]) as f64 >= MIN_COVERAGE * covered
 }
@@ -117,51 +130,79 @@ fn input_1d<E: Element>(d: &[Lanes<E>; T]) -> [Lanes<E>; T] {
     r
 }
 
-/// `Aᵀ · m` along one dimension of the tile, lane by lane.
+/// `Aᵀ · m` along one dimension of the tile, lane by lane: `M` = 4 outputs (F(4x4, 3x3)) or 2
+/// (F(2x2, 5x5)).
 #[inline(always)]
-fn output_1d<E: Element>(m: &[Lanes<E>; T]) -> [Lanes<E>; M] {
+fn output_1d<E: Element, const M: usize>(m: &[Lanes<E>; T]) -> [Lanes<E>; M] {
     let (two, four, eight) = (c::<E>(2.0), c::<E>(4.0), c::<E>(8.0));
     let mut r = [[E::zero(); LANES]; M];
     for l in 0..LANES {
         let [m0, m1, m2, m3, m4, m5] = [m[0][l], m[1][l], m[2][l], m[3][l], m[4][l], m[5][l]];
         let (p12, n12, p34, n34) = (m1 + m2, m1 - m2, m3 + m4, m3 - m4);
         r[0][l] = m0 + p12 + p34;
-        r[1][l] = n12 + two * n34;
-        r[2][l] = p12 + four * p34;
-        r[3][l] = n12 + eight * n34 + m5;
+        if M == 2 {
+            r[1][l] = n12 + two * n34 + m5;
+        } else {
+            r[1][l] = n12 + two * n34;
+            r[2][l] = p12 + four * p34;
+            r[3][l] = n12 + eight * n34 + m5;
+        }
     }
     r
 }
 
-/// `G · g` along one dimension of a 3-tap kernel.
-fn weight_1d<E: Element>(g: [E; 3]) -> [E; T] {
-    let [g0, g1, g2] = g;
+/// `G · g` along one dimension of a 3- or 5-tap kernel.
+fn weight_1d<E: Element>(g: &[E]) -> [E; T] {
     let (sixth, twelfth, quarter) = (c::<E>(1.0 / 6.0), c::<E>(1.0 / 12.0), c::<E>(0.25));
-    let g0_24 = g0 * c::<E>(1.0 / 24.0);
-    [
-        g0 * quarter,
-        -(g0 + g1 + g2) * sixth,
-        -(g0 - g1 + g2) * sixth,
-        g0_24 + g1 * twelfth + g2 * sixth,
-        g0_24 - g1 * twelfth + g2 * sixth,
-        g2,
-    ]
+    let g0_24 = g[0] * c::<E>(1.0 / 24.0);
+    match *g {
+        [g0, g1, g2] => [
+            g0 * quarter,
+            -(g0 + g1 + g2) * sixth,
+            -(g0 - g1 + g2) * sixth,
+            g0_24 + g1 * twelfth + g2 * sixth,
+            g0_24 - g1 * twelfth + g2 * sixth,
+            g2,
+        ],
+        [g0, g1, g2, g3, g4] => {
+            let (third, two_thirds) = (c::<E>(1.0 / 3.0), c::<E>(2.0 / 3.0));
+            let (even, odd) = (g0 + g2 + g4, g1 + g3);
+            [
+                g0 * quarter,
+                -(even + odd) * sixth,
+                -(even - odd) * sixth,
+                g0_24 + g1 * twelfth + g2 * sixth + g3 * third + g4 * two_thirds,
+                g0_24 - g1 * twelfth + g2 * sixth - g3 * third + g4 * two_thirds,
+                g4,
+            ]
+        }
+        _ => unreachable!("Winograd kernels have 3 or 5 taps"),
+    }
 }
 
 /// `U = G · g · Gᵀ` of every (input, output) channel pair, as `[C_in][36][C_out]`.
 fn transform_weights<E: Element>(g: &ConvGeometry, weight: &[E]) -> Vec<E> {
-    let (cin, cout) = (g.channels_in, g.channels_out);
+    let (cin, cout, r) = (g.channels_in, g.channels_out, g.kernel[0]);
     let mut u = vec![E::zero(); cin * POINTS * cout];
     u.par_chunks_mut(POINTS * cout)
         .enumerate()
         .for_each(|(ci, uc)| {
+            let mut taps = [E::zero(); 5];
             for co in 0..cout {
-                let w = &weight[(co * cin + ci) * 9..][..9];
-                let cols: [[E; T]; 3] =
-                    std::array::from_fn(|kx| weight_1d([w[kx], w[3 + kx], w[6 + kx]]));
+                let w = &weight[(co * cin + ci) * r * r..][..r * r];
+                // G along each kernel column (over ky), then along each resulting row (kx).
+                let mut cols = [[E::zero(); T]; 5];
+                for (kx, col) in cols.iter_mut().enumerate().take(r) {
+                    for ky in 0..r {
+                        taps[ky] = w[ky * r + kx];
+                    }
+                    *col = weight_1d(&taps[..r]);
+                }
                 for i in 0..T {
-                    let row = weight_1d([cols[0][i], cols[1][i], cols[2][i]]);
-                    for (j, v) in row.into_iter().enumerate() {
+                    for kx in 0..r {
+                        taps[kx] = cols[kx][i];
+                    }
+                    for (j, v) in weight_1d(&taps[..r]).into_iter().enumerate() {
                         uc[(i * T + j) * cout + co] = v;
                     }
                 }
@@ -172,21 +213,26 @@ fn transform_weights<E: Element>(g: &ConvGeometry, weight: &[E]) -> Vec<E> {
 
 /// The tile grid and the padded input plane of one call.
 struct Layout {
+    /// Outputs per tile side: 4 for 3x3 kernels, 2 for 5x5.
+    m: usize,
     /// Tiles per column and per row of one image.
     tiles: [usize; 2],
     /// Channels of the padded plane: `C_in` rounded up to [`LANES`].
     channels: usize,
-    /// `[rows, columns]` of the padded plane: `4 · tiles + 2`.
+    /// `[rows, columns]` of the padded plane: `m · tiles + 6 − m`.
     plane: [usize; 2],
 }
 
 impl Layout {
+    /// Panics unless [`fits`]`(g)`.
     fn new(g: &ConvGeometry) -> Layout {
-        let tiles = [g.output[0].div_ceil(M), g.output[1].div_ceil(M)];
+        let m = tile_side(g.kernel[0]).expect("a 3x3 or 5x5 kernel");
+        let tiles = [g.output[0].div_ceil(m), g.output[1].div_ceil(m)];
         Layout {
+            m,
             tiles,
             channels: g.channels_in.div_ceil(LANES) * LANES,
-            plane: [tiles[0] * M + T - M, tiles[1] * M + T - M],
+            plane: [tiles[0] * m + T - m, tiles[1] * m + T - m],
         }
     }
 
@@ -239,7 +285,7 @@ fn input_transform<E: Element>(
         let tile = first + t;
         let (b, rest) = (tile / lay.tiles_per_image(), tile % lay.tiles_per_image());
         let (ty, tx) = (rest / lay.tiles[1], rest % lay.tiles[1]);
-        let corner = b * lay.plane_len() + ty * M * row_len + tx * M * cp;
+        let corner = b * lay.plane_len() + ty * lay.m * row_len + tx * lay.m * cp;
         let vt = &mut v[t * POINTS * cin..][..POINTS * cin];
         for c0 in (0..cin).step_by(LANES) {
             let mut cols = [[[E::zero(); LANES]; T]; T];
@@ -265,13 +311,13 @@ fn input_transform<E: Element>(
 }
 
 /// `Aᵀ · M · A` plus the bias of tiles `first .. first + count` from `m` (`[tile][36][C_out]`)
-/// into their places of the NCHW output behind `y`.
+/// into their places of the NCHW output behind `y`; `M` is the layout's tile side.
 ///
 /// # Safety
 /// `y` must point to the whole `[images, C_out, Ho, Wo]` output, and no other thread may touch
 /// these tiles' outputs meanwhile.
 #[inline(always)]
-unsafe fn output_transform<E: Element>(
+unsafe fn output_transform<E: Element, const M: usize>(
     g: &ConvGeometry,
     lay: &Layout,
     m: &[E],
@@ -282,6 +328,7 @@ unsafe fn output_transform<E: Element>(
 ) {
     let cout = g.channels_out;
     let [oh, ow] = g.output;
+    assert_eq!(lay.m, M, "winograd: output transform of another tile size");
     for t in 0..count {
         let tile = first + t;
         let (b, rest) = (tile / lay.tiles_per_image(), tile % lay.tiles_per_image());
@@ -296,9 +343,8 @@ unsafe fn output_transform<E: Element>(
                 for (i, ci) in col.iter_mut().enumerate() {
                     ci[..n].copy_from_slice(&mt[(i * T + j) * cout + k0..][..n]);
                 }
-                let r = output_1d(&col);
-                for i in 0..M {
-                    half[i][j] = r[i];
+                for (hi, ri) in half.iter_mut().zip(output_1d::<E, M>(&col)) {
+                    hi[j] = ri;
                 }
             }
             let mut lanes_bias = [E::zero(); LANES];
@@ -306,11 +352,11 @@ unsafe fn output_transform<E: Element>(
                 lanes_bias[..n].copy_from_slice(&bias[k0..k0 + n]);
             }
             for (i, row) in half.iter().enumerate().take(rows) {
-                let out = output_1d(row);
+                let out = output_1d::<E, M>(row);
                 for (l, &bl) in lanes_bias.iter().enumerate().take(n) {
                     let plane = (b * cout + k0 + l) * oh * ow + (ty * M + i) * ow + tx * M;
                     for (j, oj) in out.iter().enumerate().take(cols) {
-                        // SAFETY: `(ty·4 + i, tx·4 + j)` is inside the output plane (rows and
+                        // SAFETY: `(ty·m + i, tx·m + j)` is inside the output plane (rows and
                         // cols are clipped to it) of channel `k0 + l < C_out` of image
                         // `b < images`, and this tile belongs to this task alone.
                         unsafe { *y.get().add(plane + j) = oj[l] + bl };
@@ -334,8 +380,8 @@ fn block_tiles(g: &ConvGeometry, total: usize, threads: usize) -> usize {
     }
 }
 
-/// The 3x3 stride-1 convolution `x [images, C_in, H, W]` → `y [images, C_out, Ho, Wo]` (plus
-/// `bias [C_out]`), every output overwritten. Panics unless [`fits`]`(g)`.
+/// The 3x3 or 5x5 stride-1 convolution `x [images, C_in, H, W]` → `y [images, C_out, Ho, Wo]`
+/// (plus `bias [C_out]`), every output overwritten. Panics unless [`fits`]`(g)`.
 pub fn conv2d<E: Element>(
     g: &ConvGeometry,
     images: usize,
@@ -344,11 +390,14 @@ pub fn conv2d<E: Element>(
     bias: Option<&[E]>,
     y: &mut [E],
 ) {
-    assert!(fits(g), "winograd: {g:?} is not a 3x3 stride-1 convolution");
+    assert!(
+        fits(g),
+        "winograd: {g:?} is not a 3x3 or 5x5 stride-1 convolution"
+    );
     let [h, w] = g.input;
     let (cin, cout) = (g.channels_in, g.channels_out);
     assert_eq!(x.len(), images * cin * h * w, "winograd: input size");
-    assert_eq!(weight.len(), cout * cin * 9, "winograd: weight size");
+    assert_eq!(weight.len(), cout * g.patch_len(), "winograd: weight size");
     assert_eq!(
         y.len(),
         images * cout * g.output[0] * g.output[1],
@@ -394,7 +443,13 @@ pub fn conv2d<E: Element>(
         // SAFETY: `out` points to the whole output (its length checked above), `y` stays
         // mutably borrowed until every task has finished, and blocks cover disjoint tiles.
         #[allow(unused_unsafe)] // the macro's wide path is inside an unsafe block already
-        let () = with_wide_simd!(unsafe { output_transform(g, &lay, &m, bias, first, count, out) });
+        let () = with_wide_simd!(unsafe {
+            if lay.m == 4 {
+                output_transform::<E, 4>(g, &lay, &m, bias, first, count, out)
+            } else {
+                output_transform::<E, 2>(g, &lay, &m, bias, first, count, out)
+            }
+        });
     });
 }
 
@@ -414,52 +469,61 @@ mod tests {
             .collect()
     }
 
-    /// The three 1-D transforms compose to a 3-tap correlation of 6 inputs.
+    /// The three 1-D transforms compose to a 3-tap correlation of 6 inputs at 4 outputs and a
+    /// 5-tap one at 2.
     #[test]
-    fn the_transforms_compute_four_outputs_of_a_three_tap_correlation() {
+    fn the_transforms_compute_a_correlation_of_six_inputs() {
         let d = values(3, T);
-        let k = values(4, 3);
-        let u = weight_1d([k[0], k[1], k[2]]);
-        let mut lanes = [[0.0f64; LANES]; T];
-        for i in 0..T {
-            lanes[i] = [d[i]; LANES];
-        }
-        let v = input_1d(&lanes);
-        let mut prod = [[0.0f64; LANES]; T];
-        for i in 0..T {
-            prod[i] = [u[i] * v[i][0]; LANES];
-        }
-        let y = output_1d(&prod);
-        for (o, yo) in y.iter().enumerate() {
-            let reference = d[o] * k[0] + d[o + 1] * k[1] + d[o + 2] * k[2];
-            assert!(
-                (yo[0] - reference).abs() < 1e-14,
-                "output {o}: {} against {reference}",
-                yo[0]
-            );
+        for taps in [3, 5] {
+            let k = values(4, taps);
+            let u = weight_1d(&k);
+            let lanes: [Lanes<f64>; T] = std::array::from_fn(|i| [d[i]; LANES]);
+            let v = input_1d(&lanes);
+            let prod: [Lanes<f64>; T] = std::array::from_fn(|i| [u[i] * v[i][0]; LANES]);
+            let y: Vec<f64> = if taps == 3 {
+                output_1d::<f64, 4>(&prod).iter().map(|o| o[0]).collect()
+            } else {
+                output_1d::<f64, 2>(&prod).iter().map(|o| o[0]).collect()
+            };
+            assert_eq!(y.len(), T + 1 - taps);
+            for (o, yo) in y.iter().enumerate() {
+                let reference: f64 = (0..taps).map(|t| d[o + t] * k[t]).sum();
+                assert!(
+                    (yo - reference).abs() < 1e-14,
+                    "{taps} taps, output {o}: {yo} against {reference}"
+                );
+            }
         }
     }
 
-    /// Against im2col + GEMM in f64 (transforms are exact up to rounding there): padding 0, 1
-    /// and 2 and asymmetric, planes not a multiple of the tile, channels not a multiple of
-    /// the lanes, several images, several blocks with a partial last one, and one channel.
+    /// Against im2col + GEMM in f64 (transforms are exact up to rounding there), 3x3 and 5x5:
+    /// no, same, the largest and asymmetric padding, planes not a multiple of the tile,
+    /// channels not a multiple of the lanes, several images, several blocks with a partial
+    /// last one, one channel, and a one-pixel input.
     #[test]
     fn winograd_equals_im2col_in_f64() {
-        type Case = ([usize; 2], [(usize, usize); 2], [usize; 2], usize);
+        // (channels, kernel side, padding, input size, images)
+        type Case = ([usize; 2], usize, [(usize, usize); 2], [usize; 2], usize);
         let cases: &[Case] = &[
-            ([16, 16], [(1, 1), (1, 1)], [8, 8], 1),
-            ([17, 9], [(1, 1), (1, 1)], [13, 22], 2),
-            ([3, 20], [(0, 0), (0, 0)], [11, 9], 1),
-            ([1, 1], [(2, 2), (2, 2)], [5, 7], 3),
-            ([9, 5], [(0, 2), (1, 0)], [10, 15], 1),
-            ([24, 40], [(1, 1), (1, 1)], [30, 41], 2),
-            ([2, 3], [(1, 1), (1, 1)], [1, 1], 2),
+            ([16, 16], 3, [(1, 1), (1, 1)], [8, 8], 1),
+            ([17, 9], 3, [(1, 1), (1, 1)], [13, 22], 2),
+            ([3, 20], 3, [(0, 0), (0, 0)], [11, 9], 1),
+            ([1, 1], 3, [(2, 2), (2, 2)], [5, 7], 3),
+            ([9, 5], 3, [(0, 2), (1, 0)], [10, 15], 1),
+            ([24, 40], 3, [(1, 1), (1, 1)], [30, 41], 2),
+            ([2, 3], 3, [(1, 1), (1, 1)], [1, 1], 2),
+            ([16, 16], 5, [(2, 2), (2, 2)], [8, 8], 1),
+            ([17, 9], 5, [(2, 2), (2, 2)], [13, 22], 2),
+            ([3, 20], 5, [(0, 0), (0, 0)], [11, 9], 1),
+            ([2, 1], 5, [(4, 4), (4, 4)], [3, 5], 3),
+            ([9, 5], 5, [(0, 3), (4, 1)], [10, 15], 1),
+            ([2, 3], 5, [(2, 2), (2, 2)], [1, 1], 2),
         ];
-        for &(channels, padding, input, images) in cases {
-            let g = ConvGeometry::convolution(channels, [3, 3], [1, 1], padding, input);
+        for &(channels, r, padding, input, images) in cases {
+            let g = ConvGeometry::convolution(channels, [r, r], [1, 1], padding, input);
             assert!(fits(&g), "{g:?}");
             let x = values(1, images * channels[0] * input[0] * input[1]);
-            let w = values(2, channels[0] * channels[1] * 9);
+            let w = values(2, channels[0] * channels[1] * r * r);
             let b = values(5, channels[1]);
             let mut reference = vec![f64::NAN; images * channels[1] * g.output[0] * g.output[1]];
             super::super::conv::conv2d_by_gemm(&g, images, &x, &w, Some(&b), &mut reference);

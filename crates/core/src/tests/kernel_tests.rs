@@ -97,6 +97,10 @@ fn conv_cases() -> Vec<Case> {
             padding: (0, 2),
             size: [19, 23],
         },
+        // A 5x5 stride-1 layer for Winograd's F(2x2, 5x5), an odd plane.
+        Case::conv(1, [32, 33], 5, 1, [13, 17]),
+        // A 5x5 kernel over a one-pixel input: every tap but the centre reads padding.
+        Case::conv(2, [2, 3], 5, 1, [1, 1]),
     ]
 }
 
@@ -329,13 +333,13 @@ fn the_winograd_cases_run_on_winograd() {
         .into_iter()
         .filter(|c| winograd::suits(&geometry(c), c.batch))
         .collect();
-    assert_eq!(taking.len(), 3, "Winograd cases: {taking:?}");
+    assert_eq!(taking.len(), 4, "Winograd cases: {taking:?}");
     // The input gradient's convolution (channels swapped) takes it as well.
     for c in &taking {
         let [cin, cout] = c.channels;
         let turned = Case {
             channels: [cout, cin],
-            padding: (2 - c.padding.0, 2 - c.padding.1),
+            padding: (c.kernel - 1 - c.padding.0, c.kernel - 1 - c.padding.1),
             size: geometry(c).output,
             ..*c
         };
