@@ -1255,11 +1255,11 @@ pub fn bias_grad<E: Element>(dy: &[E], images: usize, channels: usize) -> Vec<E>
 }
 
 #[cfg(test)]
-mod tests {
+pub(super) mod tests {
     use super::*;
 
     /// A small deterministic generator (xorshift) for test data in `[-1, 1)`.
-    fn values(seed: u64, n: usize) -> Vec<f64> {
+    pub(in crate::kernels) fn values(seed: u64, n: usize) -> Vec<f64> {
         let mut s = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
         (0..n)
             .map(|_| {

@@ -455,19 +455,8 @@ pub fn conv2d<E: Element>(
 
 #[cfg(test)]
 mod tests {
+    use super::super::conv::tests::values;
     use super::*;
-
-    fn values(seed: u64, n: usize) -> Vec<f64> {
-        let mut s = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
-        (0..n)
-            .map(|_| {
-                s ^= s << 13;
-                s ^= s >> 7;
-                s ^= s << 17;
-                (s >> 11) as f64 / (1u64 << 52) as f64 - 1.0
-            })
-            .collect()
-    }
 
     /// The three 1-D transforms compose to a 3-tap correlation of 6 inputs at 4 outputs and a
     /// 5-tap one at 2.
