@@ -314,12 +314,12 @@ fn time_layer(l: &Layer, own: bool, repeats: usize, forward_only: bool) -> [f64;
 
 /// `f()` with the direct and the Winograd kernels switched off: im2col + GEMM throughout.
 fn on_gemm_only<R>(f: impl FnOnce() -> R) -> R {
-    let wino = winograd::enabled();
+    let (direct_on, wino_on) = (direct::chosen().is_some(), winograd::enabled());
     direct::set_enabled(false);
     winograd::set_enabled(false);
     let r = f();
-    direct::set_enabled(true);
-    winograd::set_enabled(wino);
+    direct::set_enabled(direct_on);
+    winograd::set_enabled(wino_on);
     r
 }
 
@@ -544,9 +544,10 @@ fn main() {
                 std::hint::black_box(out.disparities[0].clone().into_data());
             };
             let ours = fastest(repeats, &mut run);
+            let wino_on = winograd::enabled();
             winograd::set_enabled(false);
             let direct_only = fastest(repeats, &mut run);
-            winograd::set_enabled(true);
+            winograd::set_enabled(wino_on);
             let gemm = on_gemm_only(|| fastest(repeats, &mut run));
             println!(
                 "round {} batch {batch}: monoba {:.1} ms with the direct and Winograd kernels, \

@@ -246,6 +246,17 @@ impl ConvGeometry {
     }
 }
 
+/// Parallelism inside each GEMM of a call cut into `tasks` parallel tasks: none when the tasks
+/// alone keep every thread busy, else the whole pool.
+pub(super) fn gemm_parallelism(tasks: usize) -> Parallelism {
+    let threads = rayon::current_num_threads();
+    if tasks >= threads || threads == 1 {
+        Parallelism::None
+    } else {
+        Parallelism::Rayon(threads)
+    }
+}
+
 /// How one call is cut into tasks: `group` consecutive images per task, and within a
 /// one-image task, bands of `band_rows` output rows; `parallelism` inside each GEMM.
 #[derive(Clone, Copy, Debug)]
@@ -276,17 +287,11 @@ impl Plan {
             )
         };
         let tasks = images.div_ceil(group);
-        let threads = rayon::current_num_threads();
-        let parallelism = if tasks >= threads || threads == 1 {
-            Parallelism::None
-        } else {
-            Parallelism::Rayon(threads)
-        };
         Plan {
             group,
             band_rows,
             tasks,
-            parallelism,
+            parallelism: gemm_parallelism(tasks),
         }
     }
 
@@ -1271,6 +1276,15 @@ pub(super) mod tests {
             .collect()
     }
 
+    /// max |a − b| over two equally long results.
+    pub(in crate::kernels) fn largest_difference(a: &[f64], b: &[f64]) -> f64 {
+        assert_eq!(a.len(), b.len(), "results of different lengths");
+        a.iter()
+            .zip(b)
+            .map(|(x, y)| (x - y).abs())
+            .fold(0.0, f64::max)
+    }
+
     /// The phase split against `col2im` in f64 on strided convolutions: the networks'
     /// stride-2 3x3, 5x5 and 7x7 layers and their transposed forms (output padding), odd
     /// sizes, asymmetric and large padding, a kernel smaller than the stride (phases with no
@@ -1307,11 +1321,7 @@ pub(super) mod tests {
             input_grad_col2im(&g, images, &dy, &w, &mut reference);
             let mut ours = vec![0.0; images * g.input_plane()];
             input_grad_by_phase(&g, images, &dy, &w, &mut ours);
-            let worst = ours
-                .iter()
-                .zip(&reference)
-                .map(|(a, b)| (a - b).abs())
-                .fold(0.0, f64::max);
+            let worst = largest_difference(&ours, &reference);
             assert!(worst < 1e-12, "{g:?}: largest difference {worst}");
         }
     }

@@ -31,8 +31,7 @@
 
 use rayon::prelude::*;
 
-use super::conv::{matmul, Buffer, ConvGeometry, Element, SharedOut, View};
-use gemm::Parallelism;
+use super::conv::{gemm_parallelism, matmul, Buffer, ConvGeometry, Element, SharedOut, View};
 
 /// Inputs per tile side: `m + r − 1` of both F(4x4, 3x3) and F(2x2, 5x5).
 const T: usize = 6;
@@ -413,14 +412,9 @@ pub fn conv2d<E: Element>(
     let xp = padded_input(g, &lay, images, x);
     let u = transform_weights(g, weight);
     let total = images * lay.tiles_per_image();
-    let threads = rayon::current_num_threads();
-    let per_block = block_tiles(g, total, threads);
+    let per_block = block_tiles(g, total, rayon::current_num_threads());
     let blocks = total.div_ceil(per_block);
-    let parallelism = if blocks >= threads || threads == 1 {
-        Parallelism::None
-    } else {
-        Parallelism::Rayon(threads)
-    };
+    let parallelism = gemm_parallelism(blocks);
     let out = SharedOut(y.as_mut_ptr());
     (0..blocks).into_par_iter().for_each(|blk| {
         let first = blk * per_block;
@@ -455,7 +449,7 @@ pub fn conv2d<E: Element>(
 
 #[cfg(test)]
 mod tests {
-    use super::super::conv::tests::values;
+    use super::super::conv::tests::{largest_difference, values};
     use super::*;
 
     /// The three 1-D transforms compose to a 3-tap correlation of 6 inputs at 4 outputs and a
@@ -518,11 +512,7 @@ mod tests {
             super::super::conv::conv2d_by_gemm(&g, images, &x, &w, Some(&b), &mut reference);
             let mut ours = vec![f64::NAN; reference.len()];
             conv2d(&g, images, &x, &w, Some(&b), &mut ours);
-            let worst = ours
-                .iter()
-                .zip(&reference)
-                .map(|(a, b)| (a - b).abs())
-                .fold(0.0, f64::max);
+            let worst = largest_difference(&ours, &reference);
             assert!(worst < 1e-12, "{g:?} x{images}: largest difference {worst}");
         }
     }
