@@ -546,8 +546,9 @@ unsafe fn matmul_raw<E: Element>(
 #[derive(Clone, Copy)]
 pub(super) struct SharedOut<E>(pub(super) *mut E);
 
-// SAFETY: the pointer is only dereferenced through `matmul_raw`, by tasks whose destination
-// blocks are disjoint (see `forward_bands_in_parallel`).
+// SAFETY: the pointer is only dereferenced through `matmul_raw` and Winograd's output
+// transform, by tasks whose destination blocks are disjoint (see `forward_bands_in_parallel`,
+// `winograd::conv2d`).
 unsafe impl<E: Send> Send for SharedOut<E> {}
 unsafe impl<E: Send> Sync for SharedOut<E> {}
 
@@ -902,7 +903,7 @@ pub fn conv2d_input_grad<E: Element>(
     check_len("conv2d output gradient", dy, images * g.output_plane());
     check_len("conv2d weight", weight, g.channels_out * g.patch_len());
     let mut dx = vec![E::zero(); images * g.input_plane()];
-    if input_grad_direct(g, images, dy, weight, &mut dx) {
+    if input_grad_by_turned_convolution(g, images, dy, weight, &mut dx) {
         return dx;
     }
     if PHASE_SPLIT.is_on() && suits_phases(g) {
@@ -933,7 +934,7 @@ fn input_grad_col2im<E: Element>(
 /// kernel transposed and turned by 180° (`dx[ci] = Σ_co dy[co] ⋆ rot180(W[co, ci])`, padded by
 /// `k − 1 − pad` on each side), into `dx`, where the direct or the Winograd kernel suits that
 /// convolution; `false` (and `dx` untouched) otherwise.
-fn input_grad_direct<E: Element>(
+fn input_grad_by_turned_convolution<E: Element>(
     g: &ConvGeometry,
     images: usize,
     dy: &[E],
