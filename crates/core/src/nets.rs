@@ -220,6 +220,12 @@ pub struct DispNetConfig {
     /// monodepth2's decoder). Beyond the paper.
     #[config(default = false)]
     pub resize_convolution: bool,
+    /// Standardise each input image (all its pixels and channels) to mean 0 and standard
+    /// deviation 1 before the network sees it, so exposure and contrast carry no depth cue:
+    /// the gap between a rendered world and a camera's images is largely theirs. Beyond the
+    /// paper (SfMLearner feeds `(x − 0.5) / 0.5`-like fixed scaling).
+    #[config(default = false)]
+    pub standardize_input: bool,
 }
 
 /// Rejects a narrowing no network can use, naming the field.
@@ -292,6 +298,7 @@ impl DispNetConfig {
             super_resolution,
             resize_upconvs,
             resize_super_resolution,
+            standardize_input: self.standardize_input,
         }
     }
 }
@@ -311,6 +318,8 @@ pub struct DispNet {
     /// and `super_resolution` (separate fields, so earlier checkpoints load unchanged).
     pub(crate) resize_upconvs: Vec<Conv2d>,
     pub(crate) resize_super_resolution: Option<Conv2d>,
+    /// See [`DispNetConfig::standardize_input`] (a constant of the config, not a weight).
+    pub(crate) standardize_input: bool,
 }
 
 /// Inverse depths of [`DispNet::forward`], finest first, each `[B,1,h_s,w_s]`.
@@ -361,6 +370,11 @@ impl DispNet {
             "DispNet: image must be [B,3,H,W], got {:?}",
             image.dims()
         );
+        let image = if self.standardize_input {
+            standardized(image)
+        } else {
+            image
+        };
         let mut skips = Vec::with_capacity(7);
         let mut x = image.clone();
         for block in &self.encoder {
@@ -412,6 +426,26 @@ impl DispNet {
             },
         }
     }
+}
+
+/// Standard deviation below which an image counts as flat: a flat image stays near 0
+/// instead of having its rounding noise blown up (a tenth of a [0, 1] image's usual spread).
+pub const FLAT_IMAGE_STD: f64 = 0.02;
+
+/// Each image of `x [B,C,H,W]` shifted and scaled to mean 0 and standard deviation 1 over all
+/// its values (a standard deviation under [`FLAT_IMAGE_STD`] counts as that).
+pub fn standardized(x: Tensor<4>) -> Tensor<4> {
+    let [b, c, h, w] = x.dims();
+    let flat = x.reshape([b, c * h * w]);
+    let mean = flat.clone().mean_dim(1);
+    let centred = flat - mean;
+    let std = centred
+        .clone()
+        .powi_scalar(2)
+        .mean_dim(1)
+        .sqrt()
+        .clamp_min(FLAT_IMAGE_STD);
+    (centred / std).reshape([b, c, h, w])
 }
 
 /// The DDVO normaliser of a snippet batch's inverse depth: `finest [N·B,1,H,W]` (frame-major,

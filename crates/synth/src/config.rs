@@ -86,6 +86,9 @@ pub struct SynthConfig {
     /// and lighting, and the camera's height above the road. Off: every drive looks alike
     /// (and the output is what earlier versions wrote).
     pub randomize: bool,
+    /// Cast shadows: a surface that a primitive hides from the sun gets the ambient light
+    /// only. Off: every version before it, with Lambertian light and no shadows.
+    pub shadows: bool,
 }
 
 impl Default for SynthConfig {
@@ -105,6 +108,7 @@ impl Default for SynthConfig {
             brightness_jitter: DEFAULT_BRIGHTNESS_JITTER,
             style: WorldStyle::City,
             randomize: false,
+            shadows: false,
         }
     }
 }

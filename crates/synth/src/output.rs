@@ -69,7 +69,7 @@ impl Drive {
         let x_end = traj.x_at(t_end);
         let ego_speed = x_end / t_end.max(FRAME_DT);
         let mut world_rng = Rng::stream(cfg.seed, 2, index as u64);
-        let world = World::generate(
+        let mut world = World::generate(
             &mut world_rng,
             -STREET_BEHIND,
             x_end + STREET_AHEAD,
@@ -77,6 +77,7 @@ impl Drive {
             cfg.moving_cars,
             &style,
         );
+        world.shadows = cfg.shadows;
         Self {
             name: drive_name(index),
             index,

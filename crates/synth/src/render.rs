@@ -60,7 +60,13 @@ pub struct CameraFrame {
     pub moving: Vec<u8>,
 }
 
-fn shade(world: &World, hit: Option<Hit>, dir: Vec3, pixel_angle: f64) -> [f32; 3] {
+fn shade(
+    world: &World,
+    moving: &[Prim],
+    hit: Option<Hit>,
+    dir: Vec3,
+    pixel_angle: f64,
+) -> [f32; 3] {
     match hit {
         None => sky(world.sky_seed, dir.normalized()),
         Some(h) => {
@@ -68,8 +74,13 @@ fn shade(world: &World, hit: Option<Hit>, dir: Vec3, pixel_angle: f64) -> [f32; 
             let cos = (h.normal.dot(dir) / len).abs().max(0.15);
             let footprint = (h.t * len * pixel_angle / cos) as f32;
             let s = sample_surface(&h, footprint);
-            let light =
-                world.ambient + world.sun_strength * (h.normal.dot(world.sun) as f32).max(0.0);
+            let lit = (h.normal.dot(world.sun) as f32).max(0.0);
+            let sun = if lit > 0.0 && world.shadows && world.in_shadow(moving, h.point, h.normal) {
+                0.0
+            } else {
+                lit
+            };
+            let light = world.ambient + world.sun_strength * sun;
             s.albedo.map(|a| a * light)
         }
     }
@@ -99,6 +110,7 @@ pub fn render_camera(
         let (o, d) = cam.ray(u, v);
         shade(
             world,
+            moving,
             world.trace(moving, o, d, MAX_CAMERA_DEPTH),
             d,
             pixel_angle,
@@ -131,7 +143,7 @@ pub fn render_camera(
                     depth_row[c] = hh.t as f32;
                     mask_row[c] = if hh.moving { 255 } else { 0 };
                 }
-                let mut color = shade(world, hit, d, pixel_angle);
+                let mut color = shade(world, moving, hit, d, pixel_angle);
                 if supersample {
                     let at = |i: usize, j: usize| corners[i * (w + 1) + j];
                     let (a, b, e, f) = (at(r, c), at(r, c + 1), at(r + 1, c), at(r + 1, c + 1));

@@ -38,6 +38,10 @@ pub struct Args {
     /// height.
     #[arg(long)]
     randomize: bool,
+    /// Cast shadows from the sun (buildings, vehicles, trees and lamps shade what lies
+    /// behind them).
+    #[arg(long)]
+    shadows: bool,
     /// Replace an earlier `monoba synth` output in --out (other folders are never touched).
     #[arg(long)]
     force: bool,
@@ -62,6 +66,7 @@ pub fn run(args: Args) -> Result<()> {
         force: args.force,
         style: args.style,
         randomize: args.randomize,
+        shadows: args.shadows,
         lidar_azimuth_step_deg: if args.kitti_size {
             KITTI_LIDAR_AZIMUTH_STEP_DEG
         } else {

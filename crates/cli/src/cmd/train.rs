@@ -61,6 +61,10 @@ pub struct TrainFlags {
     /// the decoder and the SR layer (no checkerboard; beyond the paper; off in its presets).
     #[arg(long, action = clap::ArgAction::Set, help_heading = "Model")]
     pub resize_convolution: Option<bool>,
+    /// Standardise each input image to mean 0 and standard deviation 1 before the depth
+    /// network (exposure and contrast carry no depth cue; beyond the paper).
+    #[arg(long, action = clap::ArgAction::Set, help_heading = "Model")]
+    pub standardize_input: Option<bool>,
     /// Scale of the pose CNN's output (SfMLearner: 0.01).
     #[arg(long, help_heading = "Model")]
     pub pose_output_scale: Option<f64>,
@@ -201,6 +205,7 @@ impl TrainFlags {
             self.resize_convolution,
             c.model.depth_net.resize_convolution
         );
+        set!(self.standardize_input, c.model.depth_net.standardize_input);
         set!(self.pose_output_scale, c.model.pose_net.output_scale);
         set!(
             self.pose_initial_forward,

@@ -6,7 +6,7 @@ use burn::tensor::Tensor;
 
 use super::proto::ModelProto;
 use super::{int, ints, string, ExportError, Graph, Value};
-use crate::nets::{DispNet, PoseNet, UpLayer, DISP_SCALING, MIN_DISP};
+use crate::nets::{DispNet, PoseNet, UpLayer, DISP_SCALING, FLAT_IMAGE_STD, MIN_DISP};
 
 /// The depth model's input: RGB in `[0, 1]`, `[batch, 3, H, W]`, as `monoba predict` feeds it.
 pub const DEPTH_INPUT: &str = "image";
@@ -192,6 +192,23 @@ fn disp_head(g: &mut Graph, x: &Value, output: &str) -> Value {
     }
 }
 
+/// `nets::standardized`: each image minus its mean over channels and pixels, divided by
+/// their standard deviation (at least `FLAT_IMAGE_STD`).
+fn standardized(g: &mut Graph, x: &Value) -> Value {
+    let all = || vec![ints("axes", &[1, 2, 3]), int("keepdims", 1)];
+    let mean = g.node("ReduceMean", &[&x.name], all(), "standardize.mean");
+    let centred = g.node("Sub", &[&x.name, &mean], vec![], "standardize.centred");
+    let square = g.node("Mul", &[&centred, &centred], vec![], "standardize.square");
+    let var = g.node("ReduceMean", &[&square], all(), "standardize.variance");
+    let std = g.node("Sqrt", &[&var], vec![], "standardize.std");
+    let floor = g.scalar("standardize.flat_std", FLAT_IMAGE_STD as f32);
+    let std = g.node("Max", &[&std, &floor], vec![], "standardize.std_floor");
+    Value {
+        name: g.node("Div", &[&centred, &std], vec![], "standardize"),
+        ..x.clone()
+    }
+}
+
 /// `nets::upsample2_to`: 2x bilinear with half-pixel centres (PyTorch's and burn's
 /// `align_corners = false` is ONNX's `half_pixel`), then the crop.
 fn upsample2_to(g: &mut Graph, x: &Value, height: usize, width: usize) -> Value {
@@ -258,6 +275,11 @@ pub fn depth_model(
         channels: 3,
         height,
         width,
+    };
+    let image = if net.standardize_input {
+        standardized(&mut g, &image)
+    } else {
+        image
     };
     let mut x = image.clone();
     let mut skips = Vec::with_capacity(net.encoder.len());

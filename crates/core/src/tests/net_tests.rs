@@ -342,3 +342,53 @@ fn both_networks_start_from_burns_default_initialisation() {
         pose.kernels
     );
 }
+
+#[test]
+fn standardised_images_have_mean_zero_and_unit_spread_and_a_flat_one_stays_finite() {
+    let d = flex();
+    let x = Tensor::<4>::random([2, 3, 8, 12], Distribution::Uniform(0.2, 0.7), &d);
+    let flat = Tensor::<4>::ones([1, 3, 8, 12], &d).mul_scalar(0.4);
+    let y = standardized(Tensor::cat(vec![x, flat], 0));
+    let v = to_f64_vec(y);
+    let n = 3 * 8 * 12;
+    for (i, image) in v.chunks(n).enumerate() {
+        let mean = image.iter().sum::<f64>() / n as f64;
+        let var = image.iter().map(|a| (a - mean).powi(2)).sum::<f64>() / n as f64;
+        assert!(mean.abs() < 1e-5, "image {i}: mean {mean}");
+        if i < 2 {
+            assert!(
+                (var.sqrt() - 1.0).abs() < 1e-4,
+                "image {i}: std {}",
+                var.sqrt()
+            );
+        } else {
+            assert!(
+                image.iter().all(|a| a.abs() < 1e-5),
+                "the flat image: {image:?}"
+            );
+        }
+    }
+}
+
+#[test]
+fn a_standardising_network_ignores_exposure_and_contrast() {
+    let d = flex();
+    let image = Tensor::<4>::random([1, 3, 64, 128], Distribution::Uniform(0.1, 0.8), &d);
+    // A darker, flatter exposure of the same scene: 0.6 x + 0.1.
+    let exposed = image.clone().mul_scalar(0.6).add_scalar(0.1);
+    let gap = |config: DispNetConfig| {
+        d.seed(5);
+        let net = config.init(&d);
+        let a = to_f64_vec(net.forward(image.clone()).disparities[0].clone());
+        let b = to_f64_vec(net.forward(exposed.clone()).disparities[0].clone());
+        a.iter()
+            .zip(&b)
+            .map(|(p, q)| (p - q).abs())
+            .fold(0.0, f64::max)
+    };
+    let config = DispNetConfig::new().with_channel_divisor(8);
+    let standardising = gap(config.clone().with_standardize_input(true));
+    let plain = gap(config);
+    assert!(standardising < 1e-5, "standardising: {standardising}");
+    assert!(plain > 1e-3, "plain: {plain}");
+}

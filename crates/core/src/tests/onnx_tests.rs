@@ -111,21 +111,17 @@ fn spread(v: &[f32]) -> f32 {
 }
 
 fn check_depth(super_resolution: bool, divisor: usize, size: (usize, usize)) {
-    check_depth_with(super_resolution, false, divisor, size);
+    check_depth_with(
+        DispNetConfig::new().with_super_resolution(super_resolution),
+        divisor,
+        size,
+    );
 }
 
-fn check_depth_with(
-    super_resolution: bool,
-    resize_convolution: bool,
-    divisor: usize,
-    (h, w): (usize, usize),
-) {
+fn check_depth_with(config: DispNetConfig, divisor: usize, (h, w): (usize, usize)) {
     let device = Device::flex();
-    let net = DispNetConfig::new()
-        .with_super_resolution(super_resolution)
-        .with_resize_convolution(resize_convolution)
-        .with_channel_divisor(divisor)
-        .init(&device);
+    let super_resolution = config.super_resolution;
+    let net = config.with_channel_divisor(divisor).init(&device);
     let shape = [2, 3, h, w];
     let images = random_images(&mut SplitMix64(h as u64 * 31 + w as u64), shape);
     let x = Tensor::<4>::from_data(TensorData::new(images.clone(), shape), &device);
@@ -171,7 +167,26 @@ fn exported_depth_network_with_resize_convolutions_equals_monoba() {
         println!("skipped: {why}");
         return;
     }
-    check_depth_with(true, true, 8, (37, 90));
+    check_depth_with(
+        DispNetConfig::new().with_resize_convolution(true),
+        8,
+        (37, 90),
+    );
+}
+
+#[test]
+fn exported_depth_network_that_standardises_its_input_equals_monoba() {
+    if let Some(why) = runtime_missing() {
+        println!("skipped: {why}");
+        return;
+    }
+    check_depth_with(
+        DispNetConfig::new()
+            .with_resize_convolution(true)
+            .with_standardize_input(true),
+        8,
+        (37, 90),
+    );
 }
 
 #[test]

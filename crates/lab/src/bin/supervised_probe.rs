@@ -9,7 +9,9 @@
 //!     PREPARED TRUTH STEPS EVAL_ROOT EVAL_SPLIT EVAL_GT [MIN_CHANNELS]
 //! ```
 //! `PREPARED` is a `monoba prepare` folder of a `monoba synth` world, `TRUTH` its `truth/`
-//! folder; the evaluation arguments are `monoba train`'s `--eval-*` ones.
+//! folder; the evaluation arguments are `monoba train`'s `--eval-*` ones. With
+//! `PROBE_PREDICTIONS=FILE.npy` the last report's inverse depth of the evaluation frames is
+//! written there as `[N, H, W]` float32, for looking at what the network makes of them.
 //!
 //! Loss: the scale-invariant mean |log(d / mean d) − log(d* / mean d*)| between the network's
 //! finest inverse depth and the true one (each image normalised by its own mean, as the
@@ -83,6 +85,8 @@ fn main() -> Result<()> {
         config.model = config.model.narrowed(4, m);
         config.validate()?;
     }
+    // PROBE_STANDARDIZE=1: the depth network standardises its input images.
+    config.model.depth_net.standardize_input = std::env::var_os("PROBE_STANDARDIZE").is_some();
     let device = Device::flex().autodiff();
     device.seed(config.seed);
     let mut model = MonobaModel::new(&config.model, &device);
@@ -125,6 +129,14 @@ fn main() -> Result<()> {
     let report = |model: &MonobaModel, step: usize| -> Result<()> {
         let predictor = DepthPredictor::new(&model.depth, config.model.clone());
         let r = eval.evaluate(&predictor)?;
+        if let (Some(path), true) = (std::env::var_os("PROBE_PREDICTIONS"), step == steps) {
+            let maps = predictor.inverse_depth(&eval.images, 8);
+            let (h, w) = (maps[0].height, maps[0].width);
+            let flat: Vec<f32> = maps.iter().flat_map(|m| m.data.iter().copied()).collect();
+            let array = ndarray::Array3::from_shape_vec((maps.len(), h, w), flat)?;
+            ndarray_npy::write_npy(&path, &array)
+                .with_context(|| format!("cannot write {}", path.to_string_lossy()))?;
+        }
         println!(
             "step {step}: abs_rel {:.4} sq_rel {:.3} rmse {:.3} a1 {:.3}",
             r.mean.abs_rel, r.mean.sq_rel, r.mean.rmse, r.mean.a1

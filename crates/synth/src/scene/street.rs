@@ -244,7 +244,13 @@ pub struct World {
     /// Shading: albedo times `ambient + sun_strength · max(0, n · sun)`.
     pub ambient: f32,
     pub sun_strength: f32,
+    /// Whether a surface hidden from the sun by a primitive gets the ambient light only.
+    pub shadows: bool,
 }
+
+/// How far a shadow ray looks for an occluder, metres: beyond the tallest building's
+/// shadow on a low sun (30 m at 15° elevation reaches ~110 m).
+pub const SHADOW_REACH: f64 = 150.0;
 
 /// The city's Lambertian shading, ambient sky light plus sun (unitless, albedo scale; see
 /// [`World::ambient`]).
@@ -848,6 +854,7 @@ impl World {
             sky_seed: rng.next_u64() as u32,
             ambient: CITY_AMBIENT,
             sun_strength: CITY_SUN_STRENGTH,
+            shadows: false,
         }
     }
 
@@ -873,6 +880,18 @@ impl World {
             }
         }
         best
+    }
+
+    /// Whether a primitive (static or in `moving`) lies between `point` and the sun. The
+    /// ground is left out: it cannot cover a ray that climbs.
+    pub fn in_shadow(&self, moving: &[Prim], point: Vec3, normal: Vec3) -> bool {
+        // Lifted off the surface along its normal, so the ray does not hit where it starts.
+        let o = point + normal * 1e-4;
+        let d = self.sun;
+        self.bvh.trace(&self.prims, o, d, SHADOW_REACH).is_some()
+            || moving
+                .iter()
+                .any(|p| p.shape.intersect(o, d, SHADOW_REACH).is_some())
     }
 
     /// Road (z = 0, |y| < road_half), kerb faces and the raised ground beyond.
@@ -1040,5 +1059,39 @@ mod tests {
             .expect("sidewalk");
         assert_eq!(h.mat.kind, Kind::Sidewalk);
         assert!((h.t - 1.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn a_box_shades_the_road_below_it_only_towards_the_sun() {
+        let mut street_rng = Rng::new(1);
+        let base = World::generate(&mut street_rng, 0.0, 10.0, 10.0, false, &DriveStyle::city());
+        // One 2 m box, 3-4 m above the road at x = 50 (the city's prims end before x = 40).
+        let roof = static_box(
+            Vec3::new(50.0, 0.0, 3.5),
+            Vec3::new(1.0, 1.0, 0.5),
+            Material::new(Kind::Concrete, [0.6; 3], 1),
+        );
+        let mut w = World::finish(
+            &mut Rng::new(2),
+            base.street.clone(),
+            vec![roof],
+            Vec::new(),
+        );
+        let up = Vec3::new(0.0, 0.0, 1.0);
+        let under = Vec3::new(50.0, 0.0, 0.0);
+        let beside = Vec3::new(55.0, 0.0, 0.0);
+        w.sun = up;
+        assert!(w.in_shadow(&[], under, up));
+        assert!(!w.in_shadow(&[], beside, up));
+        // A sun low in +x: the shadow falls 3.5-4 m per metre of height towards −x.
+        w.sun = Vec3::new(1.0, 0.0, 1.0).normalized();
+        assert!(!w.in_shadow(&[], under, up));
+        assert!(w.in_shadow(&[], Vec3::new(46.5, 0.0, 0.0), up));
+        // A moving primitive casts a shadow as a static one does.
+        let empty = World::finish(&mut Rng::new(2), base.street, Vec::new(), Vec::new());
+        let (mut lit, moving) = (empty, vec![roof]);
+        lit.sun = up;
+        assert!(!lit.in_shadow(&[], under, up));
+        assert!(lit.in_shadow(&moving, under, up));
     }
 }
