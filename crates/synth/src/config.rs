@@ -89,6 +89,9 @@ pub struct SynthConfig {
     /// Cast shadows: a surface that a primitive hides from the sun gets the ambient light
     /// only. Off: every version before it, with Lambertian light and no shadows.
     pub shadows: bool,
+    /// Share of the drives in congested traffic (see `DriveStyle::congested`), drawn per
+    /// drive by the seed. 0: none, and the worlds of every version before it.
+    pub congestion: f64,
 }
 
 impl Default for SynthConfig {
@@ -109,6 +112,7 @@ impl Default for SynthConfig {
             style: WorldStyle::City,
             randomize: false,
             shadows: false,
+            congestion: 0.0,
         }
     }
 }
@@ -184,6 +188,14 @@ impl SynthConfig {
                 "brightness_jitter",
                 j.to_string(),
                 "must be 0 to 0.2".into(),
+            );
+        }
+        let c = self.congestion;
+        if !(c.is_finite() && (0.0..=1.0).contains(&c)) {
+            return bad(
+                "congestion",
+                c.to_string(),
+                "must be a share of the drives, 0 to 1".into(),
             );
         }
         Ok(())

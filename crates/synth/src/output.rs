@@ -53,11 +53,14 @@ struct Drive {
 
 impl Drive {
     fn new(cfg: &SynthConfig, rig: &Rig, index: usize) -> Self {
-        let style = DriveStyle::draw(
+        let mut style = DriveStyle::draw(
             &mut Rng::stream(cfg.seed, 3, index as u64),
             cfg.style,
             cfg.randomize,
         );
+        // Its own stream, so a world without congestion draws what earlier versions drew.
+        style.congested =
+            cfg.congestion > 0.0 && Rng::stream(cfg.seed, 4, index as u64).chance(cfg.congestion);
         let height_offset = style.appearance.as_ref().map_or(0.0, |a| a.height_offset);
         let mut rng = Rng::stream(cfg.seed, 1, index as u64);
         let traj = Trajectory::random(

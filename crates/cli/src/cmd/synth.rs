@@ -42,6 +42,10 @@ pub struct Args {
     /// behind them).
     #[arg(long)]
     shadows: bool,
+    /// Share of the drives in congested traffic (0 to 1): a queue a few metres ahead in the
+    /// ego lane and, on arterial roads, nearly gapless queues in the other lanes.
+    #[arg(long, default_value_t = 0.0)]
+    congestion: f64,
     /// Replace an earlier `monoba synth` output in --out (other folders are never touched).
     #[arg(long)]
     force: bool,
@@ -67,6 +71,7 @@ pub fn run(args: Args) -> Result<()> {
         style: args.style,
         randomize: args.randomize,
         shadows: args.shadows,
+        congestion: args.congestion,
         lidar_azimuth_step_deg: if args.kitti_size {
             KITTI_LIDAR_AZIMUTH_STEP_DEG
         } else {

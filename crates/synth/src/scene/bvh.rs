@@ -188,6 +188,7 @@ mod tests {
             lanes: 3,
             ego_lane: 1,
             appearance: None,
+            congested: true,
         };
         for style in [DriveStyle::city(), arterial] {
             agrees_with_brute_force(&style);

@@ -268,6 +268,10 @@ pub struct DriveStyle {
     pub ego_lane: usize,
     /// Domain randomisation; `None`: the city's look.
     pub appearance: Option<Appearance>,
+    /// Congested traffic: a queue of cars, vans and trucks a few metres ahead in the ego
+    /// lane, keeping the ego car's pace, and (on arterial roads) the other lanes' queues
+    /// nearly gapless, as in KITTI's city drives in rush-hour traffic.
+    pub congested: bool,
 }
 
 /// A drive's randomised look (see [`DriveStyle::appearance`]).
@@ -294,6 +298,7 @@ impl DriveStyle {
             lanes: 1,
             ego_lane: 0,
             appearance: None,
+            congested: false,
         }
     }
 
@@ -323,6 +328,7 @@ impl DriveStyle {
             lanes,
             ego_lane,
             appearance,
+            congested: false,
         }
     }
 
@@ -419,6 +425,32 @@ fn building(x: f64, len: f64, y_face: f64, depth: f64, h: f64, mat: Material) ->
         Vec3::new(len / 2.0, depth / 2.0, h / 2.0),
         mat,
     )
+}
+
+/// The queue ahead of the ego car in congested traffic: 2-4 vehicles (a third of them vans
+/// and trucks) at lane centre `y`, the first one's rear 6-10 m ahead of the camera (the
+/// ego's bonnet reaches ~2 m ahead of it), bumper gaps of 2-6 m, all at one speed 0-1 m/s
+/// above the ego's mean. The ego's own speed swings by at most ~1.3 m about its mean
+/// ([`crate::trajectory::Trajectory`]), so the gap never closes.
+fn ego_lane_queue(rng: &mut Rng, ego_speed: f64, y: f64) -> Vec<MovingCar> {
+    let speed = ego_speed + rng.range(0.0, 1.0);
+    let mut rear = rng.range(6.0, 10.0);
+    (0..rng.int(2, 4))
+        .map(|_| {
+            let vehicle = Vehicle::draw(rng, 0.3);
+            let len = vehicle.length();
+            let car = MovingCar {
+                x0: rear + len / 2.0,
+                y: y + rng.range(-0.2, 0.2),
+                speed,
+                vehicle,
+                color: pick(rng, &CAR_COLORS),
+                seed: rng.next_u64() as u32,
+            };
+            rear += len + rng.range(2.0, 6.0);
+            car
+        })
+        .collect()
 }
 
 /// Street lamps along `y = pole_y` (`s`: the side, ±1), every `spacing` metres: a pole, an arm
@@ -547,7 +579,7 @@ impl World {
         let mut world = if style.arterial {
             Self::arterial(rng, x_min, x_max, ego_speed, moving_cars, style)
         } else {
-            Self::city(rng, x_min, x_max, ego_speed, moving_cars)
+            Self::city(rng, x_min, x_max, ego_speed, moving_cars, style.congested)
         };
         if let Some(a) = &style.appearance {
             world.apply(a);
@@ -571,7 +603,14 @@ impl World {
     }
 
     /// The city street: one lane each way, parking strips, facades at the sidewalks.
-    fn city(rng: &mut Rng, x_min: f64, x_max: f64, ego_speed: f64, moving_cars: bool) -> Self {
+    fn city(
+        rng: &mut Rng,
+        x_min: f64,
+        x_max: f64,
+        ego_speed: f64,
+        moving_cars: bool,
+        congested: bool,
+    ) -> Self {
         // Carriageway: two lanes plus a parking strip each side (2.0-2.4 m, RASt 06).
         let parking = rng.range(2.0, 2.4);
         let road_half = LANE_WIDTH + parking;
@@ -673,20 +712,24 @@ impl World {
                 });
                 x += rng.range(15.0, 60.0);
             }
-            // Faster traffic ahead in the ego lane: it pulls away, never collides.
-            let v_ahead = ego_speed + rng.range(1.5, 4.0);
-            let mut x = rng.range(12.0, 25.0);
-            for _ in 0..rng.int(0, 2) {
-                let (length, width) = (rng.range(3.9, 4.8), rng.range(1.7, 1.9));
-                cars.push(MovingCar {
-                    x0: x,
-                    y: -LANE_WIDTH / 2.0,
-                    speed: v_ahead,
-                    vehicle: Vehicle::Car { length, width },
-                    color: pick(rng, &CAR_COLORS),
-                    seed: rng.next_u64() as u32,
-                });
-                x += rng.range(12.0, 30.0);
+            if congested {
+                cars.extend(ego_lane_queue(rng, ego_speed, -LANE_WIDTH / 2.0));
+            } else {
+                // Faster traffic ahead in the ego lane: it pulls away, never collides.
+                let v_ahead = ego_speed + rng.range(1.5, 4.0);
+                let mut x = rng.range(12.0, 25.0);
+                for _ in 0..rng.int(0, 2) {
+                    let (length, width) = (rng.range(3.9, 4.8), rng.range(1.7, 1.9));
+                    cars.push(MovingCar {
+                        x0: x,
+                        y: -LANE_WIDTH / 2.0,
+                        speed: v_ahead,
+                        vehicle: Vehicle::Car { length, width },
+                        color: pick(rng, &CAR_COLORS),
+                        seed: rng.next_u64() as u32,
+                    });
+                    x += rng.range(12.0, 30.0);
+                }
             }
         }
         Self::finish(rng, street, prims, cars)
@@ -755,13 +798,14 @@ impl World {
         // Queues of stopped vehicles in the ego direction's other lanes (static: the ego
         // passes them, as in slow traffic).
         for lane in (0..lanes).filter(|&j| j != style.ego_lane) {
-            if !rng.chance(0.75) {
+            if !rng.chance(0.75) && !style.congested {
                 continue;
             }
             let y = lane_centre(lane);
             let mut x = x_min + rng.range(0.0, 15.0);
+            let gap_share = if style.congested { 0.08 } else { 0.25 };
             while x < x_max {
-                if rng.chance(0.25) {
+                if rng.chance(gap_share) {
                     x += rng.range(8.0, 40.0);
                 }
                 let vehicle = Vehicle::draw(rng, 0.3);
@@ -819,21 +863,25 @@ impl World {
                     x += len + rng.range(15.0, 60.0);
                 }
             }
-            // Faster traffic ahead in the ego lane.
-            let speed = ego_speed + rng.range(1.5, 4.0);
-            let mut x = rng.range(12.0, 25.0);
-            for _ in 0..rng.int(0, 2) {
-                let vehicle = Vehicle::draw(rng, 0.2);
-                let len = vehicle.length();
-                cars.push(MovingCar {
-                    x0: x,
-                    y: style.ego_lane_centre(),
-                    speed,
-                    vehicle,
-                    color: pick(rng, &CAR_COLORS),
-                    seed: rng.next_u64() as u32,
-                });
-                x += len + rng.range(12.0, 30.0);
+            if style.congested {
+                cars.extend(ego_lane_queue(rng, ego_speed, style.ego_lane_centre()));
+            } else {
+                // Faster traffic ahead in the ego lane.
+                let speed = ego_speed + rng.range(1.5, 4.0);
+                let mut x = rng.range(12.0, 25.0);
+                for _ in 0..rng.int(0, 2) {
+                    let vehicle = Vehicle::draw(rng, 0.2);
+                    let len = vehicle.length();
+                    cars.push(MovingCar {
+                        x0: x,
+                        y: style.ego_lane_centre(),
+                        speed,
+                        vehicle,
+                        color: pick(rng, &CAR_COLORS),
+                        seed: rng.next_u64() as u32,
+                    });
+                    x += len + rng.range(12.0, 30.0);
+                }
             }
         }
         Self::finish(rng, street, prims, cars)
@@ -964,6 +1012,7 @@ mod tests {
             lanes,
             ego_lane,
             appearance: None,
+            congested: false,
         }
     }
 
@@ -1093,5 +1142,55 @@ mod tests {
         lit.sun = up;
         assert!(!lit.in_shadow(&[], under, up));
         assert!(lit.in_shadow(&moving, under, up));
+    }
+
+    #[test]
+    fn congested_traffic_queues_ahead_of_the_ego_car_at_its_pace_and_fills_the_other_lanes() {
+        let ego_speed = 10.0;
+        let (mut free_stopped, mut congested_stopped) = (0, 0);
+        for seed in 0..20 {
+            let mut style = if seed % 2 == 0 {
+                DriveStyle::city()
+            } else {
+                arterial(3, 1)
+            };
+            let free = World::generate(&mut Rng::new(seed), -30.0, 200.0, ego_speed, true, &style);
+            style.congested = true;
+            let w = World::generate(&mut Rng::new(seed), -30.0, 200.0, ego_speed, true, &style);
+            let y = style.ego_lane_centre();
+            let mut queue: Vec<&MovingCar> =
+                w.cars.iter().filter(|c| (c.y - y).abs() < 0.5).collect();
+            queue.sort_by(|a, b| a.x0.total_cmp(&b.x0));
+            assert!(
+                (2..=4).contains(&queue.len()),
+                "seed {seed}: {} ahead",
+                queue.len()
+            );
+            let rear = |c: &MovingCar| c.x0 - c.vehicle.length() / 2.0;
+            let front = |c: &MovingCar| c.x0 + c.vehicle.length() / 2.0;
+            assert!(
+                (6.0..=10.0).contains(&rear(queue[0])),
+                "seed {seed}: first rear {}",
+                rear(queue[0])
+            );
+            for pair in queue.windows(2) {
+                assert_eq!(pair[0].speed, pair[1].speed, "seed {seed}: one pace");
+                let gap = rear(pair[1]) - front(pair[0]);
+                assert!((2.0..=6.0).contains(&gap), "seed {seed}: gap {gap}");
+            }
+            assert!((ego_speed..=ego_speed + 1.0).contains(&queue[0].speed));
+            let stopped = |w: &World| {
+                w.prims
+                    .iter()
+                    .filter(|p| p.mat.kind == Kind::CarBody)
+                    .count()
+            };
+            free_stopped += stopped(&free);
+            congested_stopped += stopped(&w);
+        }
+        assert!(
+            congested_stopped as f64 > 1.2 * free_stopped as f64,
+            "{congested_stopped} stopped vehicles congested, {free_stopped} free"
+        );
     }
 }
