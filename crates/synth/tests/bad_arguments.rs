@@ -96,6 +96,20 @@ fn invalid_configs_name_field_and_value() {
             },
             &["brightness_jitter = NaN"],
         ),
+        (
+            SynthConfig {
+                congestion: 1.5,
+                ..ok.clone()
+            },
+            &["congestion = 1.5", "share of the drives"],
+        ),
+        (
+            SynthConfig {
+                congestion: -0.1,
+                ..ok.clone()
+            },
+            &["congestion = -0.1"],
+        ),
     ];
     for (cfg, needles) in cases {
         let m = message(&cfg);

@@ -93,3 +93,62 @@ fn same_seed_same_bytes(cfg: SynthConfig) {
         assert!(x != y, "{} is the same for seeds 42 and 43", f.display());
     }
 }
+
+#[test]
+fn shaded_congested_worlds_are_deterministic_too() {
+    same_seed_same_bytes(SynthConfig {
+        seed: 42,
+        lidar_azimuth_step_deg: 1.0,
+        style: monoba_synth::WorldStyle::Mixed,
+        shadows: true,
+        congestion: 1.0,
+        ..common::small(64, 32, 2, 3)
+    });
+}
+
+#[test]
+fn shadows_darken_the_images_and_leave_the_depth_alone() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let cfg = SynthConfig {
+        lidar: false,
+        ..common::small(104, 32, 1, 5)
+    };
+    let (plain, shaded) = (dir.path().join("plain"), dir.path().join("shaded"));
+    generate(&cfg, &plain).expect("generate without shadows");
+    generate(
+        &SynthConfig {
+            shadows: true,
+            ..cfg.clone()
+        },
+        &shaded,
+    )
+    .expect("generate with shadows");
+    let (mut darker, mut brighter, mut depth_files) = (0usize, 0usize, 0);
+    for f in files(&plain) {
+        let name = f.to_string_lossy().to_string();
+        if name.contains("depth") {
+            depth_files += 1;
+            let same =
+                std::fs::read(plain.join(&f)).unwrap() == std::fs::read(shaded.join(&f)).unwrap();
+            assert!(same, "{name}: shadows changed the depth");
+        }
+        if name.contains("image_02") && name.ends_with(".png") {
+            let a = image::open(plain.join(&f)).unwrap().to_rgb8();
+            let b = image::open(shaded.join(&f)).unwrap().to_rgb8();
+            for (p, q) in a.pixels().zip(b.pixels()) {
+                let (p, q) = (
+                    p.0.iter().map(|&v| v as u32).sum::<u32>(),
+                    q.0.iter().map(|&v| v as u32).sum::<u32>(),
+                );
+                darker += usize::from(q < p);
+                brighter += usize::from(q > p);
+            }
+        }
+    }
+    assert!(depth_files > 0, "no depth files under {}", plain.display());
+    // Shadows take light away; the anti-aliasing of a shadow's edge never adds any.
+    assert!(
+        darker > 100 && brighter == 0,
+        "{darker} darker, {brighter} brighter pixels"
+    );
+}
