@@ -220,10 +220,11 @@ pub struct DispNetConfig {
     /// monodepth2's decoder). Beyond the paper.
     #[config(default = false)]
     pub resize_convolution: bool,
-    /// Standardise each input image (all its pixels and channels) to mean 0 and standard
-    /// deviation 1 before the network sees it, so exposure and contrast carry no depth cue:
-    /// the gap between a rendered world and a camera's images is largely theirs. Beyond the
-    /// paper (SfMLearner feeds `(x − 0.5) / 0.5`-like fixed scaling).
+    /// Standardise each input image (all its pixels and channels) to one mean and standard
+    /// deviation ([`STANDARD_INPUT_MEAN`], [`STANDARD_INPUT_SPREAD`]) before the network sees
+    /// it, so exposure and contrast carry no depth cue: much of the gap between a rendered
+    /// world and a camera's images is theirs. Beyond the paper; off, the network sees the
+    /// image's 0–1 values.
     #[config(default = false)]
     pub standardize_input: bool,
 }
@@ -372,6 +373,8 @@ impl DispNet {
         );
         let image = if self.standardize_input {
             standardized(image)
+                .mul_scalar(STANDARD_INPUT_SPREAD)
+                .add_scalar(STANDARD_INPUT_MEAN)
         } else {
             image
         };
@@ -431,6 +434,12 @@ impl DispNet {
 /// Standard deviation below which an image counts as flat: a flat image stays near 0
 /// instead of having its rounding noise blown up (a tenth of a [0, 1] image's usual spread).
 pub const FLAT_IMAGE_STD: f64 = 0.02;
+
+/// The mean and standard deviation [`DispNetConfig::standardize_input`] gives every image: the
+/// demo world's own (0.28 and 0.17–0.25 over its frames, experiments/2026-12-22-world-look-*),
+/// so the presets' initialisation and learning rate meet inputs of the scale they were tuned on.
+pub const STANDARD_INPUT_MEAN: f64 = 0.3;
+pub const STANDARD_INPUT_SPREAD: f64 = 0.2;
 
 /// Each image of `x [B,C,H,W]` shifted and scaled to mean 0 and standard deviation 1 over all
 /// its values (a standard deviation under [`FLAT_IMAGE_STD`] counts as that).

@@ -6,7 +6,10 @@ use burn::tensor::Tensor;
 
 use super::proto::ModelProto;
 use super::{int, ints, string, ExportError, Graph, Value};
-use crate::nets::{DispNet, PoseNet, UpLayer, DISP_SCALING, FLAT_IMAGE_STD, MIN_DISP};
+use crate::nets::{
+    DispNet, PoseNet, UpLayer, DISP_SCALING, FLAT_IMAGE_STD, MIN_DISP, STANDARD_INPUT_MEAN,
+    STANDARD_INPUT_SPREAD,
+};
 
 /// The depth model's input: RGB in `[0, 1]`, `[batch, 3, H, W]`, as `monoba predict` feeds it.
 pub const DEPTH_INPUT: &str = "image";
@@ -192,8 +195,9 @@ fn disp_head(g: &mut Graph, x: &Value, output: &str) -> Value {
     }
 }
 
-/// `nets::standardized`: each image minus its mean over channels and pixels, divided by
-/// their standard deviation (at least `FLAT_IMAGE_STD`).
+/// `DispNet::forward`'s standardisation: each image minus its mean over channels and pixels,
+/// divided by their standard deviation (at least `FLAT_IMAGE_STD`), then scaled to
+/// `STANDARD_INPUT_SPREAD` about `STANDARD_INPUT_MEAN`.
 fn standardized(g: &mut Graph, x: &Value) -> Value {
     let all = || vec![ints("axes", &[1, 2, 3]), int("keepdims", 1)];
     let mean = g.node("ReduceMean", &[&x.name], all(), "standardize.mean");
@@ -203,8 +207,12 @@ fn standardized(g: &mut Graph, x: &Value) -> Value {
     let std = g.node("Sqrt", &[&var], vec![], "standardize.std");
     let floor = g.scalar("standardize.flat_std", FLAT_IMAGE_STD as f32);
     let std = g.node("Max", &[&std, &floor], vec![], "standardize.std_floor");
+    let unit = g.node("Div", &[&centred, &std], vec![], "standardize.unit");
+    let spread = g.scalar("standardize.spread", STANDARD_INPUT_SPREAD as f32);
+    let mean = g.scalar("standardize.mean", STANDARD_INPUT_MEAN as f32);
+    let scaled = g.node("Mul", &[&unit, &spread], vec![], "standardize.scaled");
     Value {
-        name: g.node("Div", &[&centred, &std], vec![], "standardize"),
+        name: g.node("Add", &[&scaled, &mean], vec![], "standardize"),
         ..x.clone()
     }
 }
