@@ -21,6 +21,11 @@ prepare_flags=${PREPARE_FLAGS:-}
 prepared=$world.prepared${prepare_flags:+-$(printf '%s' "$prepare_flags" | tr -c 'a-z0-9' '-')}
 # shellcheck disable=SC2086 # the flags are meant to split into words
 [ -f "$prepared/prepare.json" ] || "$monoba" prepare --kitti-raw "$world" --out "$prepared" --width 104 --height 32 --force $prepare_flags
+# A folder whose training still runs (it holds the run's lock) is not this script's to delete.
+if [ -e "$run/train.lock" ] && ! flock -n "$run/train.lock" true; then
+  echo "quality.sh: $run is in use by a running training (its train.lock is held); not replacing it" >&2
+  exit 1
+fi
 rm -rf "$run"
 "$monoba" train --data "$prepared" --run "$run" --preset cpu-demo --max-steps "$steps" \
   --set budget.max_minutes=null --eval-kitti-raw "$world" --eval-split "$split" \
