@@ -92,6 +92,11 @@ pub struct SynthConfig {
     /// Share of the drives in congested traffic (see `DriveStyle::congested`), drawn per
     /// drive by the seed. 0: none, and the worlds of every version before it.
     pub congestion: f64,
+    /// The camera's exposure: every pixel's linear value is scaled by it before clipping to
+    /// white. 1: the worlds of every version before it. Above 1 the sky and bright surfaces
+    /// saturate as in KITTI's frames (whose spread per image is 0.31 of full scale against the
+    /// default world's 0.17-0.25: experiments/2026-12-22-world-look-and-standardised-input.md).
+    pub exposure: f64,
 }
 
 impl Default for SynthConfig {
@@ -113,6 +118,7 @@ impl Default for SynthConfig {
             randomize: false,
             shadows: false,
             congestion: 0.0,
+            exposure: 1.0,
         }
     }
 }
@@ -188,6 +194,14 @@ impl SynthConfig {
                 "brightness_jitter",
                 j.to_string(),
                 "must be 0 to 0.2".into(),
+            );
+        }
+        let e = self.exposure;
+        if !(e.is_finite() && (0.25..=4.0).contains(&e)) {
+            return bad(
+                "exposure",
+                e.to_string(),
+                "must be 0.25 to 4 (two stops either way)".into(),
             );
         }
         let c = self.congestion;

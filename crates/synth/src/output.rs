@@ -425,7 +425,7 @@ fn write_frame(
         (cfg.seed as u32) ^ 0xB417,
         [k as f32 * 0.35, drive.index as f32 * 17.0, 0.5],
     );
-    let gain = (1.0 + cfg.brightness_jitter * (2.0 * f64::from(n) - 1.0)) as f32;
+    let gain = (cfg.exposure * (1.0 + cfg.brightness_jitter * (2.0 * f64::from(n) - 1.0))) as f32;
     let (w, h) = (rig.width as usize, rig.height as usize);
     let name = frame_name(k);
     let base = out.join(SYNTH_DATE).join(&drive.name);

@@ -110,6 +110,13 @@ fn invalid_configs_name_field_and_value() {
             },
             &["congestion = -0.1"],
         ),
+        (
+            SynthConfig {
+                exposure: 0.0,
+                ..ok.clone()
+            },
+            &["exposure = 0", "two stops"],
+        ),
     ];
     for (cfg, needles) in cases {
         let m = message(&cfg);

@@ -152,3 +152,50 @@ fn shadows_darken_the_images_and_leave_the_depth_alone() {
         "{darker} darker, {brighter} brighter pixels"
     );
 }
+
+#[test]
+fn exposure_brightens_and_saturates_the_images_and_leaves_the_depth_alone() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let cfg = SynthConfig {
+        lidar: false,
+        ..common::small(104, 32, 1, 5)
+    };
+    let (plain, exposed) = (dir.path().join("plain"), dir.path().join("exposed"));
+    generate(&cfg, &plain).expect("generate at exposure 1");
+    generate(
+        &SynthConfig {
+            exposure: 2.0,
+            ..cfg.clone()
+        },
+        &exposed,
+    )
+    .expect("generate at exposure 2");
+    let (mut white_before, mut white_after, mut darker) = (0usize, 0usize, 0usize);
+    for f in files(&plain) {
+        let name = f.to_string_lossy().to_string();
+        if name.contains("depth") {
+            let same =
+                std::fs::read(plain.join(&f)).unwrap() == std::fs::read(exposed.join(&f)).unwrap();
+            assert!(same, "{name}: the exposure changed the depth");
+        }
+        if name.contains("image_02") && name.ends_with(".png") {
+            let a = image::open(plain.join(&f)).unwrap().to_rgb8();
+            let b = image::open(exposed.join(&f)).unwrap().to_rgb8();
+            for (p, q) in a.pixels().zip(b.pixels()) {
+                for (&x, &y) in p.0.iter().zip(&q.0) {
+                    white_before += usize::from(x == 255);
+                    white_after += usize::from(y == 255);
+                    darker += usize::from(y < x);
+                    // Twice the light, up to white (1 of 255 for the rounding).
+                    let want = (2 * x as u32).min(255);
+                    assert!((y as u32).abs_diff(want) <= 1, "{name}: {x} became {y}");
+                }
+            }
+        }
+    }
+    assert_eq!(darker, 0);
+    assert!(
+        white_after > white_before + 100,
+        "{white_before} white values before, {white_after} after"
+    );
+}

@@ -46,6 +46,10 @@ pub struct Args {
     /// ego lane and, on arterial roads, nearly gapless queues in the other lanes.
     #[arg(long, default_value_t = 0.0)]
     congestion: f64,
+    /// The camera's exposure: linear pixel values are scaled by it before clipping (above 1 the
+    /// sky and bright surfaces saturate, as in KITTI's frames).
+    #[arg(long, default_value_t = 1.0)]
+    exposure: f64,
     /// Replace an earlier `monoba synth` output in --out (other folders are never touched).
     #[arg(long)]
     force: bool,
@@ -72,6 +76,7 @@ pub fn run(args: Args) -> Result<()> {
         randomize: args.randomize,
         shadows: args.shadows,
         congestion: args.congestion,
+        exposure: args.exposure,
         lidar_azimuth_step_deg: if args.kitti_size {
             KITTI_LIDAR_AZIMUTH_STEP_DEG
         } else {
