@@ -61,8 +61,8 @@ pub struct TrainFlags {
     /// the decoder and the SR layer (no checkerboard; beyond the paper; off in its presets).
     #[arg(long, action = clap::ArgAction::Set, help_heading = "Model")]
     pub resize_convolution: Option<bool>,
-    /// Standardise each input image to mean 0 and standard deviation 1 before the depth
-    /// network (exposure and contrast carry no depth cue; beyond the paper).
+    /// Standardise each input image to one mean and spread before the depth network
+    /// (exposure and contrast carry no depth cue; beyond the paper).
     #[arg(long, action = clap::ArgAction::Set, help_heading = "Model")]
     pub standardize_input: Option<bool>,
     /// Scale of the pose CNN's output (SfMLearner: 0.01).
