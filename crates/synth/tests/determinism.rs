@@ -106,46 +106,63 @@ fn shaded_congested_worlds_are_deterministic_too() {
     });
 }
 
-#[test]
-fn shadows_darken_the_images_and_leave_the_depth_alone() {
+/// A one-drive world at `cfg` and again at `varied`: asserts that every depth file is the
+/// same bytes in both, and returns each camera-2 image pair (name, at `cfg`, at `varied`).
+fn images_with_the_same_depth(
+    cfg: &SynthConfig,
+    varied: &SynthConfig,
+) -> Vec<(String, image::RgbImage, image::RgbImage)> {
     let dir = tempfile::tempdir().expect("tempdir");
-    let cfg = SynthConfig {
-        lidar: false,
-        ..common::small(104, 32, 1, 5)
-    };
-    let (plain, shaded) = (dir.path().join("plain"), dir.path().join("shaded"));
-    generate(&cfg, &plain).expect("generate without shadows");
-    generate(
-        &SynthConfig {
-            shadows: true,
-            ..cfg.clone()
-        },
-        &shaded,
-    )
-    .expect("generate with shadows");
-    let (mut darker, mut brighter, mut depth_files) = (0usize, 0usize, 0);
-    for f in files(&plain) {
+    let (a, b) = (dir.path().join("a"), dir.path().join("b"));
+    generate(cfg, &a).expect("generate the first world");
+    generate(varied, &b).expect("generate the varied world");
+    let (mut depth_files, mut images) = (0, Vec::new());
+    for f in files(&a) {
         let name = f.to_string_lossy().to_string();
         if name.contains("depth") {
             depth_files += 1;
-            let same =
-                std::fs::read(plain.join(&f)).unwrap() == std::fs::read(shaded.join(&f)).unwrap();
-            assert!(same, "{name}: shadows changed the depth");
+            let same = std::fs::read(a.join(&f)).unwrap() == std::fs::read(b.join(&f)).unwrap();
+            assert!(same, "{name}: the variation changed the depth");
         }
         if name.contains("image_02") && name.ends_with(".png") {
-            let a = image::open(plain.join(&f)).unwrap().to_rgb8();
-            let b = image::open(shaded.join(&f)).unwrap().to_rgb8();
-            for (p, q) in a.pixels().zip(b.pixels()) {
-                let (p, q) = (
-                    p.0.iter().map(|&v| v as u32).sum::<u32>(),
-                    q.0.iter().map(|&v| v as u32).sum::<u32>(),
-                );
-                darker += usize::from(q < p);
-                brighter += usize::from(q > p);
-            }
+            let open = |root: &Path| image::open(root.join(&f)).unwrap().to_rgb8();
+            images.push((name, open(&a), open(&b)));
         }
     }
-    assert!(depth_files > 0, "no depth files under {}", plain.display());
+    assert!(depth_files > 0, "no depth files under {}", a.display());
+    assert!(
+        !images.is_empty(),
+        "no camera-2 images under {}",
+        a.display()
+    );
+    images
+}
+
+fn one_small_drive() -> SynthConfig {
+    SynthConfig {
+        lidar: false,
+        ..common::small(104, 32, 1, 5)
+    }
+}
+
+#[test]
+fn shadows_darken_the_images_and_leave_the_depth_alone() {
+    let cfg = one_small_drive();
+    let shaded = SynthConfig {
+        shadows: true,
+        ..cfg.clone()
+    };
+    let (mut darker, mut brighter) = (0usize, 0usize);
+    for (_, a, b) in images_with_the_same_depth(&cfg, &shaded) {
+        for (p, q) in a.pixels().zip(b.pixels()) {
+            let (p, q) = (
+                p.0.iter().map(|&v| v as u32).sum::<u32>(),
+                q.0.iter().map(|&v| v as u32).sum::<u32>(),
+            );
+            darker += usize::from(q < p);
+            brighter += usize::from(q > p);
+        }
+    }
     // Shadows take light away; the anti-aliasing of a shadow's edge never adds any.
     assert!(
         darker > 100 && brighter == 0,
@@ -155,41 +172,21 @@ fn shadows_darken_the_images_and_leave_the_depth_alone() {
 
 #[test]
 fn exposure_brightens_and_saturates_the_images_and_leaves_the_depth_alone() {
-    let dir = tempfile::tempdir().expect("tempdir");
-    let cfg = SynthConfig {
-        lidar: false,
-        ..common::small(104, 32, 1, 5)
+    let cfg = one_small_drive();
+    let exposed = SynthConfig {
+        exposure: 2.0,
+        ..cfg.clone()
     };
-    let (plain, exposed) = (dir.path().join("plain"), dir.path().join("exposed"));
-    generate(&cfg, &plain).expect("generate at exposure 1");
-    generate(
-        &SynthConfig {
-            exposure: 2.0,
-            ..cfg.clone()
-        },
-        &exposed,
-    )
-    .expect("generate at exposure 2");
     let (mut white_before, mut white_after, mut darker) = (0usize, 0usize, 0usize);
-    for f in files(&plain) {
-        let name = f.to_string_lossy().to_string();
-        if name.contains("depth") {
-            let same =
-                std::fs::read(plain.join(&f)).unwrap() == std::fs::read(exposed.join(&f)).unwrap();
-            assert!(same, "{name}: the exposure changed the depth");
-        }
-        if name.contains("image_02") && name.ends_with(".png") {
-            let a = image::open(plain.join(&f)).unwrap().to_rgb8();
-            let b = image::open(exposed.join(&f)).unwrap().to_rgb8();
-            for (p, q) in a.pixels().zip(b.pixels()) {
-                for (&x, &y) in p.0.iter().zip(&q.0) {
-                    white_before += usize::from(x == 255);
-                    white_after += usize::from(y == 255);
-                    darker += usize::from(y < x);
-                    // Twice the light, up to white (1 of 255 for the rounding).
-                    let want = (2 * x as u32).min(255);
-                    assert!((y as u32).abs_diff(want) <= 1, "{name}: {x} became {y}");
-                }
+    for (name, a, b) in images_with_the_same_depth(&cfg, &exposed) {
+        for (p, q) in a.pixels().zip(b.pixels()) {
+            for (&x, &y) in p.0.iter().zip(&q.0) {
+                white_before += usize::from(x == 255);
+                white_after += usize::from(y == 255);
+                darker += usize::from(y < x);
+                // Twice the light, up to white (1 of 255 for the rounding).
+                let want = (2 * x as u32).min(255);
+                assert!((y as u32).abs_diff(want) <= 1, "{name}: {x} became {y}");
             }
         }
     }
