@@ -181,6 +181,13 @@ pub struct Extensions {
     /// low-texture regions, and sees a far point's parallax shrink with it.
     #[config(default = false)]
     pub full_resolution_scales: bool,
+    /// Occlusion-aware depth consistency (Gordon et al. 2019, "Depth from Videos in the Wild",
+    /// Sec. 3.3): a target point that lands behind the source's surface at its projection is
+    /// hidden in the source, and leaves the depth-consistency cost set. Why: at an object's
+    /// edge the background's points project onto the object, and the plain term pulls the
+    /// background towards the object's depth.
+    #[config(default = false)]
+    pub occlusion_aware_consistency: bool,
     /// A limit on the raw disparity scale, which the DDVO normalisation leaves free
     /// (experiments/2026-12-15-failure-fixes.md); `None`: none (the paper).
     #[config(default = "None")]

@@ -97,6 +97,10 @@ pub struct SynthConfig {
     /// saturate as in KITTI's frames (whose spread per image is 0.31 of full scale against the
     /// default world's 0.17-0.25: experiments/2026-12-22-world-look-and-standardised-input.md).
     pub exposure: f64,
+    /// Vehicles painted in the shares of real cars' colours, mostly white, grey, black and
+    /// silver (`DriveStyle::survey_paint`). Off: the palette's even draw of every version
+    /// before it.
+    pub survey_paint: bool,
 }
 
 impl Default for SynthConfig {
@@ -119,6 +123,7 @@ impl Default for SynthConfig {
             shadows: false,
             congestion: 0.0,
             exposure: 1.0,
+            survey_paint: false,
         }
     }
 }

@@ -61,6 +61,7 @@ impl Drive {
         // Its own stream, so a world without congestion draws what earlier versions drew.
         style.congested =
             cfg.congestion > 0.0 && Rng::stream(cfg.seed, 4, index as u64).chance(cfg.congestion);
+        style.survey_paint = cfg.survey_paint;
         let height_offset = style.appearance.as_ref().map_or(0.0, |a| a.height_offset);
         let mut rng = Rng::stream(cfg.seed, 1, index as u64);
         let traj = Trajectory::random(

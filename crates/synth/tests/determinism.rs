@@ -196,3 +196,25 @@ fn exposure_brightens_and_saturates_the_images_and_leaves_the_depth_alone() {
         "{white_before} white values before, {white_after} after"
     );
 }
+
+#[test]
+fn survey_paint_changes_the_vehicles_colours_and_leaves_the_depth_alone() {
+    let cfg = SynthConfig {
+        style: monoba_synth::WorldStyle::Arterial,
+        ..one_small_drive()
+    };
+    let painted = SynthConfig {
+        survey_paint: true,
+        ..cfg.clone()
+    };
+    let mut changed = 0usize;
+    for (_, a, b) in images_with_the_same_depth(&cfg, &painted) {
+        changed += a.pixels().zip(b.pixels()).filter(|(p, q)| p != q).count();
+    }
+    // The vehicles beside and ahead of the ego car cover a part of every image, not all of it.
+    let total = 5 * 104 * 32;
+    assert!(
+        changed > 100 && changed < total / 2,
+        "{changed} of {total} pixels changed"
+    );
+}

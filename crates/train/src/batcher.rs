@@ -12,32 +12,56 @@ use crate::rng::SplitMix64;
 
 /// The augmentation of one snippet, the same for all its frames so that the photometric
 /// loss still compares like with like: every 0..255 intensity becomes
-/// `clamp(contrast · v + brightness, 0, 255)` (paper Sec. 4.1), and with `flip` every frame
-/// is mirrored left to right with its intrinsics.
+/// `clamp(contrast · v + brightness, 0, 255)` (paper Sec. 4.1); then, if drawn, the colour is
+/// scaled away from its luma by `saturation` and turned about the grey axis by `hue` turns
+/// (monodepth2's colour jitter, Godard et al. 2019 Sec. 4.1); with `flip` every frame is
+/// mirrored left to right with its intrinsics.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Augmentation {
     pub contrast: f64,
     pub brightness: f64,
     pub flip: bool,
+    /// 1: the colours as they are; 0: grey.
+    pub saturation: f64,
+    /// A rotation about the grey axis (1, 1, 1), in turns: the linear form of a hue shift.
+    pub hue: f64,
 }
+
+/// Luma weights of ITU-R BT.601, the grey that saturation scales towards.
+const LUMA: [f64; 3] = [0.299, 0.587, 0.114];
 
 impl Augmentation {
     pub const NONE: Self = Self {
         contrast: 1.0,
         brightness: 0.0,
         flip: false,
+        saturation: 1.0,
+        hue: 0.0,
     };
 
-    /// Draws contrast, brightness and (if `ranges.horizontal_flip`) the mirror, in that order
-    /// (the flip's draw comes last, so the photometric draws are those of runs without it).
+    /// Draws contrast, brightness and (if `ranges.horizontal_flip`) the mirror, then the
+    /// saturation and hue where their ranges are set, in that order (each later draw comes
+    /// after the earlier ones, so runs without it draw what they drew before).
     pub fn draw(rng: &mut SplitMix64, ranges: &AugmentRanges) -> Self {
         let contrast = rng.uniform(ranges.contrast.0, ranges.contrast.1);
         let brightness = rng.uniform(-ranges.brightness, ranges.brightness);
         let flip = ranges.horizontal_flip && rng.uniform(0.0, 1.0) < 0.5;
+        let saturation = if ranges.saturation > 0.0 {
+            rng.uniform(1.0 - ranges.saturation, 1.0 + ranges.saturation)
+        } else {
+            1.0
+        };
+        let hue = if ranges.hue > 0.0 {
+            rng.uniform(-ranges.hue, ranges.hue)
+        } else {
+            0.0
+        };
         Self {
             contrast,
             brightness,
             flip,
+            saturation,
+            hue,
         }
     }
 
@@ -45,6 +69,31 @@ impl Augmentation {
     #[inline]
     pub fn apply(&self, v: u8) -> f32 {
         ((self.contrast * v as f64 + self.brightness).clamp(0.0, 255.0) / 255.0) as f32
+    }
+
+    /// The colour transform `rgb' = M rgb` of the saturation and hue draws (the hue's rotation
+    /// after the saturation's scaling), or `None` where both leave colours as they are.
+    pub fn colour_matrix(&self) -> Option<[[f32; 3]; 3]> {
+        if self.saturation == 1.0 && self.hue == 0.0 {
+            return None;
+        }
+        let s = self.saturation;
+        // Saturation: s · c + (1 − s) · luma(c) in every channel.
+        let sat: [[f64; 3]; 3] = std::array::from_fn(|i| {
+            std::array::from_fn(|j| (1.0 - s) * LUMA[j] + if i == j { s } else { 0.0 })
+        });
+        // Rodrigues' rotation about k = (1, 1, 1)/√3: cos θ I + sin θ [k]× + (1 − cos θ) k kᵀ.
+        let (sin, cos) = (std::f64::consts::TAU * self.hue).sin_cos();
+        let k = 1.0 / 3f64.sqrt();
+        let cross = [[0.0, -k, k], [k, 0.0, -k], [-k, k, 0.0]];
+        let rot: [[f64; 3]; 3] = std::array::from_fn(|i| {
+            std::array::from_fn(|j| {
+                (if i == j { cos } else { 0.0 }) + sin * cross[i][j] + (1.0 - cos) / 3.0
+            })
+        });
+        Some(std::array::from_fn(|i| {
+            std::array::from_fn(|j| (0..3).map(|m| rot[i][m] * sat[m][j]).sum::<f64>() as f32)
+        }))
     }
 }
 
@@ -69,6 +118,7 @@ pub fn pack(items: &[(SnippetItem, Augmentation)], width: usize, height: usize) 
     for (b, (item, aug)) in items.iter().enumerate() {
         // A lookup table: 256 entries instead of a multiply-add-clamp per sample.
         let lut: Vec<f32> = (0..=255u8).map(|v| aug.apply(v)).collect();
+        let colour = aug.colour_matrix();
         for (i, frame) in item.frames.iter().enumerate() {
             assert_eq!(frame.len(), plane * 3, "frame of the wrong size");
             let base = (b * n + i) * 3 * plane;
@@ -81,9 +131,14 @@ pub fn pack(items: &[(SnippetItem, Augmentation)], width: usize, height: usize) 
                 } else {
                     p
                 };
-                r[p] = lut[px[0] as usize];
-                g[p] = lut[px[1] as usize];
-                bl[p] = lut[px[2] as usize];
+                let v = [px[0], px[1], px[2]].map(|c| lut[c as usize]);
+                let v = match colour {
+                    Some(m) => {
+                        m.map(|row| (row[0] * v[0] + row[1] * v[1] + row[2] * v[2]).clamp(0.0, 1.0))
+                    }
+                    None => v,
+                };
+                (r[p], g[p], bl[p]) = (v[0], v[1], v[2]);
             }
         }
         let mut k = item.intrinsics;
@@ -176,7 +231,7 @@ mod tests {
         let aug = Augmentation {
             contrast: 1.2,
             brightness: 10.0,
-            flip: false,
+            ..Augmentation::NONE
         };
         let host = pack(&[(item.clone(), Augmentation::NONE), (item, aug)], 2, 1);
         assert_eq!(host.frames.len(), 2 * 2 * 3 * 2);
@@ -234,6 +289,8 @@ mod tests {
             contrast: (0.8, 1.2),
             brightness: 10.0,
             horizontal_flip: false,
+            saturation: 0.0,
+            hue: 0.0,
         };
         let mut rng = SplitMix64::keyed(&[3]);
         for _ in 0..1000 {
@@ -261,6 +318,91 @@ mod tests {
             flips += usize::from(b.flip);
         }
         assert!((400..600).contains(&flips), "{flips} of 1000 mirrored");
+    }
+
+    #[test]
+    fn saturation_scales_colour_towards_luma_and_hue_turns_it_about_the_grey_axis() {
+        let frame = Arc::new(vec![200u8, 40, 10, 90, 90, 90]);
+        let item = SnippetItem {
+            frames: vec![frame],
+            intrinsics: [1.0, 0.0, 0.5, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+        };
+        let plane = |aug: Augmentation| pack(&[(item.clone(), aug)], 2, 1).frames;
+        let (r, g, b): (f64, f64, f64) = (200.0 / 255.0, 40.0 / 255.0, 10.0 / 255.0);
+        let luma = 0.299 * r + 0.587 * g + 0.114 * b;
+        // Saturation 0: every channel of the coloured pixel is its luma; grey stays grey.
+        let grey = plane(Augmentation {
+            saturation: 0.0,
+            ..Augmentation::NONE
+        });
+        for c in 0..3 {
+            assert!((grey[2 * c] - luma as f32).abs() < 1e-6, "{grey:?}");
+            assert!((grey[2 * c + 1] - 90.0 / 255.0).abs() < 1e-6, "{grey:?}");
+        }
+        // Saturation 1.2: a fifth farther from the luma in every channel, and 1.5 clips at
+        // white where the red would pass it.
+        let vivid = plane(Augmentation {
+            saturation: 1.2,
+            ..Augmentation::NONE
+        });
+        for (c, v) in [(0, r), (1, g), (2, b)] {
+            let want = (luma + 1.2 * (v - luma)).max(0.0) as f32;
+            assert!((vivid[2 * c] - want).abs() < 1e-5, "{vivid:?}");
+        }
+        let clipped = plane(Augmentation {
+            saturation: 1.5,
+            ..Augmentation::NONE
+        });
+        assert_eq!(clipped[0], 1.0);
+        // A third of a turn about (1, 1, 1) carries red to green, green to blue, blue to red.
+        let turned = plane(Augmentation {
+            hue: 1.0 / 3.0,
+            ..Augmentation::NONE
+        });
+        for (c, want) in [(0, b), (1, r), (2, g)] {
+            assert!((turned[2 * c] - want as f32).abs() < 1e-5, "{turned:?}");
+            assert!(
+                (turned[2 * c + 1] - 90.0 / 255.0).abs() < 1e-5,
+                "grey moved: {turned:?}"
+            );
+        }
+        // No draw leaves the values bit for bit, as before the colour jitter existed.
+        assert!(Augmentation::NONE.colour_matrix().is_none());
+        assert_eq!(
+            plane(Augmentation::NONE),
+            [200.0, 90.0, 40.0, 90.0, 10.0, 90.0].map(|v: f32| v / 255.0)
+        );
+    }
+
+    #[test]
+    fn colour_jitter_draws_follow_the_earlier_draws_within_their_ranges() {
+        let plain = AugmentRanges {
+            contrast: (0.8, 1.2),
+            brightness: 10.0,
+            horizontal_flip: true,
+            saturation: 0.0,
+            hue: 0.0,
+        };
+        let jitter = AugmentRanges {
+            saturation: 0.2,
+            hue: 0.1,
+            ..plain
+        };
+        let (mut sat_seen, mut hue_seen) = ((f64::MAX, f64::MIN), (f64::MAX, f64::MIN));
+        for k in 0..1000u64 {
+            let a = Augmentation::draw(&mut SplitMix64::keyed(&[k]), &plain);
+            let b = Augmentation::draw(&mut SplitMix64::keyed(&[k]), &jitter);
+            assert_eq!(
+                (a.contrast, a.brightness, a.flip),
+                (b.contrast, b.brightness, b.flip)
+            );
+            assert_eq!((a.saturation, a.hue), (1.0, 0.0));
+            assert!((0.8..1.2).contains(&b.saturation) && (-0.1..0.1).contains(&b.hue));
+            sat_seen = (sat_seen.0.min(b.saturation), sat_seen.1.max(b.saturation));
+            hue_seen = (hue_seen.0.min(b.hue), hue_seen.1.max(b.hue));
+        }
+        assert!(sat_seen.0 < 0.82 && sat_seen.1 > 1.18, "{sat_seen:?}");
+        assert!(hue_seen.0 < -0.09 && hue_seen.1 > 0.09, "{hue_seen:?}");
     }
 
     #[test]

@@ -118,6 +118,14 @@ pub struct AugmentConfig {
     /// a true camera's view of the mirrored world, so the objective is unchanged.
     #[config(default = false)]
     pub horizontal_flip: bool,
+    /// Saturation factor range 1 ± this (monodepth2's colour jitter: 0.2; beyond the paper),
+    /// the same for all frames of a snippet. 0: off.
+    #[config(default = 0.0)]
+    pub saturation: f64,
+    /// Hue rotation range ± this many turns about the grey axis (monodepth2: 0.1; beyond the
+    /// paper), the same for all frames of a snippet. 0: off.
+    #[config(default = 0.0)]
+    pub hue: f64,
 }
 
 /// The draws of [`AugmentConfig`]: contrast in `[contrast.0, contrast.1)`, brightness in
@@ -127,6 +135,10 @@ pub struct AugmentRanges {
     pub contrast: (f64, f64),
     pub brightness: f64,
     pub horizontal_flip: bool,
+    /// Saturation factor in `[1 − saturation, 1 + saturation)`, drawn only if positive.
+    pub saturation: f64,
+    /// Hue rotation in `[−hue, hue)` turns, drawn only if positive.
+    pub hue: f64,
 }
 
 /// When checkpoints are written: every `every_steps` steps or `every_minutes`, whichever
@@ -423,6 +435,12 @@ impl AugmentConfig {
         if !(self.brightness.is_finite() && (0.0..=255.0).contains(&self.brightness)) {
             return Err(bad("brightness", self.brightness, "must be in [0, 255]"));
         }
+        if !(self.saturation.is_finite() && (0.0..1.0).contains(&self.saturation)) {
+            return Err(bad("saturation", self.saturation, "must be in [0, 1)"));
+        }
+        if !(self.hue.is_finite() && (0.0..=0.5).contains(&self.hue)) {
+            return Err(bad("hue", self.hue, "must be in [0, 0.5] turns"));
+        }
         Ok(())
     }
 
@@ -432,6 +450,8 @@ impl AugmentConfig {
             contrast: (self.contrast_min, self.contrast_max),
             brightness: self.brightness,
             horizontal_flip: self.horizontal_flip,
+            saturation: self.saturation,
+            hue: self.hue,
         })
     }
 }
@@ -577,6 +597,14 @@ mod tests {
             (
                 paper().with_augment(AugmentConfig::new().with_contrast_min(1.5)),
                 "contrast range",
+            ),
+            (
+                paper().with_augment(AugmentConfig::new().with_saturation(1.0)),
+                "saturation",
+            ),
+            (
+                paper().with_augment(AugmentConfig::new().with_hue(f64::NAN)),
+                "hue",
             ),
             (
                 paper().with_schedule(ScheduleConfig::new().with_learning_rate(f64::NAN)),

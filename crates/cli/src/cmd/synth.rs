@@ -50,6 +50,10 @@ pub struct Args {
     /// sky and bright surfaces saturate, as in KITTI's frames).
     #[arg(long, default_value_t = 1.0)]
     exposure: f64,
+    /// Paint vehicles in the shares of real cars' colours (four in five white, grey, black or
+    /// silver) instead of an even draw from the palette.
+    #[arg(long)]
+    survey_paint: bool,
     /// Replace an earlier `monoba synth` output in --out (other folders are never touched).
     #[arg(long)]
     force: bool,
@@ -77,6 +81,7 @@ pub fn run(args: Args) -> Result<()> {
         shadows: args.shadows,
         congestion: args.congestion,
         exposure: args.exposure,
+        survey_paint: args.survey_paint,
         lidar_azimuth_step_deg: if args.kitti_size {
             KITTI_LIDAR_AZIMUTH_STEP_DEG
         } else {

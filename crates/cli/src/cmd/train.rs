@@ -108,6 +108,11 @@ pub struct TrainFlags {
     /// (monodepth2's full-resolution multi-scale; beyond the paper, off in every preset).
     #[arg(long, action = clap::ArgAction::Set, help_heading = "Objective")]
     pub full_resolution_scales: Option<bool>,
+    /// Leave a point hidden in the source (behind its surface there) out of the depth
+    /// consistency (Gordon et al.'s occlusion-aware consistency; beyond the paper, off in
+    /// every preset).
+    #[arg(long, action = clap::ArgAction::Set, help_heading = "Objective")]
+    pub occlusion_aware_consistency: Option<bool>,
 
     /// Initial learning rate.
     #[arg(long, help_heading = "Schedule and budget")]
@@ -143,6 +148,14 @@ pub struct TrainFlags {
     /// beyond the paper; off in its presets).
     #[arg(long, action = clap::ArgAction::Set, help_heading = "Run")]
     pub horizontal_flip: Option<bool>,
+    /// Colour jitter: saturation factor range 1 ± this per snippet (monodepth2: 0.2; beyond
+    /// the paper; 0, off, in every preset).
+    #[arg(long, help_heading = "Run")]
+    pub saturation: Option<f64>,
+    /// Colour jitter: hue rotation range ± this many turns per snippet (monodepth2: 0.1;
+    /// beyond the paper; 0, off, in every preset).
+    #[arg(long, help_heading = "Run")]
+    pub hue: Option<f64>,
     /// Steps between validations.
     #[arg(long, help_heading = "Run")]
     pub validate_every: Option<usize>,
@@ -228,6 +241,10 @@ impl TrainFlags {
             self.full_resolution_scales,
             o.extensions.full_resolution_scales
         );
+        set!(
+            self.occlusion_aware_consistency,
+            o.extensions.occlusion_aware_consistency
+        );
         set!(self.learning_rate, c.schedule.learning_rate);
         set!(self.decayed_learning_rate, c.schedule.decayed_learning_rate);
         if self.decay_at_fraction.is_some() {
@@ -247,6 +264,8 @@ impl TrainFlags {
         set!(self.seed, c.seed);
         set!(self.augment, c.augment.enabled);
         set!(self.horizontal_flip, c.augment.horizontal_flip);
+        set!(self.saturation, c.augment.saturation);
+        set!(self.hue, c.augment.hue);
         set!(self.validate_every, c.validation.every_steps);
         set!(self.checkpoint_every, c.checkpoints.every_steps);
         set!(self.checkpoint_minutes, c.checkpoints.every_minutes);

@@ -26,6 +26,17 @@ pub(super) struct PhotometricOptions {
     pub identity: Option<Tensor<4>>,
 }
 
+/// Relative depth within which a target point counts as on the source's surface, not behind
+/// it: float rounding of the warp's depth, with room to spare.
+const SURFACE_MARGIN: f64 = 1e-4;
+
+/// How [`pair_costs`] scores depth consistency.
+#[derive(Clone, Copy)]
+pub(super) struct ConsistencyOptions {
+    /// See `Extensions::occlusion_aware_consistency`.
+    pub occlusion_aware: bool,
+}
+
 /// Costs of one warp of `source` into `target`, each `(cost [B,1,h,w], valid [B,1,h,w])`.
 pub(super) struct PairCosts {
     pub photometric: Option<(Tensor<4>, Tensor<4>)>,
@@ -34,7 +45,7 @@ pub(super) struct PairCosts {
 
 /// Warps frame `source` into frame `target` with `D_target` and `source_from_target`, and
 /// returns the photometric cost (if `photometric`) and the depth-consistency cost of
-/// `D_target` against `D_source` (if `depth_consistency`). When both are asked, one
+/// `D_target` against `D_source` (if `depth_consistency` is given). When both are asked, one
 /// back-projection, transform, projection and grid serve both terms.
 pub(super) fn pair_costs(
     data: &ScaleData,
@@ -43,7 +54,7 @@ pub(super) fn pair_costs(
     source_from_target: Tensor<3>,
     grid: &Tensor<3>,
     photometric: Option<PhotometricOptions>,
-    depth_consistency: bool,
+    depth_consistency: Option<ConsistencyOptions>,
 ) -> PairCosts {
     let [b, _, h, w] = data.depths[target].dims();
     let SourceCoordinates {
@@ -79,10 +90,21 @@ pub(super) fn pair_costs(
             (cost, valid.clone())
         },
     );
-    let depth = depth_consistency.then(|| {
+    let depth = depth_consistency.map(|options| {
         let sampled_depth = sample_bilinear(data.depths[source].clone(), sgrid.clone());
         let z = z.reshape([b, 1, h, w]).clamp_min(1e-3);
-        (depth_consistency_cost(z, sampled_depth), valid.clone())
+        let valid = match options.occlusion_aware {
+            // A point behind the source's surface at its projection is hidden in the source:
+            // its depths need not agree (Gordon et al. 2019, Sec. 3.3). The margin keeps a
+            // point on the source's surface (equal depths up to rounding) in.
+            true => {
+                let surface = sampled_depth.clone().mul_scalar(1.0 + SURFACE_MARGIN);
+                let visible = z.clone().lower_equal(surface).float().detach();
+                valid.clone() * visible
+            }
+            false => valid.clone(),
+        };
+        (depth_consistency_cost(z, sampled_depth), valid)
     });
     PairCosts {
         photometric: photo,

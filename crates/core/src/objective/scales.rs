@@ -5,7 +5,7 @@ use burn::tensor::module::interpolate;
 use burn::tensor::ops::{InterpolateMode, InterpolateOptions};
 use burn::tensor::Tensor;
 
-use super::pairs::{pair_costs, PairCosts, PhotometricOptions, ScaleData};
+use super::pairs::{pair_costs, ConsistencyOptions, PairCosts, PhotometricOptions, ScaleData};
 use super::rho::rho;
 use super::{BatchShare, LossBreakdown};
 use crate::batch::Batch;
@@ -162,7 +162,9 @@ pub(super) fn objective_of_outputs(
 
         // Consecutive pairs: photometric (and depth consistency, from the same warp),
         // forward (target i, source i+1) and backward (target i+1, source i).
-        let dc = config.depth_consistency;
+        let dc = config.depth_consistency.then_some(ConsistencyOptions {
+            occlusion_aware: config.extensions.occlusion_aware_consistency,
+        });
         let min_reprojection = config.extensions.min_reprojection;
         let all_pairs = min_reprojection || config.extensions.all_pairs_photometric;
         let (mut photo_f, mut photo_b, mut dc_f, mut dc_b) = (vec![], vec![], vec![], vec![]);
@@ -217,7 +219,7 @@ pub(super) fn objective_of_outputs(
         }
         // The non-consecutive pairs (t, t+n), n >= 2: depth consistency, and with
         // min_reprojection or all_pairs_photometric the photometric cost too.
-        if dc || all_pairs {
+        if dc.is_some() || all_pairs {
             for t in 0..n {
                 for t2 in t + 2..n {
                     // One unwarped cost serves both directions of the pair.

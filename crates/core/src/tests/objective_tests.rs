@@ -227,6 +227,58 @@ fn true_depth_is_depth_consistent_only_under_one_normaliser_per_snippet() {
     assert!(frame_f > 0.05 && frame_b > 0.05, "{frame_f} {frame_b}");
 }
 
+#[test]
+fn occlusion_aware_consistency_drops_only_the_points_hidden_in_the_source() {
+    let d = super::common::flex();
+    let (h, w) = (16, 48);
+    let batch = tiny_batch(&d, 1, 2, h, w);
+    let sizes = [(2 * h, 2 * w), (h, w), (h / 2, w / 2), (h / 4, w / 4)];
+    // A still camera; frame 0 sees a wall at 10, frame 1 the same wall with a surface at
+    // 5 in front of its right half (as a car that drove into view).
+    let disparities: Vec<Tensor<4>> = sizes
+        .iter()
+        .map(|&(hs, ws)| {
+            // Frame 0 all at 0.1; frame 1 row-major, the left half of each row 0.1, the right 0.2.
+            let mut v = vec![0.1f32; hs * ws];
+            for _ in 0..hs {
+                v.extend(std::iter::repeat_n(0.1f32, ws / 2));
+                v.extend(std::iter::repeat_n(0.2f32, ws - ws / 2));
+            }
+            Tensor::from_data(TensorData::new(v, [2, 1, hs, ws]), &d)
+        })
+        .collect();
+    let still = crate::geometry::pose_vector_to_transform(Tensor::zeros([1, 6], &d));
+    let plain = paper().with_clip_loss(false);
+    let mut aware = plain.clone();
+    aware.extensions.occlusion_aware_consistency = true;
+    let dc = |c: &ObjectiveConfig| {
+        let (_, bd) = objective_of_outputs(&disparities, std::slice::from_ref(&still), &batch, c);
+        (bd.depth_consistency_forward, bd.depth_consistency_backward)
+    };
+    let ((plain_f, plain_b), (aware_f, aware_b)) = (dc(&plain), dc(&aware));
+    // Plain: half the pixels disagree (10 against 5) in either direction.
+    assert!(
+        plain_f > 0.1 && (plain_f - plain_b).abs() < 1e-6,
+        "{plain_f} {plain_b}"
+    );
+    // Forward (target 0, source 1): the wall's right half lies behind frame 1's surface,
+    // hidden there, and leaves the term, so only agreeing pixels stay (the edge column's
+    // bilinear blend aside).
+    assert!(aware_f < 0.02 * plain_f, "{aware_f} against {plain_f}");
+    // Backward (target 1, source 0): the surface at 5 lies in front of the wall at 10, which
+    // frame 0 would have seen if it were there: that disagreement stays, as in the plain term.
+    assert!(
+        (aware_b - plain_b).abs() < 1e-6,
+        "{aware_b} against {plain_b}"
+    );
+    // Photometric terms are untouched.
+    let photo = |c: &ObjectiveConfig| {
+        let (_, bd) = objective_of_outputs(&disparities, std::slice::from_ref(&still), &batch, c);
+        (bd.photometric_forward, bd.photometric_backward)
+    };
+    assert_eq!(photo(&plain), photo(&aware));
+}
+
 /// A still 3-frame snippet (16x48) whose frames 0 and 1 are one image and frame 2 another,
 /// with flat disparities at the 4 scales and identity poses: every warp is the identity.
 fn still_snippet_with_an_odd_last_frame(d: &Device) -> (Vec<Tensor<4>>, Vec<Tensor<3>>, Batch) {

@@ -13,6 +13,11 @@
 //! `PROBE_PREDICTIONS=FILE.npy` the last report's inverse depth of the evaluation frames is
 //! written there as `[N, H, W]` float32, for looking at what the network makes of them.
 //!
+//! `PROBE_AUGMENT=SATURATION,HUE` augments every snippet as training does (the config's
+//! contrast and brightness, and the given saturation and hue ranges); `PROBE_SEED=N` sets
+//! the seed of the initialisation and of the snippets drawn (default: the preset's seed, and one fixed
+//! draw order), to tell a change from the spread of runs.
+//!
 //! Loss: the scale-invariant mean |log(d / mean d) − log(d* / mean d*)| between the network's
 //! finest inverse depth and the true one (each image normalised by its own mean, as the
 //! Eigen protocol's median scaling removes the scale), on pixels nearer than 500 m (sky
@@ -29,6 +34,7 @@ use monoba_train::batcher::{pack, to_batch, Augmentation};
 use monoba_train::config::TrainConfig;
 use monoba_train::dataset::SnippetDataset;
 use monoba_train::infer::DepthPredictor;
+use monoba_train::rng::SplitMix64;
 use monoba_train::validation::EvalSet;
 use ndarray::Array2;
 
@@ -87,6 +93,23 @@ fn main() -> Result<()> {
     }
     // PROBE_STANDARDIZE=1: the depth network standardises its input images.
     config.model.depth_net.standardize_input = std::env::var_os("PROBE_STANDARDIZE").is_some();
+    let augment = match std::env::var("PROBE_AUGMENT") {
+        Ok(v) => {
+            let (sat, hue) = v
+                .split_once(',')
+                .context("PROBE_AUGMENT must be SATURATION,HUE")?;
+            config.augment.saturation = sat.parse().context("PROBE_AUGMENT saturation")?;
+            config.augment.hue = hue.parse().context("PROBE_AUGMENT hue")?;
+            config.augment.ranges()
+        }
+        Err(_) => None,
+    };
+    let mut rng = 0x9E37_79B9_7F4A_7C15u64;
+    if let Ok(v) = std::env::var("PROBE_SEED") {
+        config.seed = v.parse().context("PROBE_SEED")?;
+        rng ^= SplitMix64::keyed(&[config.seed]).next_u64() | 1;
+    }
+    config.validate()?;
     let device = Device::flex().autodiff();
     device.seed(config.seed);
     let mut model = MonobaModel::new(&config.model, &device);
@@ -119,7 +142,6 @@ fn main() -> Result<()> {
     );
     let n = data.snippet_frames();
     let b = config.batch_size;
-    let mut rng = 0x9E37_79B9_7F4A_7C15u64;
     let mut next = |m: usize| {
         rng ^= rng << 13;
         rng ^= rng >> 7;
@@ -148,7 +170,16 @@ fn main() -> Result<()> {
         let picked: Vec<usize> = (0..b).map(|_| next(items.len())).collect();
         let host: Vec<_> = picked
             .iter()
-            .map(|&k| Ok((data.get(items[k].0)?, Augmentation::NONE)))
+            .enumerate()
+            .map(|(i, &k)| {
+                let aug = match &augment {
+                    Some(r) => {
+                        Augmentation::draw(&mut SplitMix64::keyed(&[step as u64, i as u64]), r)
+                    }
+                    None => Augmentation::NONE,
+                };
+                Ok((data.get(items[k].0)?, aug))
+            })
             .collect::<Result<_>>()?;
         let batch = to_batch(&pack(&host, w, h), w, h, &device);
         // Frame-major [N·B], as `DispNet::forward` of the frame-major images.

@@ -189,6 +189,7 @@ mod tests {
             ego_lane: 1,
             appearance: None,
             congested: true,
+            survey_paint: true,
         };
         for style in [DriveStyle::city(), arterial] {
             agrees_with_brute_force(&style);

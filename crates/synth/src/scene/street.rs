@@ -4,7 +4,7 @@ use super::bvh::Bvh;
 use super::material::{Kind, Material};
 use super::shapes::{yaw_box, Hit, Prim, Shape, T_MIN};
 use crate::math::Vec3;
-use crate::noise::Rng;
+use crate::noise::{hash64, Rng};
 
 /// Lane width, metres (German urban lanes, RASt 06: 3.25-3.5 m).
 pub const LANE_WIDTH: f64 = 3.5;
@@ -272,6 +272,9 @@ pub struct DriveStyle {
     /// lane, keeping the ego car's pace, and (on arterial roads) the other lanes' queues
     /// nearly gapless, as in KITTI's city drives in rush-hour traffic.
     pub congested: bool,
+    /// Vehicles painted in the shares of real cars' colours ([`SURVEY_PAINT`]: four in five
+    /// white, grey, black or silver) instead of the palette's even draw.
+    pub survey_paint: bool,
 }
 
 /// A drive's randomised look (see [`DriveStyle::appearance`]).
@@ -299,6 +302,7 @@ impl DriveStyle {
             ego_lane: 0,
             appearance: None,
             congested: false,
+            survey_paint: false,
         }
     }
 
@@ -329,6 +333,7 @@ impl DriveStyle {
             ego_lane,
             appearance,
             congested: false,
+            survey_paint: false,
         }
     }
 
@@ -374,6 +379,41 @@ const CAR_COLORS: [[f32; 3]; 8] = [
     [0.80, 0.55, 0.10],
     [0.35, 0.22, 0.12],
 ];
+
+/// Car paint by share of new cars in Europe, about four in five achromatic (the order and
+/// rough shares of Axalta's annual Global Automotive Color Popularity Report: white, grey,
+/// black and silver lead, then blue and red).
+const SURVEY_PAINT: [([f32; 3], f64); 8] = [
+    ([0.85, 0.85, 0.82], 0.25), // white
+    ([0.33, 0.34, 0.36], 0.20), // grey
+    ([0.05, 0.05, 0.06], 0.20), // black
+    ([0.62, 0.63, 0.65], 0.13), // silver
+    ([0.10, 0.20, 0.55], 0.10), // blue
+    ([0.70, 0.08, 0.06], 0.07), // red
+    ([0.35, 0.22, 0.12], 0.03), // brown
+    ([0.15, 0.38, 0.18], 0.02), // green
+];
+
+/// The survey colour that replaces palette colour `c`, a function of `c` alone so that the
+/// parts of one vehicle (which share its drawn colour) stay alike, and no random stream moves.
+fn survey_colour(c: [f32; 3]) -> [f32; 3] {
+    let bits = c
+        .iter()
+        .fold(0u64, |h, v| hash64(h ^ u64::from(v.to_bits())));
+    let u = (bits >> 11) as f64 / (1u64 << 53) as f64;
+    let mut left = u;
+    let mut paint = SURVEY_PAINT[SURVEY_PAINT.len() - 1].0;
+    for (colour, share) in SURVEY_PAINT {
+        if left < share {
+            paint = colour;
+            break;
+        }
+        left -= share;
+    }
+    // The palette's ±10 % lightness jitter, from other bits of the same hash.
+    let j = 0.9 + 0.2 * (hash64(bits) >> 11) as f32 / (1u64 << 53) as f32;
+    paint.map(|v| (v * j).min(1.0))
+}
 
 const WALL_COLORS: [[f32; 3]; 8] = [
     [0.82, 0.76, 0.62],
@@ -581,10 +621,24 @@ impl World {
         } else {
             Self::city(rng, x_min, x_max, ego_speed, moving_cars, style.congested)
         };
+        if style.survey_paint {
+            world.repaint_vehicles();
+        }
         if let Some(a) = &style.appearance {
             world.apply(a);
         }
         world
+    }
+
+    /// Every vehicle (parked or moving) in its [`survey_colour`].
+    fn repaint_vehicles(&mut self) {
+        let vehicle = |k: Kind| matches!(k, Kind::CarBody | Kind::CarCabin | Kind::Cargo);
+        for p in self.prims.iter_mut().filter(|p| vehicle(p.mat.kind)) {
+            p.mat.color = survey_colour(p.mat.color);
+        }
+        for car in &mut self.cars {
+            car.color = survey_colour(car.color);
+        }
     }
 
     /// Applies a randomised look: surface colours, asphalt tone, lighting and the sun.
@@ -1013,6 +1067,7 @@ mod tests {
             ego_lane,
             appearance: None,
             congested: false,
+            survey_paint: false,
         }
     }
 
@@ -1053,6 +1108,56 @@ mod tests {
             stopped > 100 && trucks > 20,
             "{stopped} vehicles, {trucks} vans and trucks"
         );
+    }
+
+    #[test]
+    fn survey_paint_makes_most_vehicles_achromatic_and_keeps_each_vehicle_one_colour() {
+        let vehicle = |k: Kind| matches!(k, Kind::CarBody | Kind::CarCabin | Kind::Cargo);
+        let achromatic = |c: [f32; 3]| {
+            let (lo, hi) = c
+                .iter()
+                .fold((1f32, 0f32), |(l, h), &v| (l.min(v), h.max(v)));
+            hi - lo < 0.06
+        };
+        let share = |survey_paint: bool| {
+            let (mut grey, mut all) = (0usize, 0usize);
+            for seed in 0..20 {
+                let style = DriveStyle {
+                    survey_paint,
+                    ..arterial(3, 1)
+                };
+                let plain = World::generate(
+                    &mut Rng::new(seed),
+                    -30.0,
+                    200.0,
+                    10.0,
+                    true,
+                    &arterial(3, 1),
+                );
+                let w = World::generate(&mut Rng::new(seed), -30.0, 200.0, 10.0, true, &style);
+                assert_eq!(plain.prims.len(), w.prims.len());
+                let mut paint_of = std::collections::HashMap::new();
+                for (a, b) in plain.prims.iter().zip(&w.prims) {
+                    assert_eq!(a.shape.aabb(), b.shape.aabb(), "the layout moved");
+                    if vehicle(b.mat.kind) {
+                        // Parts that shared a colour still share one.
+                        let key = a.mat.color.map(f32::to_bits);
+                        assert_eq!(*paint_of.entry(key).or_insert(b.mat.color), b.mat.color);
+                        grey += usize::from(achromatic(b.mat.color));
+                        all += 1;
+                    }
+                }
+                for car in &w.cars {
+                    grey += usize::from(achromatic(car.color));
+                    all += 1;
+                }
+            }
+            grey as f64 / all as f64
+        };
+        let (palette, survey) = (share(false), share(true));
+        // White, grey, black and silver: 3 of the palette's 8 colours, 78 % of the survey's.
+        assert!((0.25..0.5).contains(&palette), "palette: {palette}");
+        assert!((0.68..0.88).contains(&survey), "survey: {survey}");
     }
 
     #[test]
