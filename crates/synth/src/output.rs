@@ -39,6 +39,29 @@ fn drive_name(d: usize) -> String {
     format!("{SYNTH_DATE}_drive_{:04}_sync", d + 1)
 }
 
+/// One line of a drive's drawn style for the marker file, e.g. `arterial, 3 lanes each way,
+/// ego lane 1, randomised look, congested`.
+fn describe(style: &DriveStyle) -> String {
+    let mut parts = vec![if style.arterial {
+        format!(
+            "arterial, {} lanes each way, ego lane {}",
+            style.lanes, style.ego_lane
+        )
+    } else {
+        "city".to_string()
+    }];
+    if style.appearance.is_some() {
+        parts.push("randomised look".into());
+    }
+    if style.congested {
+        parts.push("congested".into());
+    }
+    if style.survey_paint {
+        parts.push("survey paint".into());
+    }
+    parts.join(", ")
+}
+
 fn frame_name(k: usize) -> String {
     format!("{k:010}")
 }
@@ -47,6 +70,7 @@ fn frame_name(k: usize) -> String {
 struct Drive {
     name: String,
     index: usize,
+    style: DriveStyle,
     traj: Trajectory,
     world: World,
 }
@@ -85,6 +109,7 @@ impl Drive {
         Self {
             name: drive_name(index),
             index,
+            style,
             traj,
             world,
         }
@@ -191,22 +216,31 @@ pub fn generate(cfg: &SynthConfig, out: &Path) -> Result<SynthSummary, SynthErro
     cfg.validate()?;
     prepare_output(out, cfg.force)?;
     let mut tally = Tally::default();
-    // The marker goes first so that a run that fails half-way can be forced over.
+    let rig = Rig::new(cfg.width, cfg.height);
+    let drives: Vec<Drive> = (0..cfg.drives)
+        .into_par_iter()
+        .map(|d| Drive::new(cfg, &rig, d))
+        .collect();
+    // The marker goes first so that a run that fails half-way can be forced over. It names
+    // each drive's drawn style, which the config alone does not show.
     let recorded = SynthConfig {
         force: false,
         ..cfg.clone()
     };
+    let styles: String = drives
+        .iter()
+        .map(|d| format!("{}: {}\n", d.name, describe(&d.style)))
+        .collect();
     write(
         &out.join(MARKER_FILE),
         format!(
-            "monoba-synth {}\n{recorded:#?}\n",
+            "monoba-synth {}\n{recorded:#?}\ndrives:\n{styles}",
             env!("CARGO_PKG_VERSION")
         )
         .as_bytes(),
         &mut tally,
     )?;
 
-    let rig = Rig::new(cfg.width, cfg.height);
     let date_dir = out.join(SYNTH_DATE);
     mkdir(&date_dir)?;
     write(
@@ -225,10 +259,6 @@ pub fn generate(cfg: &SynthConfig, out: &Path) -> Result<SynthSummary, SynthErro
         &mut tally,
     )?;
 
-    let drives: Vec<Drive> = (0..cfg.drives)
-        .into_par_iter()
-        .map(|d| Drive::new(cfg, &rig, d))
-        .collect();
     for drive in &drives {
         tally.add(write_drive_text(cfg, &rig, drive, out)?);
     }

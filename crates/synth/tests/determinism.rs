@@ -218,3 +218,39 @@ fn survey_paint_changes_the_vehicles_colours_and_leaves_the_depth_alone() {
         "{changed} of {total} pixels changed"
     );
 }
+
+#[test]
+fn the_marker_file_names_each_drives_drawn_style() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let marker = |cfg: &SynthConfig, name: &str| {
+        let out = dir.path().join(name);
+        generate(cfg, &out).expect("generate");
+        std::fs::read_to_string(out.join(monoba_synth::MARKER_FILE)).expect("marker")
+    };
+    let base = SynthConfig {
+        lidar: false,
+        style: monoba_synth::WorldStyle::Arterial,
+        ..common::small(32, 32, 3, 3)
+    };
+    let all = marker(
+        &SynthConfig {
+            congestion: 1.0,
+            survey_paint: true,
+            ..base.clone()
+        },
+        "congested",
+    );
+    let none = marker(&base, "free");
+    let lines = |text: &str, word: &str| {
+        text.lines()
+            .filter(|l| l.contains("_sync: arterial, ") && l.contains(word))
+            .count()
+    };
+    assert_eq!(lines(&all, "congested, survey paint"), 3, "{all}");
+    assert_eq!(lines(&none, "lanes each way"), 3, "{none}");
+    assert_eq!(lines(&none, "congested"), 0, "{none}");
+    assert!(
+        none.contains("2011_09_26_drive_0003_sync: arterial"),
+        "{none}"
+    );
+}
