@@ -65,6 +65,15 @@ fn argv(parts: &[&str]) -> Vec<String> {
     parts.iter().map(|p| p.to_string()).collect()
 }
 
+/// Whether a `monoba synth` marker file records seed `seed`: its `seed: N,` line (or, in a
+/// JSON marker, `"seed": N,`), whole, so that seed 1 does not match a world of seed 10.
+fn marker_has_seed(marker: &str, seed: u64) -> bool {
+    let (debug, json) = (format!("seed: {seed},"), format!("\"seed\": {seed},"));
+    marker
+        .lines()
+        .any(|l| l.trim() == debug || l.trim() == json)
+}
+
 fn metrics_row(label: &str, v: &ValidationRecord) -> String {
     match &v.metrics {
         Some(m) => format!(
@@ -97,7 +106,7 @@ pub fn run(args: Args) -> Result<()> {
 
     let marker = world.join(monoba_synth::MARKER_FILE);
     let same_seed = std::fs::read_to_string(&marker)
-        .map(|t| t.contains(&format!("seed: {seed}")) || t.contains(&format!("\"seed\": {seed}")))
+        .map(|t| marker_has_seed(&t, args.seed))
         .unwrap_or(false);
     if args.reuse_world && same_seed {
         println!("== 1. synthetic world: reusing {}", world.display());
@@ -270,4 +279,19 @@ pub fn run(args: Args) -> Result<()> {
         start.elapsed().as_secs_f64() / 60.0
     );
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::marker_has_seed;
+
+    #[test]
+    fn a_marker_matches_its_own_seed_only() {
+        let marker = "monoba-synth 0.1.0\nSynthConfig {\n    seed: 10,\n    drives: 4,\n}\n";
+        assert!(marker_has_seed(marker, 10));
+        assert!(!marker_has_seed(marker, 1));
+        assert!(!marker_has_seed(marker, 0));
+        assert!(!marker_has_seed("not a marker", 10));
+        assert!(marker_has_seed("{\n  \"seed\": 3,\n}", 3));
+    }
 }
