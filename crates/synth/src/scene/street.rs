@@ -348,6 +348,11 @@ fn lane_centre(j: usize) -> f64 {
     -(j as f64 + 0.5) * LANE_WIDTH
 }
 
+/// The kinds a vehicle's parts are made of (body, cabin, cargo box).
+fn vehicle_part(kind: Kind) -> bool {
+    matches!(kind, Kind::CarBody | Kind::CarCabin | Kind::Cargo)
+}
+
 /// Static kinds whose colour the appearance changes (not the textures fixed by their kind).
 fn recolourable(kind: Kind) -> bool {
     matches!(
@@ -400,8 +405,7 @@ fn survey_colour(c: [f32; 3]) -> [f32; 3] {
     let bits = c
         .iter()
         .fold(0u64, |h, v| hash64(h ^ u64::from(v.to_bits())));
-    let u = (bits >> 11) as f64 / (1u64 << 53) as f64;
-    let mut left = u;
+    let mut left = (bits >> 11) as f64 / (1u64 << 53) as f64;
     let mut paint = SURVEY_PAINT[SURVEY_PAINT.len() - 1].0;
     for (colour, share) in SURVEY_PAINT {
         if left < share {
@@ -632,8 +636,7 @@ impl World {
 
     /// Every vehicle (parked or moving) in its [`survey_colour`].
     fn repaint_vehicles(&mut self) {
-        let vehicle = |k: Kind| matches!(k, Kind::CarBody | Kind::CarCabin | Kind::Cargo);
-        for p in self.prims.iter_mut().filter(|p| vehicle(p.mat.kind)) {
+        for p in self.prims.iter_mut().filter(|p| vehicle_part(p.mat.kind)) {
             p.mat.color = survey_colour(p.mat.color);
         }
         for car in &mut self.cars {
@@ -1112,7 +1115,6 @@ mod tests {
 
     #[test]
     fn survey_paint_makes_most_vehicles_achromatic_and_keeps_each_vehicle_one_colour() {
-        let vehicle = |k: Kind| matches!(k, Kind::CarBody | Kind::CarCabin | Kind::Cargo);
         let achromatic = |c: [f32; 3]| {
             let (lo, hi) = c
                 .iter()
@@ -1139,7 +1141,7 @@ mod tests {
                 let mut paint_of = std::collections::HashMap::new();
                 for (a, b) in plain.prims.iter().zip(&w.prims) {
                     assert_eq!(a.shape.aabb(), b.shape.aabb(), "the layout moved");
-                    if vehicle(b.mat.kind) {
+                    if vehicle_part(b.mat.kind) {
                         // Parts that shared a colour still share one.
                         let key = a.mat.color.map(f32::to_bits);
                         assert_eq!(*paint_of.entry(key).or_insert(b.mat.color), b.mat.color);
