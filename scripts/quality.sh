@@ -8,6 +8,8 @@
 # ALSO_WORLDS="DIR..." scores the model on those worlds' held-out drives too.
 # PREPARE_FLAGS="..." prepares the snippets with those flags, into WORLD_DIR.prepared-SUFFIX
 # (SUFFIX from the flags), so runs with different snippets share a world.
+# PREPARE_SIZE=WxH prepares the snippets at that size (default 104x32); 208x64 gives the loss
+# images at twice the input size (docs/training.md), into WORLD_DIR.prepared-208x64.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 monoba=${MONOBA:-target/release/monoba}
@@ -18,9 +20,12 @@ shared=${MONOBA_SHARED_DATA:-../shared/data}
 split=$world/splits/test_files.txt
 [ -f "$world.gt.npz" ] || "$monoba" export-gt --kitti-raw "$world" --split "$split" --out "$world.gt.npz"
 prepare_flags=${PREPARE_FLAGS:-}
+size=${PREPARE_SIZE:-104x32}
+[[ $size =~ ^[0-9]+x[0-9]+$ ]] || { echo "quality.sh: PREPARE_SIZE must be WxH, got '$size'" >&2; exit 2; }
 prepared=$world.prepared${prepare_flags:+-$(printf '%s' "$prepare_flags" | tr -c 'a-z0-9' '-')}
+[ "$size" = 104x32 ] || prepared=$prepared-$size
 # shellcheck disable=SC2086 # the flags are meant to split into words
-[ -f "$prepared/prepare.json" ] || "$monoba" prepare --kitti-raw "$world" --out "$prepared" --width 104 --height 32 --force $prepare_flags
+[ -f "$prepared/prepare.json" ] || "$monoba" prepare --kitti-raw "$world" --out "$prepared" --width "${size%x*}" --height "${size#*x}" --force $prepare_flags
 # A folder whose training still runs (it holds the run's lock) is not this script's to delete.
 if [ -e "$run/train.lock" ] && ! flock -n "$run/train.lock" true; then
   echo "quality.sh: $run is in use by a running training (its train.lock is held); not replacing it" >&2
