@@ -27,6 +27,21 @@ fn tiny_batch(device: &Device, b: usize, n: usize, h: usize, w: usize) -> Batch 
     )
 }
 
+/// Inverse depth maps `[frames, 1, hs, ws]` at the objective's four scales of an `h x w`
+/// input (the super-resolved 2x first, then 1, 1/2 and 1/4), each from `values(hs, ws)`,
+/// row-major and frame-major.
+fn maps_at_scales(
+    d: &Device,
+    (h, w): (usize, usize),
+    frames: usize,
+    values: impl Fn(usize, usize) -> Vec<f32>,
+) -> Vec<Tensor<4>> {
+    [(2 * h, 2 * w), (h, w), (h / 2, w / 2), (h / 4, w / 4)]
+        .iter()
+        .map(|&(hs, ws)| Tensor::from_data(TensorData::new(values(hs, ws), [frames, 1, hs, ws]), d))
+        .collect()
+}
+
 fn tiny_model() -> ModelConfig {
     ModelConfig::paper_128x416().at_size(32, 96)
 }
@@ -196,15 +211,11 @@ fn true_depth_is_depth_consistent_only_under_one_normaliser_per_snippet() {
     let (h, w) = (16, 48);
     let (z0, z1) = (10.0, 9.0);
     let batch = tiny_batch(&d, 1, 2, h, w);
-    let sizes = [(2 * h, 2 * w), (h, w), (h / 2, w / 2), (h / 4, w / 4)];
-    let disparities: Vec<Tensor<4>> = sizes
-        .iter()
-        .map(|&(hs, ws)| {
-            let mut v = vec![(1.0 / z0) as f32; hs * ws];
-            v.extend(vec![(1.0 / z1) as f32; hs * ws]);
-            Tensor::from_data(TensorData::new(v, [2, 1, hs, ws]), &d)
-        })
-        .collect();
+    let disparities = maps_at_scales(&d, (h, w), 2, |hs, ws| {
+        let mut v = vec![(1.0 / z0) as f32; hs * ws];
+        v.extend(vec![(1.0 / z1) as f32; hs * ws]);
+        v
+    });
     // Depth is measured in units of 1 / (snippet mean disparity): the translation too.
     let m = (1.0 / z0 + 1.0 / z1) / 2.0;
     let pose = crate::geometry::pose_vector_to_transform(Tensor::from_data(
@@ -232,30 +243,34 @@ fn occlusion_aware_consistency_drops_only_the_points_hidden_in_the_source() {
     let d = super::common::flex();
     let (h, w) = (16, 48);
     let batch = tiny_batch(&d, 1, 2, h, w);
-    let sizes = [(2 * h, 2 * w), (h, w), (h / 2, w / 2), (h / 4, w / 4)];
     // A still camera; frame 0 sees a wall at 10, frame 1 the same wall with a surface at
     // 5 in front of its right half (as a car that drove into view).
-    let disparities: Vec<Tensor<4>> = sizes
-        .iter()
-        .map(|&(hs, ws)| {
-            // Frame 0 all at 0.1; frame 1 row-major, the left half of each row 0.1, the right 0.2.
-            let mut v = vec![0.1f32; hs * ws];
-            for _ in 0..hs {
-                v.extend(std::iter::repeat_n(0.1f32, ws / 2));
-                v.extend(std::iter::repeat_n(0.2f32, ws - ws / 2));
-            }
-            Tensor::from_data(TensorData::new(v, [2, 1, hs, ws]), &d)
-        })
-        .collect();
+    let disparities = maps_at_scales(&d, (h, w), 2, |hs, ws| {
+        // Frame 0 all at 0.1; frame 1 row-major, the left half of each row 0.1, the right 0.2.
+        let mut v = vec![0.1f32; hs * ws];
+        for _ in 0..hs {
+            v.extend(std::iter::repeat_n(0.1f32, ws / 2));
+            v.extend(std::iter::repeat_n(0.2f32, ws - ws / 2));
+        }
+        v
+    });
     let still = crate::geometry::pose_vector_to_transform(Tensor::zeros([1, 6], &d));
     let plain = paper().with_clip_loss(false);
     let mut aware = plain.clone();
     aware.extensions.occlusion_aware_consistency = true;
-    let dc = |c: &ObjectiveConfig| {
+    let terms = |c: &ObjectiveConfig| {
         let (_, bd) = objective_of_outputs(&disparities, std::slice::from_ref(&still), &batch, c);
-        (bd.depth_consistency_forward, bd.depth_consistency_backward)
+        bd
     };
-    let ((plain_f, plain_b), (aware_f, aware_b)) = (dc(&plain), dc(&aware));
+    let (plain_terms, aware_terms) = (terms(&plain), terms(&aware));
+    let (plain_f, plain_b) = (
+        plain_terms.depth_consistency_forward,
+        plain_terms.depth_consistency_backward,
+    );
+    let (aware_f, aware_b) = (
+        aware_terms.depth_consistency_forward,
+        aware_terms.depth_consistency_backward,
+    );
     // Plain: half the pixels disagree (10 against 5) in either direction.
     assert!(
         plain_f > 0.1 && (plain_f - plain_b).abs() < 1e-6,
@@ -272,22 +287,23 @@ fn occlusion_aware_consistency_drops_only_the_points_hidden_in_the_source() {
         "{aware_b} against {plain_b}"
     );
     // Photometric terms are untouched.
-    let photo = |c: &ObjectiveConfig| {
-        let (_, bd) = objective_of_outputs(&disparities, std::slice::from_ref(&still), &batch, c);
-        (bd.photometric_forward, bd.photometric_backward)
-    };
-    assert_eq!(photo(&plain), photo(&aware));
+    assert_eq!(
+        (
+            plain_terms.photometric_forward,
+            plain_terms.photometric_backward
+        ),
+        (
+            aware_terms.photometric_forward,
+            aware_terms.photometric_backward
+        )
+    );
 }
 
 /// A still 3-frame snippet (16x48) whose frames 0 and 1 are one image and frame 2 another,
 /// with flat disparities at the 4 scales and identity poses: every warp is the identity.
 fn still_snippet_with_an_odd_last_frame(d: &Device) -> (Vec<Tensor<4>>, Vec<Tensor<3>>, Batch) {
     let (b, n, h, w) = (1, 3, 16, 48);
-    let sizes = [(2 * h, 2 * w), (h, w), (h / 2, w / 2), (h / 4, w / 4)];
-    let disparities: Vec<Tensor<4>> = sizes
-        .iter()
-        .map(|&(hs, ws)| Tensor::ones([n * b, 1, hs, ws], d))
-        .collect();
+    let disparities = maps_at_scales(d, (h, w), n * b, |hs, ws| vec![1.0; n * b * hs * ws]);
     let still = crate::geometry::pose_vector_to_transform(Tensor::zeros([1, 6], d));
     let poses = vec![still; n - 1];
     let a = tiny_batch(d, b, 1, h, w);
@@ -458,16 +474,11 @@ fn full_resolution_scales_pass_gradients_to_the_coarsest_scale() {
 fn auto_mask_drops_what_moves_with_the_camera_and_only_from_the_photometric_terms() {
     let d = super::common::flex();
     let (b, n, h, w) = (1, 3, 16, 48);
-    let sizes = [(2 * h, 2 * w), (h, w), (h / 2, w / 2), (h / 4, w / 4)];
-    let disparities: Vec<Tensor<4>> = sizes
-        .iter()
-        .map(|&(hs, ws)| {
-            let v: Vec<f32> = (0..n * b * hs * ws)
-                .map(|p| 0.5 + (p % ws) as f32 / ws as f32)
-                .collect();
-            Tensor::from_data(TensorData::new(v, [n * b, 1, hs, ws]), &d)
-        })
-        .collect();
+    let disparities = maps_at_scales(&d, (h, w), n * b, |hs, ws| {
+        (0..n * b * hs * ws)
+            .map(|p| 0.5 + (p % ws) as f32 / ws as f32)
+            .collect()
+    });
     let pose = crate::geometry::pose_vector_to_transform(Tensor::from_data(
         TensorData::new(vec![0.02f32, 0.0, -0.1, 0.0, 0.01, 0.0], [1, 6]),
         &d,
@@ -520,25 +531,21 @@ fn scale_limit_acts_only_above_the_limit_and_only_on_the_raw_scale() {
     let d = super::common::flex();
     let (b, n, h, w) = (2, 3, 16, 48);
     let batch = tiny_batch(&d, b, n, h, w);
-    let sizes = [(2 * h, 2 * w), (h, w), (h / 2, w / 2), (h / 4, w / 4)];
     // Snippet j's maps: a ramp around a level c_j, the same at every scale; frame-major rows.
     let levels = [0.5f64, 3.0];
     let maps = |factor: f64| -> Vec<Tensor<4>> {
-        sizes
-            .iter()
-            .map(|&(hs, ws)| {
-                let mut v: Vec<f32> = Vec::new();
-                for _frame in 0..n {
-                    for c in levels {
-                        v.extend(
-                            (0..hs * ws)
-                                .map(|p| (factor * c * (0.5 + (p % ws) as f64 / ws as f64)) as f32),
-                        );
-                    }
+        maps_at_scales(&d, (h, w), n * b, |hs, ws| {
+            let mut v: Vec<f32> = Vec::new();
+            for _frame in 0..n {
+                for c in levels {
+                    v.extend(
+                        (0..hs * ws)
+                            .map(|p| (factor * c * (0.5 + (p % ws) as f64 / ws as f64)) as f32),
+                    );
                 }
-                Tensor::from_data(TensorData::new(v, [n * b, 1, hs, ws]), &d)
-            })
-            .collect()
+            }
+            v
+        })
     };
     let pose = crate::geometry::pose_vector_to_transform(Tensor::from_data(
         TensorData::new([0.0f32, 0.0, -0.05, 0.0, 0.01, 0.0].repeat(b), [b, 6]),
@@ -552,7 +559,8 @@ fn scale_limit_acts_only_above_the_limit_and_only_on_the_raw_scale() {
     let (_, twice) = objective_of_outputs(&maps(2.0), &poses, &batch, &config);
     let (_, off) = objective_of_outputs(&maps(1.0), &poses, &batch, &paper());
     // A ramp's mean is c·(0.5 + (ws−1)/(2 ws)); the term: max(0, ln(m / 2))² over snippets.
-    let ws = sizes[0].1 as f64;
+    // The finest scale's width: the super-resolved 2x.
+    let ws = (2 * w) as f64;
     let expected = |f: f64| {
         levels
             .iter()

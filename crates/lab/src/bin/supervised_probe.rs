@@ -15,8 +15,8 @@
 //!
 //! `PROBE_AUGMENT=SATURATION,HUE` augments every snippet as training does (the config's
 //! contrast and brightness, and the given saturation and hue ranges); `PROBE_SEED=N` sets
-//! the seed of the initialisation and of the snippets drawn (default: the preset's seed, and one fixed
-//! draw order), to tell a change from the spread of runs.
+//! the seed of the initialisation and of the snippets drawn (default: the preset's seed, and
+//! one fixed draw order), to tell a change from the spread of runs.
 //!
 //! Loss: the scale-invariant mean |log(d / mean d) − log(d* / mean d*)| between the network's
 //! finest inverse depth and the true one (each image normalised by its own mean, as the
