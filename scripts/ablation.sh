@@ -6,6 +6,10 @@
 #
 #   bash scripts/ablation.sh [STEPS] [OUT]     (defaults: 1500 steps, out/ablation)
 #
+# The variants train the `paper` preset (PRESET=cpu-demo for the demo's) at the demo's data
+# size, 104x32, so the table is the paper's objective and networks on a CPU budget.
+# ABLATION_FLAGS adds train flags to every variant (e.g. "--step-threads 1 --seed 1").
+#
 # Run `monoba demo` first (it makes OUT_DEMO=out/demo: the world, its ground truth and the
 # prepared snippets), or set OUT_DEMO to a folder laid out like it.
 set -euo pipefail
@@ -19,6 +23,7 @@ for f in "$demo/synth" "$demo/test_gt.npz" "$demo/prepared/train.txt"; do
   [ -e "$f" ] || { echo "missing $f: run \`monoba demo\` first" >&2; exit 1; }
 done
 mkdir -p "$out"
+preset=${PRESET:-paper}
 declare -A flags=(
   [full]=""
   [no-clip-loss]="--clip-loss false"
@@ -32,8 +37,8 @@ for name in full no-clip-loss no-depth-consistency no-super-resolution; do
   else
     echo "== $name: training $steps steps"
     # shellcheck disable=SC2086
-    "$monoba" train --data "$demo/prepared" --run "$run" --preset cpu-demo \
-      --max-steps "$steps" --max-minutes 1000 ${flags[$name]} \
+    "$monoba" train --data "$demo/prepared" --run "$run" --preset "$preset" --width 104 --height 32 \
+      --max-steps "$steps" --max-minutes 1000 ${flags[$name]} ${ABLATION_FLAGS:-} \
       --eval-kitti-raw "$demo/synth" --eval-split "$demo/synth/splits/test_files.txt" \
       --eval-gt "$demo/test_gt.npz" | tail -n 2
   fi

@@ -51,6 +51,6 @@ if [ -d "$real" ]; then
   for f in $(seq 0 19); do echo "2011_09_26/2011_09_26_drive_0000_sync $f l"; done > "$run/real/split.txt"
   "$monoba" export-gt --kitti-raw "$real" --split "$run/real/split.txt" --out "$run/real/gt.npz" >/dev/null
   "$monoba" predict --checkpoint "$run" --split "$run/real/split.txt" --kitti-raw "$real" --out "$run/real/pred" --png false >/dev/null
-  echo "== $run on the 20 real KITTI frames"
+  echo "== $run on frames 0-19 of the real KITTI clip (the transfer protocol's development set)"
   "$monoba" eval --gt "$run/real/gt.npz" --pred "$run/real/pred/disparities.npy" | sed -n '1,7p'
 fi

@@ -32,7 +32,7 @@ echo "== 3b. tree check and training snippets"
 
 shared=${MONOBA_SHARED_DATA:-../shared/data}
 if [ -d "$shared/kitti_raw_sample" ]; then
-  echo "== 4. real KITTI sample: lidar ground truth of its 20 frames"
+  echo "== 4. real KITTI sample: lidar ground truth of its frames 0-19"
   for f in $(seq 0 19); do echo "2011_09_26/2011_09_26_drive_0000_sync $f l"; done > out/kitti_sample_split.txt
   "$monoba" export-gt --kitti-raw "$shared/kitti_raw_sample" --split out/kitti_sample_split.txt --out out/kitti_sample_gt.npz
   echo "== 4b. real KITTI sample: snippets, a short training, prediction, evaluation"

@@ -120,6 +120,15 @@ pub struct ObjectiveConfig {
     /// depth scales under the depth-consistency term (experiments/2026-12-14-objective-at-truth.md).
     #[config(default = true)]
     pub normalize_over_snippet: bool,
+    /// The mean inverse depth the DDVO normalisation gives each snippet (or map): the unit of
+    /// depth and so of the pose network's translation. DDVO's code divides by
+    /// `inv_depth_pyramid[0].mean() * 0.1`, a mean of 10 (`LKVOLearner`/`SfMLearner.py`), which
+    /// puts a KITTI frame's motion at about one raw unit of SfMLearner's pose output (scale
+    /// 0.01); at a mean of 1 it is about ten, out of reach of the first epochs
+    /// (experiments/2026-12-24-paper-preset-learning.md). Configs written before this field
+    /// existed were trained at 1 and load as 1.
+    #[config(default = 10.0)]
+    pub normalized_inverse_depth_mean: f64,
     /// What monoba adds beyond the paper; all off by default.
     #[config(default = "Extensions::new()")]
     pub extensions: Extensions,
@@ -142,6 +151,15 @@ impl ObjectiveConfig {
             if !(v.is_finite() && v >= 0.0) {
                 return ConfigError::bad(name, v, "must be a non-negative number");
             }
+        }
+        if !(self.normalized_inverse_depth_mean.is_finite()
+            && self.normalized_inverse_depth_mean > 0.0)
+        {
+            return ConfigError::bad(
+                "normalized inverse depth mean",
+                self.normalized_inverse_depth_mean,
+                "must be a positive number",
+            );
         }
         if !(0.0..=1.0).contains(&self.ssim_weight) {
             return ConfigError::bad("ssim weight", self.ssim_weight, "must be in [0, 1]");

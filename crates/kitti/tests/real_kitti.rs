@@ -1,4 +1,4 @@
-//! The data layer on the 20 real KITTI frames in `../shared/data/kitti_raw_sample`.
+//! The data layer on the 78 real KITTI frames in `../shared/data/kitti_raw_sample`.
 
 use std::path::PathBuf;
 
@@ -47,8 +47,8 @@ fn scans_are_read_with_every_point() {
     let Some(root) = sample() else { return };
     let d = drive(&root);
     let frames = d.frames("velodyne_points").unwrap();
-    assert_eq!(frames, (0..20).collect::<Vec<_>>());
-    for f in [0, 19] {
+    assert_eq!(frames, (0..78).collect::<Vec<_>>());
+    for f in [0, 19, 77] {
         let path = d.velodyne(f);
         let points = read_scan(&path).unwrap();
         let bytes = std::fs::metadata(&path).unwrap().len() as usize;

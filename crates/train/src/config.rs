@@ -182,16 +182,30 @@ pub struct SystemConfig {
 }
 
 impl TrainConfig {
-    /// The paper's main setting: 128x416, batch 4, 20 epochs (lr 1e-4, 1e-5 after 15).
+    /// The paper's main setting: 128x416, batch 4, 20 epochs (lr 1e-4, 1e-5 after 15), with
+    /// the two starts its objective needs to learn at all ([`Self::with_paper_starts`]).
     pub fn paper_128x416() -> Self {
-        Self::new()
+        Self::new().with_paper_starts()
     }
 
-    /// The paper's high-resolution setting: 192x640, batch 3.
+    /// The paper's high-resolution setting: 192x640, batch 3 (and the same starts).
     pub fn paper_192x640() -> Self {
         Self::new()
             .with_model(ModelConfig::paper_192x640())
             .with_batch_size(3)
+            .with_paper_starts()
+    }
+
+    /// The paper's objective cannot leave a flat depth and a still camera from SfMLearner's
+    /// initialisation (its depth-consistency term holds both there, and without that term a
+    /// region saturates), so its presets add what monodepth2 and the cpu-demo preset start
+    /// with: auto-masking and a forward start of the pose (0.005 units, about half a KITTI
+    /// frame's motion at DDVO's mean inverse depth of 10). Each alone stalls
+    /// (experiments/2026-12-24-paper-preset-learning.md).
+    pub fn with_paper_starts(mut self) -> Self {
+        self.objective.extensions.auto_mask = true;
+        self.model.pose_net.initial_forward_translation = 0.005;
+        self
     }
 
     /// The CPU demo preset: the paper's objective with every term on, on a network with a
@@ -201,7 +215,10 @@ impl TrainConfig {
         let mut c = Self::new();
         c.model = ModelConfig::new().at_size(32, 104).narrowed(4, 4);
         c.model.depth_net.resize_convolution = true;
-        // Depth is DDVO-normalised, so ~1 m per frame is ~0.1 units: 10 raw units at 0.01.
+        // The depth normalised to a mean inverse depth of 1 and a pose output ten times the
+        // paper's: the same unit of translation as the paper's 10 and 0.01 (~1 m per frame is
+        // ~1 raw unit), kept so that the demo's runs repeat bit for bit.
+        c.objective.normalized_inverse_depth_mean = 1.0;
         c.model.pose_net.output_scale = 0.1;
         c.model.pose_net.initial_forward_translation = 0.05;
         c.objective.extensions.auto_mask = true;
@@ -281,6 +298,7 @@ impl TrainConfig {
     pub fn from_json(text: &str) -> std::result::Result<Self, String> {
         let given: Value = serde_json::from_str(text).map_err(|e| e.to_string())?;
         let given = crate::legacy_config::upgrade(given)?;
+        let given = crate::legacy_config::pin_normalized_inverse_depth_mean(given);
         let mut merged = serde_json::to_value(Self::new()).map_err(|e| e.to_string())?;
         check_known_keys(&merged, &given, "")?;
         overlay(&mut merged, given);

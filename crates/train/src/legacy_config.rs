@@ -75,6 +75,20 @@ const RUN_FIELDS: &[(&str, &str)] = &[
     ("step_threads", "system.step_threads"),
 ];
 
+/// `config` (nested) with `objective.normalized_inverse_depth_mean` set to 1 where its
+/// `objective` does not name it: every run written before the field existed normalised to a
+/// mean inverse depth of 1, and must resume and predict as it trained. A config without an
+/// `objective` at all (a hand-written partial file) takes the default.
+pub fn pin_normalized_inverse_depth_mean(mut config: Value) -> Value {
+    const KEY: &str = "normalized_inverse_depth_mean";
+    if let Some(objective) = config.get_mut("objective").and_then(Value::as_object_mut) {
+        if !objective.contains_key(KEY) {
+            objective.insert(KEY.into(), 1.0.into());
+        }
+    }
+    config
+}
+
 /// Whether `config` is a 0.1 file: its `model` holds the flat fields, or the run fields sit at
 /// the top.
 pub fn is_flat(config: &Value) -> bool {

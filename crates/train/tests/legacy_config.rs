@@ -15,12 +15,27 @@ fn fixture(name: &str) -> PathBuf {
 fn flat_configs_of_version_0_1_load_as_the_same_presets() {
     // The cpu-demo preset of 0.1 had the transposed-convolution decoder: a field its files
     // lack takes its default, which is what those runs trained.
+    // Every run of 0.1 normalised its inverse depth to a mean of 1, not the paper presets'
+    // DDVO mean of 10, and loads as it trained.
     let mut cpu_demo_0_1 = TrainConfig::cpu_demo();
     cpu_demo_0_1.model.depth_net.resize_convolution = false;
+    // The paper presets of 0.1 had neither auto-masking nor the forward start.
+    let paper_0_1 = |mut c: TrainConfig| {
+        c.objective.normalized_inverse_depth_mean = 1.0;
+        c.objective.extensions.auto_mask = false;
+        c.model.pose_net.initial_forward_translation = 0.0;
+        c
+    };
     for (file, preset) in [
         ("config-0.1-cpu-demo.json", cpu_demo_0_1),
-        ("config-0.1-paper.json", TrainConfig::paper_128x416()),
-        ("config-0.1-paper192x640.json", TrainConfig::paper_192x640()),
+        (
+            "config-0.1-paper.json",
+            paper_0_1(TrainConfig::paper_128x416()),
+        ),
+        (
+            "config-0.1-paper192x640.json",
+            paper_0_1(TrainConfig::paper_192x640()),
+        ),
     ] {
         let loaded = TrainConfig::read(&fixture(file)).unwrap();
         assert_eq!(
@@ -69,4 +84,29 @@ fn a_flat_scale_limit_becomes_the_optional_extension() {
         .extensions
         .scale_limit
         .is_none());
+}
+
+#[test]
+fn a_nested_config_written_before_the_normalised_mean_existed_keeps_a_mean_of_1() {
+    // A paper-preset run saved by the previous version: its objective has no
+    // normalized_inverse_depth_mean and trained at a mean of 1.
+    let mut saved: serde_json::Value =
+        serde_json::from_str(&TrainConfig::paper_128x416().to_json()).unwrap();
+    saved["objective"]
+        .as_object_mut()
+        .unwrap()
+        .remove("normalized_inverse_depth_mean")
+        .expect("the field is saved");
+    let loaded = TrainConfig::from_json(&saved.to_string()).unwrap();
+    assert_eq!(loaded.objective.normalized_inverse_depth_mean, 1.0);
+    assert_eq!(
+        loaded.differences(&TrainConfig::paper_128x416()),
+        vec!["objective.normalized_inverse_depth_mean".to_string()]
+    );
+    // Saved now, the field is there and comes back as written.
+    let again = TrainConfig::from_json(&TrainConfig::paper_128x416().to_json()).unwrap();
+    assert_eq!(again.objective.normalized_inverse_depth_mean, 10.0);
+    // A partial file without an objective takes the paper's default.
+    let partial = TrainConfig::from_json(r#"{"batch_size": 2}"#).unwrap();
+    assert_eq!(partial.objective.normalized_inverse_depth_mean, 10.0);
 }

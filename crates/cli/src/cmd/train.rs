@@ -92,7 +92,8 @@ pub struct TrainFlags {
     #[arg(long, action = clap::ArgAction::Set, help_heading = "Objective")]
     pub backward_sequence: Option<bool>,
     /// monodepth2's auto-masking: each pixel's photometric cost is the lower of the warped and
-    /// the unwarped source's (beyond the paper; off in its presets, on in cpu-demo).
+    /// the unwarped source's (beyond the paper; on in every preset: without it the paper's
+    /// objective does not learn from a still start).
     #[arg(long, action = clap::ArgAction::Set, help_heading = "Objective")]
     pub auto_mask: Option<bool>,
     /// monodepth2's per-pixel minimum reprojection: each target's photometric cost is the

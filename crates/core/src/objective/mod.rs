@@ -17,9 +17,10 @@
 //! images are resized to `f·H x f·W` (2x: bilinear up-sampling, `align_corners = false`;
 //! 1/2^k: repeated 2x2 average pooling) and the intrinsics scaled by
 //! `geometry::scale_intrinsics` (pixel-centre convention).
-//! Depth is `1 / (disp / m)` (DDVO normalisation), `m` the mean inverse depth of the snippet's
-//! frames at the finest scale, one factor for all scales (`nets::snippet_inverse_depth_mean`),
-//! or with `normalize_over_snippet = false` each map's own mean.
+//! Depth is `1 / (c · disp / m)` (DDVO normalisation), `m` the mean inverse depth of the
+//! snippet's frames at the finest scale, one factor for all scales
+//! (`nets::snippet_inverse_depth_mean`), or with `normalize_over_snippet = false` each map's own
+//! mean; `c` is `normalized_inverse_depth_mean` (DDVO's code: 10).
 //!
 //! Files: this one (entry points, the term values, [`BatchShare`]), `scales.rs` (the sum
 //! over scales and terms), `pairs.rs` (one warp's costs), `rho.rs` (clip loss and mean of a

@@ -117,7 +117,8 @@ pub(super) fn objective_of_outputs(
         let disp_norm = match &snippet_mean {
             Some(mean) => disp.clone() / mean.clone(),
             None => normalize_inverse_depth(disp.clone()),
-        };
+        }
+        .mul_scalar(config.normalized_inverse_depth_mean);
         // The size the pairs are scored at: the scale's own, or with full-resolution scales
         // the loss frames' where the scale is coarser.
         let (hp, wp) = match config.extensions.full_resolution_scales && hs * ws < loss_h * loss_w {

@@ -16,8 +16,8 @@
 //! True disparity at each scale is the 1/depth of the world's dense truth (sky: 1/1000 m)
 //! averaged over each output pixel's footprint; the true `T(i+1 ← i)` comes from
 //! `poses_cam2.txt`, its translation multiplied by the mean true disparity of the snippet's
-//! frames, because the objective divides disparity by its mean (DDVO normalisation) and so
-//! measures depth in units of 1 / mean disparity.
+//! frames over `objective.normalized_inverse_depth_mean`, because the objective scales
+//! disparity to that mean (DDVO normalisation) and so measures depth in those units.
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -142,6 +142,8 @@ fn main() -> Result<()> {
                 }
             }
             mean_disp /= names.len() as f64;
+            // Depth in the objective's units is `m / (c · disparity)`, c the normalised mean.
+            mean_disp /= config.normalized_inverse_depth_mean;
             for i in 0..n - 1 {
                 let k: usize = names[i].parse()?;
                 let next_from_i = pairwise
