@@ -9,7 +9,7 @@
 #       There: (1) the machine, (2) the objective and its gradients on the GPU against the CPU,
 #       (3) a checkpoint written on the GPU resumed on the CPU and back, (4) the paper's step
 #       beside PyTorch CUDA eager at 128x416 batch 4, 192x640 batch 3 and larger batches, with
-#       snippets/s and GPU memory, (5) the paper preset (alpha = 1, no additions) trained for
+#       snippets/s and GPU memory, (5) the paper preset (alpha = 1, with its additions) trained for
 #       M minutes (default 3) on a synthetic world of several thousand frames, with its Eigen
 #       curve on the world's held-out drive. `--device flex` runs it all on the CPU (to test the
 #       script); `--quick` shrinks sizes and the world for that. Output: DIR (default

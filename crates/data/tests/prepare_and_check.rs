@@ -324,16 +324,19 @@ fn real_kitti_sample_is_prepared() {
     let out = tmp.path().join("out");
     let summary = prepare(&sequences, &PrepareConfig::default(), &out, &|| {}).unwrap();
     println!("real sample: {summary:?}");
-    assert_eq!(summary.frames_written, 20);
-    // The car is moving: at the cpu-demo's size too no frame is taken for static.
+    // The 78-frame clip stands nearly still for about a third of its frames: the image-change
+    // rule drops those, at the paper's size and at the cpu-demo's, and the moving rest still
+    // makes tens of snippets.
     let small = PrepareConfig {
         width: 104,
         height: 32,
         ..Default::default()
     };
     let at_104 = prepare(&sequences, &small, &tmp.path().join("out104"), &|| {}).unwrap();
-    assert_eq!(at_104.static_frames_removed, 0, "{at_104:?}");
-    assert!(summary.train_snippets + summary.val_snippets >= 1);
+    for s in [&summary, &at_104] {
+        assert!((15..=35).contains(&s.static_frames_removed), "{s:?}");
+        assert!(s.train_snippets + s.val_snippets >= 30, "{s:?}");
+    }
     let k = read_intrinsics(&out.join("2011_09_26_drive_0000_sync_02/intrinsics.txt")).unwrap();
     // fx = 721.5377 * 416 / 1242; cx = (609.5593 + 0.5) * 416 / 1242 - 0.5.
     assert!((k[0] - 721.5377 * 416.0 / 1242.0).abs() < 1e-6, "{k:?}");

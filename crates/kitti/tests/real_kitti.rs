@@ -53,7 +53,8 @@ fn scans_are_read_with_every_point() {
         let points = read_scan(&path).unwrap();
         let bytes = std::fs::metadata(&path).unwrap().len() as usize;
         assert_eq!(points.len() * 16, bytes);
-        assert!(points.len() > 100_000, "{} points", points.len());
+        // An HDL-64E scan of this clip holds about 70k (frame 77) to 120k points.
+        assert!(points.len() > 50_000, "{} points", points.len());
         // HDL-64E range is about 120 m; reflectance is in [0, 1].
         assert!(points
             .iter()

@@ -6,7 +6,7 @@
 
 use burn::optim::AdamConfig;
 use burn::prelude::Config;
-use monoba_core::{ConfigError, ModelConfig, ObjectiveConfig};
+use monoba_core::{ConfigError, ModelConfig, ObjectiveConfig, ScaleLimitConfig};
 use serde_json::Value;
 
 use crate::{Result, TrainError};
@@ -200,10 +200,15 @@ impl TrainConfig {
     /// initialisation (its depth-consistency term holds both there, and without that term a
     /// region saturates), so its presets add what monodepth2 and the cpu-demo preset start
     /// with: auto-masking and a forward start of the pose (0.005 units, about half a KITTI
-    /// frame's motion at DDVO's mean inverse depth of 10). Each alone stalls
+    /// frame's motion at DDVO's mean inverse depth of 10); each alone stalls. And since the
+    /// normalisation leaves the raw inverse depth's scale free, a seed can drift to the
+    /// heads' sigmoid cap, where the depth is flat and gets no gradient: the scale limit
+    /// holds the mean raw inverse depth under 3.5 (the cpu-demo study's limit, above a
+    /// learning run's mean). All three are beyond the paper
     /// (experiments/2026-12-24-paper-preset-learning.md).
     pub fn with_paper_starts(mut self) -> Self {
         self.objective.extensions.auto_mask = true;
+        self.objective.extensions.scale_limit = Some(ScaleLimitConfig::new(1.0).with_limit(3.5));
         self.model.pose_net.initial_forward_translation = 0.005;
         self
     }

@@ -19,10 +19,11 @@ fn flat_configs_of_version_0_1_load_as_the_same_presets() {
     // DDVO mean of 10, and loads as it trained.
     let mut cpu_demo_0_1 = TrainConfig::cpu_demo();
     cpu_demo_0_1.model.depth_net.resize_convolution = false;
-    // The paper presets of 0.1 had neither auto-masking nor the forward start.
+    // The paper presets of 0.1 had neither auto-masking, the scale limit nor the forward start.
     let paper_0_1 = |mut c: TrainConfig| {
         c.objective.normalized_inverse_depth_mean = 1.0;
         c.objective.extensions.auto_mask = false;
+        c.objective.extensions.scale_limit = None;
         c.model.pose_net.initial_forward_translation = 0.0;
         c
     };

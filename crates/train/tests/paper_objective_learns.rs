@@ -4,7 +4,6 @@
 //! pose scale) fails here; "the loss went down" is not the check.
 
 use burn::tensor::Device;
-use monoba_core::ModelConfig;
 use monoba_data::prepare::{prepare, PrepareConfig};
 use monoba_data::sources::kitti_sequences;
 use monoba_eval::depth::{evaluate, DepthEvalOptions};
@@ -73,14 +72,17 @@ fn the_paper_objective_learns_depth_beyond_a_constant() {
     // size and narrow network, at the CPU demo's learning rate (the paper's 1e-4 needs
     // thousands of steps at this size).
     let mut config = TrainConfig::paper_128x416();
-    config.model = ModelConfig::new().at_size(32, 104).narrowed(4, 4);
+    config.model = config.model.at_size(32, 104).narrowed(4, 4);
     config.schedule.learning_rate = 1e-3;
     config.budget.max_steps = Some(STEPS);
     config.validation.every_steps = STEPS;
     config.validation.snippets = 4;
     config.checkpoints.every_steps = STEPS;
     let paper = TrainConfig::paper_128x416();
-    assert_eq!(config.objective.to_json(), paper.objective.to_json());
+    assert_eq!(
+        serde_json::to_value(&config.objective).unwrap(),
+        serde_json::to_value(&paper.objective).unwrap()
+    );
     let (pose, paper_pose) = (&config.model.pose_net, &paper.model.pose_net);
     assert_eq!(pose.output_scale, paper_pose.output_scale);
     assert_eq!(
