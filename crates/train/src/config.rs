@@ -577,14 +577,22 @@ mod tests {
         h.validate().unwrap();
         assert_eq!(size(&h), (192, 640, 3));
         for c in [&p, &h] {
-            // Adam (0.9, 0.999), ε 1e-8; every extension off; α 1, β 0.01; 20 epochs.
+            // Adam (0.9, 0.999), ε 1e-8; α 1, β 0.01; 20 epochs; DDVO's mean of 10; of the
+            // extensions only the starts the objective needs (with_paper_starts).
             assert_eq!(adam_field(c, "beta_1") as f32, 0.9);
             assert_eq!(adam_field(c, "beta_2") as f32, 0.999);
             assert_eq!(adam_field(c, "epsilon") as f32, 1e-8);
             let o = &c.objective;
-            assert!(!o.extensions.auto_mask && o.extensions.scale_limit.is_none());
+            assert_eq!(o.normalized_inverse_depth_mean, 10.0);
+            assert!(o.extensions.auto_mask);
+            let limit = o.extensions.scale_limit.as_ref().expect("the scale limit");
+            assert_eq!((limit.weight, limit.limit), (1.0, 3.5));
+            let e = &o.extensions;
+            assert!(!e.min_reprojection && !e.all_pairs_photometric && !e.full_resolution_scales);
+            assert!(!e.occlusion_aware_consistency);
             assert!(o.clip_loss && o.depth_consistency && o.backward_sequence);
-            assert_eq!(c.model.pose_net.initial_forward_translation, 0.0);
+            assert_eq!(c.model.pose_net.initial_forward_translation, 0.005);
+            assert_eq!(c.model.pose_net.output_scale, 0.01);
             assert_eq!(
                 (o.depth_consistency_weight, o.smoothness_weight),
                 (1.0, 0.01)
@@ -597,6 +605,10 @@ mod tests {
         d.validate().unwrap();
         assert!(d.objective.extensions.auto_mask && d.objective.clip_loss);
         assert_eq!(d.model.pose_net.initial_forward_translation, 0.05);
+        // The paper presets' unit of translation at a mean of 1 (the demo's runs unchanged).
+        assert_eq!(d.objective.normalized_inverse_depth_mean, 1.0);
+        assert_eq!(d.model.pose_net.output_scale, 0.1);
+        assert!(d.objective.extensions.scale_limit.is_none());
         assert_eq!(d.objective.depth_consistency_weight, 0.1);
         assert!(d.model.depth_net.resize_convolution);
         assert_eq!(

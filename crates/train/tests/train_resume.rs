@@ -256,7 +256,19 @@ fn a_run_that_averages_its_weights_resumes_exactly_and_predicts_with_the_average
     let of_average = eval
         .evaluate(&DepthPredictor::from_checkpoint(&a, &dev).unwrap())
         .unwrap();
-    assert_eq!(format!("{:?}", of_average.mean), format!("{:?}", ma.1));
+    // The log's metrics went through JSON, whose parser may land an ULP off the printed value.
+    let (fresh, logged) = (of_average.mean, ma.1);
+    for (x, y) in [
+        (fresh.abs_rel, logged.abs_rel),
+        (fresh.sq_rel, logged.sq_rel),
+        (fresh.rmse, logged.rmse),
+        (fresh.rmse_log, logged.rmse_log),
+        (fresh.a1, logged.a1),
+        (fresh.a2, logged.a2),
+        (fresh.a3, logged.a3),
+    ] {
+        assert!((x - y).abs() <= 1e-12 * x.abs(), "{fresh:?} vs {logged:?}");
+    }
     // A damaged or missing average is reported, naming its file, never replaced by the model.
     let average = a.dir.join(AVERAGE_FILE);
     let mut bytes = std::fs::read(&average).unwrap();

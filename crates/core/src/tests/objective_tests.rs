@@ -216,13 +216,14 @@ fn true_depth_is_depth_consistent_only_under_one_normaliser_per_snippet() {
         v.extend(vec![(1.0 / z1) as f32; hs * ws]);
         v
     });
-    // Depth is measured in units of 1 / (snippet mean disparity): the translation too.
-    let m = (1.0 / z0 + 1.0 / z1) / 2.0;
+    // Depth is measured in units of 1 / (c · snippet mean disparity), c the normalised mean:
+    // the translation too.
+    let config = paper().with_clip_loss(false);
+    let m = (1.0 / z0 + 1.0 / z1) / 2.0 / config.normalized_inverse_depth_mean;
     let pose = crate::geometry::pose_vector_to_transform(Tensor::from_data(
         TensorData::new(vec![0.0f32, 0.0, (-m) as f32, 0.0, 0.0, 0.0], [1, 6]),
         &d,
     ));
-    let config = paper().with_clip_loss(false);
     let dc = |c: &ObjectiveConfig| {
         let (_, bd) = objective_of_outputs(&disparities, std::slice::from_ref(&pose), &batch, c);
         (bd.depth_consistency_forward, bd.depth_consistency_backward)
@@ -233,8 +234,8 @@ fn true_depth_is_depth_consistent_only_under_one_normaliser_per_snippet() {
         snippet_f < 1e-5 && snippet_b < 1e-5,
         "{snippet_f} {snippet_b}"
     );
-    // Per frame both maps become depth 1: z' = 1 − m against 1, |Δ|/(z'+d) ≈ 0.055 per scale,
-    // Σ_s 1/2^s ≈ 1.875 of it.
+    // Per frame both maps become depth 1 / c: z' = (1 − c·m) / c against 1 / c,
+    // |Δ|/(z'+d) ≈ 0.055 per scale, Σ_s 1/2^s ≈ 1.875 of it.
     assert!(frame_f > 0.05 && frame_b > 0.05, "{frame_f} {frame_b}");
 }
 
