@@ -29,7 +29,7 @@
 //! augmentation.
 
 use std::collections::HashMap;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use anyhow::{bail, Context, Result};
 use burn::tensor::{Device, Tensor};
@@ -43,7 +43,6 @@ use monoba_train::config::TrainConfig;
 use monoba_train::dataset::SnippetDataset;
 use monoba_train::infer::DepthPredictor;
 use monoba_train::rng::SplitMix64;
-use monoba_train::validation::EvalSet;
 use ndarray::Array2;
 
 /// Depth of a sky pixel (no hit in the truth), metres (as `objective_at_truth`).
@@ -174,20 +173,13 @@ fn env_usize(name: &str, default: usize) -> Result<usize> {
 }
 
 fn main() -> Result<()> {
-    let args: Vec<String> = std::env::args().skip(1).collect();
-    if args.len() < 6 {
-        bail!("usage: paper_probe PREPARED TRUTH STEPS EVAL_ROOT EVAL_SPLIT EVAL_GT");
-    }
-    let prepared = PathBuf::from(&args[0]);
-    let truth = PathBuf::from(&args[1]);
-    let steps: usize = args[2]
-        .parse()
-        .with_context(|| format!("STEPS `{}` is not a number of steps", args[2]))?;
-    let eval = EvalSet::open(
-        &PathBuf::from(&args[3]),
-        &PathBuf::from(&args[4]),
-        &PathBuf::from(&args[5]),
-    )?;
+    let monoba_lab::ProbeArgs {
+        prepared,
+        truth,
+        steps,
+        eval,
+        ..
+    } = monoba_lab::probe_args("paper_probe PREPARED TRUTH STEPS EVAL_ROOT EVAL_SPLIT EVAL_GT")?;
     let every = env_usize("PROBE_EVERY", 25)?.max(1);
     let eval_every = env_usize("PROBE_EVAL_EVERY", 100)?.max(1);
 

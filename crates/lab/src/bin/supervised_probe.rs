@@ -24,9 +24,7 @@
 //! excluded). Camera-2 snippets only (the truth is camera 2's); all frames of a snippet are
 //! used. Adam and learning rate as the `cpu-demo` preset.
 
-use std::path::PathBuf;
-
-use anyhow::{bail, Context, Result};
+use anyhow::{Context, Result};
 use burn::optim::GradientsParams;
 use burn::tensor::{Device, Tensor, TensorData};
 use monoba_core::MonobaModel;
@@ -35,7 +33,6 @@ use monoba_train::config::TrainConfig;
 use monoba_train::dataset::SnippetDataset;
 use monoba_train::infer::DepthPredictor;
 use monoba_train::rng::SplitMix64;
-use monoba_train::validation::EvalSet;
 use ndarray::Array2;
 
 /// Pixels farther than this (metres) are sky and left out of the loss.
@@ -69,22 +66,17 @@ fn disparity_at(depth: &Array2<f32>, h: usize, w: usize) -> Vec<f32> {
 }
 
 fn main() -> Result<()> {
-    let args: Vec<String> = std::env::args().skip(1).collect();
-    if args.len() < 6 {
-        bail!("usage: supervised_probe PREPARED TRUTH STEPS EVAL_ROOT EVAL_SPLIT EVAL_GT [MIN_CHANNELS]");
-    }
-    let prepared = PathBuf::from(&args[0]);
-    let truth = PathBuf::from(&args[1]);
-    let steps: usize = args[2]
-        .parse()
-        .with_context(|| format!("STEPS `{}` is not a number of steps", args[2]))?;
-    let eval = EvalSet::open(
-        &PathBuf::from(&args[3]),
-        &PathBuf::from(&args[4]),
-        &PathBuf::from(&args[5]),
+    let monoba_lab::ProbeArgs {
+        prepared,
+        truth,
+        steps,
+        eval,
+        rest,
+    } = monoba_lab::probe_args(
+        "supervised_probe PREPARED TRUTH STEPS EVAL_ROOT EVAL_SPLIT EVAL_GT [MIN_CHANNELS]",
     )?;
     let mut config = TrainConfig::cpu_demo();
-    if let Some(m) = args.get(6) {
+    if let Some(m) = rest.first() {
         let m = m
             .parse()
             .with_context(|| format!("MIN_CHANNELS `{m}` is not a number"))?;
