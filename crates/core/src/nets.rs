@@ -164,6 +164,17 @@ impl UpLayer<'_> {
     }
 }
 
+/// The 4 training scales of a super-resolved inverse depth `finest [B,1,2H,2W]`: itself and
+/// its 2x2 average-pooled pyramid (H, H/2, H/4; see [`downsample2`]), finest first.
+pub fn super_resolved_scales(finest: Tensor<4>) -> Vec<Tensor<4>> {
+    let mut scales = vec![finest];
+    for _ in 0..3 {
+        let next = downsample2(scales.last().expect("one scale at least").clone());
+        scales.push(next);
+    }
+    scales
+}
+
 /// 2x2 average pooling (stride 2): for an even size this equals bilinear down-sampling by 2
 /// with `align_corners = false` (each output centre lies midway between 2x2 input centres).
 pub fn downsample2(x: Tensor<4>) -> Tensor<4> {
@@ -413,13 +424,8 @@ impl DispNet {
         match self.super_resolution_layer() {
             Some(sr) => {
                 let finest = disp_head(sr.forward(Tensor::cat(vec![image, x], 1)));
-                let mut disparities = vec![finest];
-                for _ in 0..3 {
-                    let next = downsample2(disparities.last().unwrap().clone());
-                    disparities.push(next);
-                }
                 DispOutput {
-                    disparities,
+                    disparities: super_resolved_scales(finest),
                     scale_factors: vec![2.0, 1.0, 0.5, 0.25],
                 }
             }

@@ -183,17 +183,17 @@ pub struct SystemConfig {
 
 impl TrainConfig {
     /// The paper's main setting: 128x416, batch 4, 20 epochs (lr 1e-4, 1e-5 after 15), with
-    /// the two starts its objective needs to learn at all ([`Self::with_paper_starts`]).
+    /// the additions its objective needs to learn at all ([`Self::with_paper_additions`]).
     pub fn paper_128x416() -> Self {
-        Self::new().with_paper_starts()
+        Self::new().with_paper_additions()
     }
 
-    /// The paper's high-resolution setting: 192x640, batch 3 (and the same starts).
+    /// The paper's high-resolution setting: 192x640, batch 3 (and the same additions).
     pub fn paper_192x640() -> Self {
         Self::new()
             .with_model(ModelConfig::paper_192x640())
             .with_batch_size(3)
-            .with_paper_starts()
+            .with_paper_additions()
     }
 
     /// The paper's objective cannot leave a flat depth and a still camera from SfMLearner's
@@ -206,7 +206,7 @@ impl TrainConfig {
     /// holds the mean raw inverse depth under 3.5 (the cpu-demo study's limit, above a
     /// learning run's mean). All three are beyond the paper
     /// (experiments/2026-12-24-paper-preset-learning.md).
-    pub fn with_paper_starts(mut self) -> Self {
+    pub fn with_paper_additions(mut self) -> Self {
         self.objective.extensions.auto_mask = true;
         self.objective.extensions.scale_limit = Some(ScaleLimitConfig::new(1.0).with_limit(3.5));
         self.model.pose_net.initial_forward_translation = 0.005;
@@ -578,7 +578,7 @@ mod tests {
         assert_eq!(size(&h), (192, 640, 3));
         for c in [&p, &h] {
             // Adam (0.9, 0.999), ε 1e-8; α 1, β 0.01; 20 epochs; DDVO's mean of 10; of the
-            // extensions only the starts the objective needs (with_paper_starts).
+            // extensions only the ones the objective needs (with_paper_additions).
             assert_eq!(adam_field(c, "beta_1") as f32, 0.9);
             assert_eq!(adam_field(c, "beta_2") as f32, 0.999);
             assert_eq!(adam_field(c, "epsilon") as f32, 1e-8);

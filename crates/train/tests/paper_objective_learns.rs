@@ -3,12 +3,13 @@
 //! paper preset did while it normalised depth to a mean inverse depth of 1 against SfMLearner's
 //! pose scale) fails here; "the loss went down" is not the check.
 
+mod common;
+
 use burn::tensor::Device;
 use monoba_data::prepare::{prepare, PrepareConfig};
 use monoba_data::sources::kitti_sequences;
 use monoba_eval::depth::{evaluate, DepthEvalOptions};
 use monoba_kitti::gt_depth::DepthMap;
-use monoba_kitti::splits::SplitList;
 use monoba_synth::SynthConfig;
 use monoba_train::infer::DepthPredictor;
 use monoba_train::trainer::{Run, Silent};
@@ -46,18 +47,8 @@ fn the_paper_objective_learns_depth_beyond_a_constant() {
         ..SynthConfig::default()
     };
     monoba_synth::generate(&synth, &world).unwrap();
-    let split_path = world.join("splits/test_files.txt");
-    let split = SplitList::read(&split_path).unwrap();
-    let maps = monoba_kitti::gt_depth::export_split(
-        &world,
-        &split,
-        monoba_kitti::gt_depth::GtSource::Velodyne,
-        &Default::default(),
-        &|| {},
-    )
-    .unwrap();
     let gt = tmp.path().join("gt.npz");
-    monoba_eval::arrays::write_gt_npz(&gt, &maps).unwrap();
+    let split = common::export_test_gt(&world, &gt);
     let prepared = tmp.path().join("prepared");
     let prep = PrepareConfig {
         width: 104,
@@ -90,7 +81,7 @@ fn the_paper_objective_learns_depth_beyond_a_constant() {
         paper_pose.initial_forward_translation
     );
 
-    let eval = EvalSet::open(&world, &split_path, &gt).unwrap();
+    let eval = EvalSet::open(&world, &world.join("splits/test_files.txt"), &gt).unwrap();
     let device = Device::flex().autodiff();
     let run = Run::new(
         &config,

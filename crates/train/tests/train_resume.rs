@@ -1,6 +1,8 @@
 //! Training runs on a tiny synthetic world: exact resume, NaN stop, run-folder safety,
 //! damaged checkpoints, validation against ground truth.
 
+mod common;
+
 use std::path::{Path, PathBuf};
 
 use burn::tensor::Device;
@@ -30,17 +32,8 @@ fn fixture() -> Fixture {
     let root = tmp.path().to_path_buf();
     let world = root.join("world");
     monoba_testkit::tiny_world(&world);
-    let split = SplitList::read(&world.join("splits/test_files.txt")).unwrap();
-    let maps = monoba_kitti::gt_depth::export_split(
-        &world,
-        &split,
-        monoba_kitti::gt_depth::GtSource::Velodyne,
-        &Default::default(),
-        &|| {},
-    )
-    .unwrap();
     let gt = root.join("gt.npz");
-    monoba_eval::arrays::write_gt_npz(&gt, &maps).unwrap();
+    common::export_test_gt(&world, &gt);
     let prepared = root.join("prepared");
     prepare_at(&world, &prepared, 48, 16);
     Fixture {

@@ -34,8 +34,8 @@ use std::path::Path;
 use anyhow::{bail, Context, Result};
 use burn::tensor::{Device, Tensor};
 use monoba_core::geometry::to_f64_vec;
-use monoba_core::nets::downsample2;
-use monoba_core::objective::{network_outputs, objective_of_outputs};
+use monoba_core::nets::super_resolved_scales;
+use monoba_core::objective::{network_outputs, objective_of_outputs, LossBreakdown};
 use monoba_core::{objective_gradients, ObjectiveConfig};
 use monoba_eval::pose::{pairwise_from_global, read_kitti_poses};
 use monoba_train::batcher::{pack, to_batch, Augmentation};
@@ -121,24 +121,21 @@ fn read_items(prepared: &Path, truth: &Path, th: usize, tw: usize) -> Result<Vec
 }
 
 /// The gradient of `config`'s objective, with the outputs fixed, with respect to the finest
-/// inverse depth (`[N·B·H·W]`) and each pose's forward translation (`tz`, `[B·(N−1)]`).
+/// inverse depth (`[N·B·H·W]`) and each pose's forward translation (`tz`, `[B·(N−1)]`), and
+/// the objective's terms.
 fn output_gradients(
     finest: &Tensor<4>,
     poses: &[Tensor<3>],
     batch: &monoba_core::Batch,
     config: &ObjectiveConfig,
-) -> (Vec<f64>, Vec<f64>) {
+) -> (Vec<f64>, Vec<f64>, LossBreakdown) {
     let leaf = finest.clone().detach().require_grad();
-    let mut pyramid = vec![leaf.clone()];
-    for _ in 0..3 {
-        let next = downsample2(pyramid.last().unwrap().clone());
-        pyramid.push(next);
-    }
+    let pyramid = super_resolved_scales(leaf.clone());
     let pose_leaves: Vec<Tensor<3>> = poses
         .iter()
         .map(|p| p.clone().detach().require_grad())
         .collect();
-    let (loss, _) = objective_of_outputs(&pyramid, &pose_leaves, batch, config);
+    let (loss, breakdown) = objective_of_outputs(&pyramid, &pose_leaves, batch, config);
     let grads = loss.backward();
     let g = leaf.grad(&grads).map(to_f64_vec).unwrap_or_default();
     let mut gz = Vec::new();
@@ -147,7 +144,7 @@ fn output_gradients(
         // Row-major [B,4,4]: tz is entry (2, 3) of each.
         gz.extend(v.chunks(16).map(|m| m[11]));
     }
-    (g, gz)
+    (g, gz, breakdown)
 }
 
 fn norm(v: &[f64]) -> f64 {
@@ -219,6 +216,9 @@ fn main() -> Result<()> {
     let n = data.snippet_frames();
     let b = config.batch_size;
     let ranges = config.augment.ranges();
+    // Translations in the objective's units: metres times the mean true disparity over the
+    // normalised mean (depth is `m / (c · disparity)`).
+    let c = config.objective.normalized_inverse_depth_mean;
     println!(
         "{} camera-2 snippets, {w}x{h} input, finest output {tw}x{th}, batch {b}, {threads} step threads",
         items.len()
@@ -300,9 +300,6 @@ fn main() -> Result<()> {
                         truth_dir[r * plane + p] = t - d[r * plane + p];
                     }
                 }
-                // Translations in the objective's units: metres times the mean true disparity
-                // over the normalised mean (depth is `m / (c · disparity)`).
-                let c = config.objective.normalized_inverse_depth_mean;
                 true_tz.extend(items[k].forward.iter().map(|z| z * true_mean / c));
             }
             for r in 0..n * b {
@@ -323,28 +320,15 @@ fn main() -> Result<()> {
                         .collect::<Vec<_>>()
                 })
                 .collect();
-            let (g_full, z_full) = output_gradients(&finest, &poses, &batch, &full);
-            let (g_nodc, z_nodc) = output_gradients(&finest, &poses, &batch, &no_dc);
-            let (g_photo, z_photo) = output_gradients(&finest, &poses, &batch, &photo_only);
+            let (g_full, z_full, bd) = output_gradients(&finest, &poses, &batch, &full);
+            let (g_nodc, z_nodc, _) = output_gradients(&finest, &poses, &batch, &no_dc);
+            let (g_photo, z_photo, _) = output_gradients(&finest, &poses, &batch, &photo_only);
             let sub =
                 |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| x - y).collect::<Vec<_>>();
             let g_dc = sub(&g_full, &g_nodc);
             let g_smooth = sub(&g_nodc, &g_photo);
             let (z_dc, z_smooth) = (sub(&z_full, &z_nodc), sub(&z_nodc, &z_photo));
             let neg = |v: &[f64]| v.iter().map(|x| -x).collect::<Vec<_>>();
-            let (_, bd) = objective_of_outputs(
-                &{
-                    let mut p = vec![finest.clone()];
-                    for _ in 0..3 {
-                        let next = downsample2(p.last().unwrap().clone());
-                        p.push(next);
-                    }
-                    p
-                },
-                &poses.iter().map(|p| p.clone().detach()).collect::<Vec<_>>(),
-                &batch,
-                &full,
-            );
             println!(
                 "| {step} | {:.4} | {:.4} | {:.4} | {:.4} | {:.4} | {:.4} | {:.4} | {:.2e} | {:.2e} | {:.2e} | {:.3} | {:.3} | {:.3} | {:.3} | {:.2e} | {:.2e} | {:.2e} |",
                 bd.total,
