@@ -688,6 +688,22 @@ mod tests {
                 "pose initial forward",
             ),
             (
+                {
+                    let mut c = paper();
+                    c.objective.normalized_inverse_depth_mean = 0.0;
+                    c
+                },
+                "normalized inverse depth mean",
+            ),
+            (
+                {
+                    let mut c = paper();
+                    c.objective.normalized_inverse_depth_mean = f64::INFINITY;
+                    c
+                },
+                "normalized inverse depth mean",
+            ),
+            (
                 paper().with_checkpoints(CheckpointConfig::new().with_keep(0)),
                 "keep checkpoints",
             ),
