@@ -239,6 +239,13 @@ impl TrainConfig {
         c
     }
 
+    /// The own-clip preset: training on one short real clip, a user's own video. The cpu-demo
+    /// preset's network, size and budget; docs/training.md ("The own-clip preset") gives each
+    /// change and the study behind it.
+    pub fn own_clip() -> Self {
+        Self::cpu_demo()
+    }
+
     /// The number of threads a step runs on `device` (see [`SystemConfig::step_threads`]).
     pub fn resolved_step_threads(&self, device: &burn::tensor::Device) -> usize {
         let threads = match self.system.step_threads {

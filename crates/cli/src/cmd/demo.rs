@@ -1,4 +1,5 @@
-//! `monoba demo`: the whole job on the built-in synthetic world, no download. Each step runs
+//! `monoba demo`: the whole job on the built-in synthetic world, no download (or, with
+//! `--kitti-raw` and `--drive`, on a real clip: `demo_clip`). Each step runs
 //! the very subcommand it prints, so every line can be re-run by hand.
 
 use std::path::{Path, PathBuf};
@@ -33,10 +34,18 @@ pub struct Args {
     /// Keep a synthetic world already generated in --out (same seed) instead of regenerating it.
     #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
     reuse_world: bool,
+    /// A real KITTI raw root you downloaded (`<date>/<drive>/image_02/data`, the date's
+    /// calibration): with --drive, the job runs on that clip instead of the synthetic world,
+    /// trained on its own frames and scored on those with a velodyne scan.
+    #[arg(long, requires = "drive")]
+    kitti_raw: Option<PathBuf>,
+    /// The drive of --kitti-raw, e.g. `2011_09_26_drive_0013_sync`.
+    #[arg(long, requires = "kitti_raw")]
+    drive: Option<String>,
 }
 
 /// Parses `argv` as the flags of one subcommand.
-fn parse<A: clap::Args + FromArgMatches>(name: &'static str, argv: &[String]) -> Result<A> {
+pub(super) fn parse<A: clap::Args + FromArgMatches>(name: &'static str, argv: &[String]) -> Result<A> {
     let cmd = A::augment_args(clap::Command::new(name).no_binary_name(true));
     let matches = cmd
         .try_get_matches_from(argv)
@@ -44,7 +53,7 @@ fn parse<A: clap::Args + FromArgMatches>(name: &'static str, argv: &[String]) ->
     Ok(A::from_arg_matches(&matches)?)
 }
 
-fn step<A: clap::Args + FromArgMatches>(
+pub(super) fn step<A: clap::Args + FromArgMatches>(
     title: &str,
     name: &'static str,
     argv: Vec<String>,
@@ -57,11 +66,11 @@ fn step<A: clap::Args + FromArgMatches>(
     Ok(())
 }
 
-fn s(p: &Path) -> String {
+pub(super) fn s(p: &Path) -> String {
     p.display().to_string()
 }
 
-fn argv(parts: &[&str]) -> Vec<String> {
+pub(super) fn argv(parts: &[&str]) -> Vec<String> {
     parts.iter().map(|p| p.to_string()).collect()
 }
 
@@ -74,7 +83,7 @@ fn marker_has_seed(marker: &str, seed: u64) -> bool {
         .any(|l| l.trim() == debug || l.trim() == json)
 }
 
-fn metrics_row(label: &str, v: &ValidationRecord) -> String {
+pub(super) fn metrics_row(label: &str, v: &ValidationRecord) -> String {
     match &v.metrics {
         Some(m) => format!(
             "| {label:<22} | {:>6} | {:.4} | {:.4} | {:.3} | {:.4} | {:.4} | {:.4} | {:.4} |",
@@ -85,6 +94,18 @@ fn metrics_row(label: &str, v: &ValidationRecord) -> String {
 }
 
 pub fn run(args: Args) -> Result<()> {
+    if let (Some(root), Some(drive)) = (&args.kitti_raw, &args.drive) {
+        return super::demo_clip::run(super::demo_clip::ClipRun {
+            root,
+            drive,
+            out: &args.out,
+            steps: args.steps,
+            minutes: args.minutes,
+            width: args.width,
+            height: args.height,
+            seed: args.seed,
+        });
+    }
     // The training flags are checked before the minutes of synthesis and preparation.
     let mut planned = monoba_train::TrainConfig::cpu_demo();
     planned.model = planned.model.at_size(args.height, args.width);

@@ -2,6 +2,7 @@
 
 pub mod check;
 pub mod demo;
+pub mod demo_clip;
 pub mod eval;
 pub mod eval_make3d;
 pub mod eval_pose;

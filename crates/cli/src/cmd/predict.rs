@@ -61,6 +61,11 @@ pub struct Args {
     /// depth, at the input's frame rate (encoded by the `ffmpeg` program as it goes).
     #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
     pub depth_video: bool,
+    /// For a folder or a split of frames: also `depth.mp4`, each frame beside its colour-mapped
+    /// inverse depth, at this many frames per second (KITTI raw: 10); for a video input, its
+    /// depth video's rate instead of the input's.
+    #[arg(long)]
+    pub frame_rate: Option<f64>,
     /// Coloured point cloud `<name>.ply` (needs --intrinsics).
     #[arg(long, requires = "intrinsics")]
     pub ply: bool,
@@ -190,6 +195,11 @@ pub fn run(args: Args) -> Result<()> {
             bail!("--camera-height {h}: the height must be a positive number of metres");
         }
     }
+    if let Some(r) = args.frame_rate {
+        if !(r.is_finite() && r > 0.0) {
+            bail!("--frame-rate {r}: frames per second must be a positive number");
+        }
+    }
     let device = device(args.device)?;
     println!("{}", describe(&device));
     let checkpoint = Checkpoint::resolve(&args.checkpoint, false)?;
@@ -222,11 +232,22 @@ pub fn run(args: Args) -> Result<()> {
         Frames::Files { files, .. } => crate::progress::progress(files.len() as u64, "predict"),
         Frames::Video { .. } => indicatif::ProgressBar::new_spinner().with_message("predict"),
     };
-    // The depth video of a video input, opened at its first frame (its size is known then).
-    let video_input = args
-        .input
-        .as_deref()
-        .filter(|p| video::is_video(p) && args.depth_video);
+    // The depth video of a video input, or of frames given a rate, opened at its first frame
+    // (its size is known then): its path and rate.
+    let video_out: Option<(PathBuf, String)> = match args.input.as_deref() {
+        Some(input) if video::is_video(input) && args.depth_video => {
+            let stem = input.file_stem().unwrap_or_default().to_string_lossy();
+            let rate = match args.frame_rate {
+                Some(r) => r.to_string(),
+                None => video::frame_rate(input)?,
+            };
+            Some((args.out.join(format!("{stem}_depth.mp4")), rate))
+        }
+        _ => args
+            .frame_rate
+            .filter(|_| args.depth_video)
+            .map(|r| (args.out.join("depth.mp4"), r.to_string())),
+    };
     let mut depth_video: Option<video::VideoWriter> = None;
     let mut stack: Vec<monoba_eval::map::Map<monoba_eval::map::InverseDepth>> = Vec::new();
     let mut metric: Vec<monoba_eval::map::Map<monoba_eval::map::Depth>> = Vec::new();
@@ -274,7 +295,7 @@ pub fn run(args: Args) -> Result<()> {
                     None => args.scale,
                 },
             };
-            if args.png || video_input.is_some() {
+            if args.png || video_out.is_some() {
                 let colours = colorize_inverse_depth(&disp.resized(h, w));
                 if args.png {
                     let p = args.out.join(format!("{name}_disp.png"));
@@ -282,16 +303,13 @@ pub fn run(args: Args) -> Result<()> {
                         .save(&p)
                         .with_context(|| format!("writing {}", p.display()))?;
                 }
-                if let Some(input) = video_input {
+                if let Some((out, rate)) = &video_out {
                     if depth_video.is_none() {
-                        let stem = input.file_stem().unwrap_or_default().to_string_lossy();
-                        let out = args.out.join(format!("{stem}_depth.mp4"));
-                        let rate = video::frame_rate(input)?;
                         depth_video = Some(video::VideoWriter::create(
-                            &out,
+                            out,
                             2 * w as u32,
                             h as u32,
-                            &rate,
+                            rate,
                         )?);
                     }
                     let mut side_by_side = RgbImage::new(2 * w as u32, h as u32);

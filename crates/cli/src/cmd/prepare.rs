@@ -16,6 +16,10 @@ pub struct Args {
     /// KITTI raw root (or a `monoba synth` output): every drive x colour camera is a sequence.
     #[arg(long)]
     kitti_raw: Option<PathBuf>,
+    /// Only this drive of --kitti-raw (its folder name, e.g. `2011_09_26_drive_0013_sync`;
+    /// repeatable): one clip of a larger download.
+    #[arg(long, requires = "kitti_raw")]
+    drive: Vec<String>,
     /// A folder of video frames (PNG/JPEG, name order), with --intrinsics.
     #[arg(long, requires = "camera")]
     frames: Option<PathBuf>,
@@ -79,6 +83,38 @@ pub struct Args {
     force: bool,
 }
 
+/// The sequences of `drives` (all of them when none is named); a name with no sequence is an
+/// error that lists the drives found.
+fn only_drives(
+    all: Vec<monoba_data::sources::Sequence>,
+    drives: &[String],
+    root: &std::path::Path,
+) -> Result<Vec<monoba_data::sources::Sequence>> {
+    if drives.is_empty() {
+        return Ok(all);
+    }
+    let found: Vec<&str> = all.iter().filter_map(|s| s.drive.as_deref()).collect();
+    for d in drives {
+        if !found.contains(&d.as_str()) {
+            let mut names: Vec<&str> = found.clone();
+            names.dedup();
+            anyhow::bail!(
+                "--drive {d}: no such drive with images under {} (drives found: {})",
+                root.display(),
+                if names.is_empty() {
+                    "none".to_string()
+                } else {
+                    names.join(", ")
+                }
+            );
+        }
+    }
+    Ok(all
+        .into_iter()
+        .filter(|s| s.drive.as_ref().is_some_and(|d| drives.contains(d)))
+        .collect())
+}
+
 pub fn run(args: Args) -> Result<()> {
     let mut excluded_drives = HashSet::new();
     let mut exclude = args.exclude_split.clone();
@@ -140,7 +176,9 @@ pub fn run(args: Args) -> Result<()> {
         args.out.file_name().unwrap_or_default().to_string_lossy()
     ));
     let sequences = if let Some(root) = &args.kitti_raw {
-        kitti_sequences(root).with_context(|| format!("reading {}", root.display()))?
+        let all =
+            kitti_sequences(root).with_context(|| format!("reading {}", root.display()))?;
+        only_drives(all, &args.drive, root)?
     } else if let Some(root) = &args.cityscapes {
         cityscapes_sequences(root, &args.cityscapes_split)
             .with_context(|| format!("reading Cityscapes under {}", root.display()))?

@@ -19,6 +19,9 @@ pub enum Preset {
     Paper192x640,
     /// Sized for a CPU: 32x104, a quarter of the channels, lr 1e-3, pose scale 0.1, 12 minutes.
     CpuDemo,
+    /// A user's own clip: cpu-demo's network and size, with what a short real clip needs
+    /// (docs/training.md, "The own-clip preset").
+    OwnClip,
 }
 
 /// Options of training, shared by `train` and `demo`. The flags people use are here; every
@@ -189,6 +192,7 @@ impl TrainFlags {
                 Preset::Paper => TrainConfig::paper_128x416(),
                 Preset::Paper192x640 => TrainConfig::paper_192x640(),
                 Preset::CpuDemo => TrainConfig::cpu_demo(),
+                Preset::OwnClip => TrainConfig::own_clip(),
             },
         };
         for item in &self.set {
