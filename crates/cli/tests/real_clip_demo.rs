@@ -45,18 +45,36 @@ fn the_real_clip_demo_trains_scores_and_films_the_clip() {
         s(dir.path()),
     ]));
     assert!(out.contains("78 with a velodyne scan, scored"), "{out}");
-    assert!(out.contains("static frames found by the image change (no oxts)"), "{out}");
-    assert!(out.contains("Eigen protocol on the clip's 78 scanned frames"), "{out}");
+    assert!(
+        out.contains("static frames found by the image change (no oxts)"),
+        "{out}"
+    );
+    assert!(
+        out.contains("Eigen protocol on the clip's 78 scanned frames"),
+        "{out}"
+    );
     // A constant depth on these 78 frames: the floor of issue 35 (0.335).
     let constant = abs_rel_of(&out, "constant depth");
-    assert!((constant - 0.335).abs() < 0.005, "constant depth {constant}\n{out}");
+    assert!(
+        (constant - 0.335).abs() < 0.005,
+        "constant depth {constant}\n{out}"
+    );
     let (untrained, trained) = (abs_rel_of(&out, "untrained"), abs_rel_of(&out, "trained"));
     assert!(untrained > 0.2 && untrained < 0.6, "{out}");
-    assert!(trained.is_finite() && trained > 0.0 && trained < 1.0, "{out}");
-    assert!(out.contains("abs_rel by depth, trained vs constant: < 5 m (16 %): "), "{out}");
+    assert!(
+        trained.is_finite() && trained > 0.0 && trained < 1.0,
+        "{out}"
+    );
+    assert!(
+        out.contains("abs_rel by depth, trained vs constant: < 5 m (16 %): "),
+        "{out}"
+    );
     let clip = dir.path().join(DRIVE);
     assert_eq!(
-        std::fs::read_to_string(clip.join("scanned.txt")).unwrap().lines().count(),
+        std::fs::read_to_string(clip.join("scanned.txt"))
+            .unwrap()
+            .lines()
+            .count(),
         78
     );
     if ffmpeg_runs() {
@@ -97,7 +115,10 @@ fn a_clip_without_velodyne_still_trains_and_a_wrong_drive_is_named() {
     }
     for i in 0..12 {
         let name = format!("{i:010}.png");
-        link(&raw.join(DRIVE).join("image_02/data").join(&name), &images.join(name));
+        link(
+            &raw.join(DRIVE).join("image_02/data").join(&name),
+            &images.join(name),
+        );
     }
     let root = dir.path().join("root");
     let out = ok(monoba(&[
@@ -114,7 +135,12 @@ fn a_clip_without_velodyne_still_trains_and_a_wrong_drive_is_named() {
     assert!(out.contains("no metrics: no velodyne scans"), "{out}");
     assert!(out.contains("== result: no metrics"), "{out}");
     if ffmpeg_runs() {
-        assert!(dir.path().join("out").join(DRIVE).join("video/depth.mp4").is_file());
+        assert!(dir
+            .path()
+            .join("out")
+            .join(DRIVE)
+            .join("video/depth.mp4")
+            .is_file());
     }
     let wrong = monoba(&[
         "demo",
@@ -130,8 +156,9 @@ fn a_clip_without_velodyne_still_trains_and_a_wrong_drive_is_named() {
     assert!(!wrong.status.success());
     let err = String::from_utf8_lossy(&wrong.stderr);
     assert!(
-        err.contains("--drive 2011_09_26_drive_0013_sync: no <date>/2011_09_26_drive_0013_sync folder")
-            && err.contains(&format!("drives found: {DRIVE}")),
+        err.contains(
+            "--drive 2011_09_26_drive_0013_sync: no <date>/2011_09_26_drive_0013_sync folder"
+        ) && err.contains(&format!("drives found: {DRIVE}")),
         "{err}"
     );
 }

@@ -181,6 +181,10 @@ pub struct SystemConfig {
     pub cache_mib: usize,
 }
 
+/// The own-clip preset's epochs: the synthetic demo's budget in passes over its data
+/// (2600 steps x batch 4 / 311 snippets, experiments/2026-12-24-own-clip-recipe.md).
+pub const OWN_CLIP_EPOCHS: usize = 33;
+
 impl TrainConfig {
     /// The paper's main setting: 128x416, batch 4, 20 epochs (lr 1e-4, 1e-5 after 15), with
     /// the additions its objective needs to learn at all ([`Self::with_paper_additions`]).
@@ -243,7 +247,20 @@ impl TrainConfig {
     /// preset's network, size and budget; docs/training.md ("The own-clip preset") gives each
     /// change and the study behind it.
     pub fn own_clip() -> Self {
-        Self::cpu_demo()
+        let mut c = Self::cpu_demo();
+        // A short clip is a few dozen snippets: mirroring doubles the views the depth net must
+        // agree on, so it learns each frame's depth by heart later (monodepth2's flip).
+        c.augment.horizontal_flip = true;
+        // The budget in passes over the clip, not in steps: a step budget sized for a world of
+        // hundreds of snippets is hundreds of epochs of a clip of a few dozen, and there the
+        // depth drifts to what the moving traffic fits.
+        c.budget.epochs = OWN_CLIP_EPOCHS;
+        // The paper's decay: a tenth of the rate for the last quarter (15 of 20 epochs).
+        c.schedule.decay_epoch = (OWN_CLIP_EPOCHS * 3).div_ceil(4);
+        c.schedule.decayed_learning_rate = c.schedule.learning_rate / 10.0;
+        c.validation.every_steps = 50;
+        c.checkpoints.every_steps = 100;
+        c
     }
 
     /// The number of threads a step runs on `device` (see [`SystemConfig::step_threads`]).
@@ -569,6 +586,21 @@ mod tests {
         serde_json::to_value(&c.optimizer).unwrap()[key]
             .as_f64()
             .unwrap()
+    }
+
+    #[test]
+    fn the_own_clip_preset_is_cpu_demo_with_a_flip_and_an_epoch_budget() {
+        let (o, d) = (TrainConfig::own_clip(), TrainConfig::cpu_demo());
+        o.validate().unwrap();
+        assert!(o.augment.horizontal_flip && !d.augment.horizontal_flip);
+        assert_eq!(o.budget.epochs, 33);
+        // 1e-3 for epochs 0-24, 1e-4 for the last 8 of 33.
+        assert_eq!(o.learning_rate_at(24, 0, 0.0), 1e-3);
+        assert_eq!(o.learning_rate_at(25, 0, 0.0), 1e-4);
+        // Everything else is the demo's: the same network, objective and unit.
+        assert_eq!(o.model.to_string(), d.model.to_string());
+        assert_eq!(o.objective.to_string(), d.objective.to_string());
+        assert_eq!(o.batch_size, d.batch_size);
     }
 
     #[test]

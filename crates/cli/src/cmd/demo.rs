@@ -14,10 +14,11 @@ pub struct Args {
     /// Output folder (world, ground truth, snippets, run, predictions).
     #[arg(long, default_value = "out/demo")]
     out: PathBuf,
-    /// Training steps (batch 4): where the validation curve on the synthetic world's test drive
-    /// levels off (experiments/, the demo's learning curve).
-    #[arg(long, default_value_t = 2600)]
-    steps: usize,
+    /// Training steps (batch 4) [default: 2600, where the validation curve on the synthetic
+    /// world's test drive levels off (experiments/, the demo's learning curve); on a real clip,
+    /// the own-clip preset's epochs].
+    #[arg(long)]
+    steps: Option<usize>,
     /// A time limit on training, in minutes, whichever of it and --steps comes first. Without
     /// it the steps alone decide, so the result does not depend on the machine's speed (the
     /// run prints its expected length after its first steps).
@@ -44,8 +45,15 @@ pub struct Args {
     drive: Option<String>,
 }
 
+/// The synthetic demo's steps: where the validation curve on the world's test drive levels off
+/// (experiments/2026-12-15-demo-2600-steps.md).
+const SYNTHETIC_STEPS: usize = 2600;
+
 /// Parses `argv` as the flags of one subcommand.
-pub(super) fn parse<A: clap::Args + FromArgMatches>(name: &'static str, argv: &[String]) -> Result<A> {
+pub(super) fn parse<A: clap::Args + FromArgMatches>(
+    name: &'static str,
+    argv: &[String],
+) -> Result<A> {
     let cmd = A::augment_args(clap::Command::new(name).no_binary_name(true));
     let matches = cmd
         .try_get_matches_from(argv)
@@ -107,9 +115,10 @@ pub fn run(args: Args) -> Result<()> {
         });
     }
     // The training flags are checked before the minutes of synthesis and preparation.
+    let steps = args.steps.unwrap_or(SYNTHETIC_STEPS);
     let mut planned = monoba_train::TrainConfig::cpu_demo();
     planned.model = planned.model.at_size(args.height, args.width);
-    planned.budget.max_steps = Some(args.steps);
+    planned.budget.max_steps = Some(steps);
     planned.budget.max_minutes = args.minutes;
     planned
         .validate()
@@ -179,7 +188,7 @@ pub fn run(args: Args) -> Result<()> {
         Some(m) => ["--max-minutes".to_string(), m.to_string()],
         None => ["--set".to_string(), "budget.max_minutes=null".to_string()],
     };
-    let steps = args.steps.to_string();
+    let steps = steps.to_string();
     step::<super::train::Args>(
         "4. training (cpu-demo preset: the paper's objective with auto-masking, a forward start and α = 0.1, narrow network with resize-convolutions)",
         "train",

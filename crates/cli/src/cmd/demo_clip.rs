@@ -149,7 +149,8 @@ struct Scored {
 }
 
 fn read_scored(path: &Path) -> Result<Scored> {
-    let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
     let v: serde_json::Value =
         serde_json::from_str(&text).with_context(|| format!("parsing {}", path.display()))?;
     let m = &v["mean"];
@@ -212,7 +213,8 @@ pub struct ClipRun<'a> {
     pub root: &'a Path,
     pub drive: &'a str,
     pub out: &'a Path,
-    pub steps: usize,
+    /// Training steps; `None`: the own-clip preset's epochs decide.
+    pub steps: Option<usize>,
     pub minutes: Option<f64>,
     pub width: usize,
     pub height: usize,
@@ -222,7 +224,7 @@ pub struct ClipRun<'a> {
 pub fn run(a: ClipRun<'_>) -> Result<()> {
     let mut planned = monoba_train::TrainConfig::own_clip();
     planned.model = planned.model.at_size(a.height, a.width);
-    planned.budget.max_steps = Some(a.steps);
+    planned.budget.max_steps = a.steps;
     planned.budget.max_minutes = a.minutes;
     planned
         .validate()
@@ -271,7 +273,9 @@ pub fn run(a: ClipRun<'_>) -> Result<()> {
             super::export_gt::run,
         )?;
     } else {
-        println!("\n== 2. no ground truth: metrics are skipped; the depth video still shows the result");
+        println!(
+            "\n== 2. no ground truth: metrics are skipped; the depth video still shows the result"
+        );
     }
     let (w, h) = (a.width.to_string(), a.height.to_string());
     step::<super::prepare::Args>(
@@ -300,7 +304,7 @@ pub fn run(a: ClipRun<'_>) -> Result<()> {
         Some(m) => ["--max-minutes".to_string(), m.to_string()],
         None => ["--set".to_string(), "budget.max_minutes=null".to_string()],
     };
-    let (steps, seed) = (a.steps.to_string(), a.seed.to_string());
+    let seed = a.seed.to_string();
     let mut train = argv(&[
         "--data",
         &s(&prepared),
@@ -312,13 +316,14 @@ pub fn run(a: ClipRun<'_>) -> Result<()> {
         &w,
         "--height",
         &h,
-        "--max-steps",
-        &steps,
         &time_limit[0],
         &time_limit[1],
         "--seed",
         &seed,
     ]);
+    if let Some(n) = a.steps {
+        train.extend(argv(&["--max-steps", &n.to_string()]));
+    }
     if truth {
         train.extend(argv(&[
             "--eval-kitti-raw",
@@ -454,7 +459,10 @@ pub fn run(a: ClipRun<'_>) -> Result<()> {
                     ))
                 })
                 .collect();
-            println!("abs_rel by depth, trained vs constant: {}", ranges.join(" | "));
+            println!(
+                "abs_rel by depth, trained vs constant: {}",
+                ranges.join(" | ")
+            );
         }
         None => println!(
             "\n== result: no metrics ({}); see the depth video",
@@ -525,12 +533,17 @@ mod tests {
     #[test]
     fn bad_clips_are_refused_naming_what_is_wrong() {
         let t = tree(5, 0, true);
-        let e = find_clip(&t.path().join("nope"), "x", 3).unwrap_err().to_string();
+        let e = find_clip(&t.path().join("nope"), "x", 3)
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("no such folder"), "{e}");
         let e = find_clip(t.path(), "2011_09_26_drive_0099_sync", 3)
             .unwrap_err()
             .to_string();
-        assert!(e.contains("drives found: 2011_09_26_drive_0001_sync"), "{e}");
+        assert!(
+            e.contains("drives found: 2011_09_26_drive_0001_sync"),
+            "{e}"
+        );
         let c = find_clip(t.path(), "2011_09_26_drive_0001_sync", 3).unwrap();
         assert!(c.no_truth.unwrap().contains("no velodyne scans"));
         let t = tree(2, 2, true);

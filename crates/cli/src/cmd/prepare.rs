@@ -176,8 +176,7 @@ pub fn run(args: Args) -> Result<()> {
         args.out.file_name().unwrap_or_default().to_string_lossy()
     ));
     let sequences = if let Some(root) = &args.kitti_raw {
-        let all =
-            kitti_sequences(root).with_context(|| format!("reading {}", root.display()))?;
+        let all = kitti_sequences(root).with_context(|| format!("reading {}", root.display()))?;
         only_drives(all, &args.drive, root)?
     } else if let Some(root) = &args.cityscapes {
         cityscapes_sequences(root, &args.cityscapes_split)
