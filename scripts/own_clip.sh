@@ -4,7 +4,8 @@
 # constant depth's score beside it (Eigen protocol, abs_rel by depth range).
 #   bash scripts/own_clip.sh RUN_DIR [monoba train flags...]
 # KITTI_RAW (default ../shared/data/kitti_raw_sample) and DRIVE (2011_09_26_drive_0000_sync) pick
-# the clip; PRESET (own-clip) the preset; STEPS (2600) the steps; SIZE=WxH (104x32) the input.
+# the clip; PRESET (own-clip) the preset; STEPS the steps (default: the preset's budget); SIZE=WxH
+# (104x32) the input.
 # The clip's ground truth and snippets are made once, beside RUN_DIR's parent, and reused.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -14,7 +15,7 @@ shift
 raw=${KITTI_RAW:-${MONOBA_SHARED_DATA:-../shared/data}/kitti_raw_sample}
 drive=${DRIVE:-2011_09_26_drive_0000_sync}
 preset=${PRESET:-own-clip}
-steps=${STEPS:-2600}
+steps=${STEPS:-}
 size=${SIZE:-104x32}
 [[ $size =~ ^[0-9]+x[0-9]+$ ]] || { echo "own_clip.sh: SIZE must be WxH, got '$size'" >&2; exit 2; }
 date=${drive:0:10}
@@ -39,7 +40,7 @@ if [ -e "$run/train.lock" ] && ! flock -n "$run/train.lock" true; then
 fi
 rm -rf "$run"
 "$monoba" train --data "$prepared" --run "$run" --preset "$preset" --width "${size%x*}" --height "${size#*x}" \
-  --max-steps "$steps" --set budget.max_minutes=null --eval-kitti-raw "$raw" --eval-split "$split" \
+  ${steps:+--max-steps "$steps"} --set budget.max_minutes=null --eval-kitti-raw "$raw" --eval-split "$split" \
   --eval-gt "$base/gt.npz" "$@" | tail -n 4
 "$monoba" predict --checkpoint "$run" --split "$split" --kitti-raw "$raw" --out "$run/pred" --png false >/dev/null
 echo "== $run on the $(wc -l < "$split") scanned frames of $drive (own clip)"

@@ -62,9 +62,13 @@ fn quiet_on_closed_pipe() {
 }
 
 fn main() {
-    quiet_on_closed_pipe();
-    monoba_core::kernels::memory::keep_freed_memory();
     let cli = Cli::parse();
+    // The commands that pipe frames into ffmpeg keep SIGPIPE ignored: an encoder that stops
+    // reading (a full disk) is then an error that quotes it, not a silent death by signal.
+    if !matches!(cli.command, Command::Predict(_) | Command::Demo(_)) {
+        quiet_on_closed_pipe();
+    }
+    monoba_core::kernels::memory::keep_freed_memory();
     let result = match cli.command {
         Command::Synth(a) => cmd::synth::run(a),
         Command::Check(a) => cmd::check::run(a),

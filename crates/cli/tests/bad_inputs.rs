@@ -250,3 +250,88 @@ fn eval_refuses_a_huge_declared_array_as_prediction_or_inside_the_ground_truth()
         "{err}"
     );
 }
+
+/// Whether the `ffmpeg` and `ffprobe` programs run here (the depth-video tests skip, saying
+/// so, without them).
+fn has_ffmpeg() -> bool {
+    ["ffmpeg", "ffprobe"].iter().all(|p| {
+        Command::new(p)
+            .arg("-version")
+            .output()
+            .is_ok_and(|o| o.status.success())
+    })
+}
+
+#[cfg(target_os = "linux")]
+#[test]
+fn a_disk_that_fills_under_the_depth_video_keeps_the_old_video_and_says_so() {
+    if !has_ffmpeg() {
+        println!("SKIP: no ffmpeg/ffprobe on PATH (.ci/run installs them)");
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let (world, prepared) = common::tiny_world(dir.path());
+    let run = dir.path().join("run");
+    ok(monoba(&[
+        "train",
+        "--data",
+        s(&prepared),
+        "--run",
+        s(&run),
+        "--width",
+        "48",
+        "--height",
+        "16",
+        "--channel-divisor",
+        "8",
+        "--batch-size",
+        "2",
+        "--max-steps",
+        "1",
+    ]));
+    let frames = world.join("2011_09_26/2011_09_26_drive_0001_sync/image_02/data");
+    let out = dir.path().join("pred");
+    let predict = || {
+        monoba(&[
+            "predict",
+            "--checkpoint",
+            s(&run),
+            "--input",
+            s(&frames),
+            "--out",
+            s(&out),
+            "--frame-rate",
+            "10",
+            "--png",
+            "false",
+            "--npy",
+            "false",
+            "--stack",
+            "false",
+        ])
+    };
+    let said = ok(predict());
+    assert!(said.contains("a depth video of 8 frames"), "{said}");
+    let video = out.join("depth.mp4");
+    let before = std::fs::read(&video).unwrap();
+    // A disk that fills part-way (ffmpeg then exits 0 with an mp4 without its index), and one
+    // that is full from the start (ffmpeg stops reading its pipe).
+    for limit in [before.len() as u64 / 2, 0] {
+        let mut c = predict();
+        with_file_size_limit(&mut c, limit);
+        let err = refused(c);
+        assert!(err.contains("depth.mp4"), "names the video: {err}");
+        assert!(err.contains("File too large"), "quotes ffmpeg: {err}");
+        assert_eq!(
+            std::fs::read(&video).unwrap(),
+            before,
+            "the old video is intact"
+        );
+        let left: Vec<_> = std::fs::read_dir(&out)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .filter(|n| n != "depth.mp4")
+            .collect();
+        assert!(left.is_empty(), "nothing is left beside it: {left:?}");
+    }
+}

@@ -207,6 +207,28 @@ pub fn parse_frame_rate(text: &str) -> Option<f64> {
     (rate.is_finite() && rate > 0.0).then_some(rate)
 }
 
+/// The number of video packets (frames) `ffprobe` reads back from `path`'s first video stream.
+fn packets_in(path: &Path) -> std::result::Result<usize, String> {
+    let out = Command::new("ffprobe")
+        .args(["-v", "error", "-select_streams", "v:0", "-count_packets"])
+        .args(["-show_entries", "stream=nb_read_packets", "-of", "csv=p=0"])
+        .arg(path)
+        .stdin(Stdio::null())
+        .output()
+        .map_err(|e| {
+            format!("reading it back needs the `ffprobe` program (part of ffmpeg): {e}")
+        })?;
+    let text = String::from_utf8_lossy(&out.stdout).trim().to_string();
+    if !out.status.success() {
+        return Err(format!(
+            "ffprobe cannot read it: {}",
+            String::from_utf8_lossy(&out.stderr).trim()
+        ));
+    }
+    text.parse()
+        .map_err(|_| format!("ffprobe counted {text:?} frames"))
+}
+
 /// A video written frame by frame: raw RGB8 frames piped into `ffmpeg`, encoded as H.264
 /// (yuv420p, so every player reads it). The file appears under its name only once `ffmpeg`
 /// has finished it; until then it is written next to it under a temporary name.
@@ -304,6 +326,31 @@ impl VideoWriter {
             return Err(video_error(
                 &self.path,
                 format!("ffmpeg could not encode the video ({status}): {said}"),
+            ));
+        }
+        // ffmpeg can exit 0 after its writes failed (a full disk leaves an mp4 without its
+        // index): the file replaces an older one only once it reads back whole, and is on disk.
+        let check = packets_in(&self.partial).and_then(|n| {
+            if n == self.written {
+                std::fs::File::open(&self.partial)
+                    .and_then(|f| f.sync_all())
+                    .map_err(|e| format!("syncing it: {e}"))
+            } else {
+                Err(format!(
+                    "it reads back {n} of the {} frames written",
+                    self.written
+                ))
+            }
+        });
+        if let Err(why) = check {
+            let _ = std::fs::remove_file(&self.partial);
+            return Err(video_error(
+                &self.path,
+                format!(
+                    "the encoded video is unusable ({why}; a full disk?); an earlier file of \
+                     this name is left as it was. ffmpeg said: {}",
+                    if said.is_empty() { "nothing" } else { &said }
+                ),
             ));
         }
         std::fs::rename(&self.partial, &self.path)
