@@ -233,20 +233,20 @@ pub fn run(args: Args) -> Result<()> {
         Frames::Video { .. } => indicatif::ProgressBar::new_spinner().with_message("predict"),
     };
     // The depth video of a video input, or of frames given a rate, opened at its first frame
-    // (its size is known then): its path and rate.
-    let video_out: Option<(PathBuf, String)> = match args.input.as_deref() {
+    // (its size is known then, and a video's rate is read once it has decoded): its path, and
+    // the rate unless the input video's own.
+    let video_out: Option<(PathBuf, Option<String>)> = match args.input.as_deref() {
         Some(input) if video::is_video(input) && args.depth_video => {
             let stem = input.file_stem().unwrap_or_default().to_string_lossy();
-            let rate = match args.frame_rate {
-                Some(r) => r.to_string(),
-                None => video::frame_rate(input)?,
-            };
-            Some((args.out.join(format!("{stem}_depth.mp4")), rate))
+            Some((
+                args.out.join(format!("{stem}_depth.mp4")),
+                args.frame_rate.map(|r| r.to_string()),
+            ))
         }
         _ => args
             .frame_rate
             .filter(|_| args.depth_video)
-            .map(|r| (args.out.join("depth.mp4"), r.to_string())),
+            .map(|r| (args.out.join("depth.mp4"), Some(r.to_string()))),
     };
     let mut depth_video: Option<video::VideoWriter> = None;
     let mut stack: Vec<monoba_eval::map::Map<monoba_eval::map::InverseDepth>> = Vec::new();
@@ -305,11 +305,16 @@ pub fn run(args: Args) -> Result<()> {
                 }
                 if let Some((out, rate)) = &video_out {
                     if depth_video.is_none() {
+                        let rate = match (rate, args.input.as_deref()) {
+                            (Some(r), _) => r.clone(),
+                            (None, Some(input)) => video::frame_rate(input)?,
+                            (None, None) => unreachable!("a rate or a video input"),
+                        };
                         depth_video = Some(video::VideoWriter::create(
                             out,
                             2 * w as u32,
                             h as u32,
-                            rate,
+                            &rate,
                         )?);
                     }
                     let mut side_by_side = RgbImage::new(2 * w as u32, h as u32);
