@@ -1172,3 +1172,63 @@ fn copy_dir(from: &Path, to: &Path) {
         }
     }
 }
+
+#[test]
+fn a_frame_that_turns_unreadable_mid_run_stops_training_with_a_checkpoint_to_resume_from() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (_, prepared) = world(tmp.path());
+    let run = tmp.path().join("run");
+    // A training frame that no validation snippet reads, cut short on disk. With no frame
+    // cache every batch reads its frames from disk, so the first batch that draws it fails.
+    let train = std::fs::read_to_string(prepared.join("train.txt")).unwrap();
+    let val = std::fs::read_to_string(prepared.join("val.txt")).unwrap();
+    let (seq, frame) = train
+        .lines()
+        .flat_map(|l| {
+            let mut f = l.split_whitespace();
+            let seq = f.next().unwrap().to_string();
+            f.map(move |id| (seq.clone(), id.to_string()))
+        })
+        .find(|(seq, id)| {
+            !val.lines()
+                .any(|l| l.starts_with(seq.as_str()) && l.contains(id.as_str()))
+        })
+        .expect("a frame only training reads");
+    let png = prepared.join(&seq).join(format!("{frame}.png"));
+    let good = std::fs::read(&png).unwrap();
+    std::fs::write(&png, &good[..good.len() / 3]).unwrap();
+    let args = |resume: bool| {
+        let mut a = train_args(&prepared, &run, "40");
+        let at = a.iter().position(|f| *f == "--checkpoint-every").unwrap();
+        a[at + 1] = "1000";
+        a.extend(["--set", "system.cache_mib=0"]);
+        if resume {
+            a.push("--resume");
+        }
+        a
+    };
+    let out = monoba(&args(false)).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains(&format!("{frame}.png")),
+        "names the frame: {err}"
+    );
+    let step = latest_step(&run);
+    assert!(
+        step > 0,
+        "the steps before the bad batch are checkpointed: {err}"
+    );
+    assert!(
+        err.contains(&format!("the model of step {step} is saved in")) && err.contains("--resume"),
+        "{err}"
+    );
+    // The frame fixed, `--resume` continues from that checkpoint to the end.
+    std::fs::write(&png, &good).unwrap();
+    let said = ok(monoba(&args(true)));
+    assert!(
+        said.contains(&format!("step-{step:08}")),
+        "resumed from it: {said}"
+    );
+    assert_eq!(latest_step(&run), 40);
+}

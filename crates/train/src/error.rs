@@ -32,6 +32,16 @@ pub enum TrainError {
         terms: String,
         last: String,
     },
+    #[error(
+        "{source}; training stopped before step {next}, and the model of step {step} is saved in \
+         {checkpoint}: fix or replace the frame, then `--resume` continues from it"
+    )]
+    DataStopped {
+        source: Box<TrainError>,
+        step: usize,
+        next: usize,
+        checkpoint: PathBuf,
+    },
     #[error(transparent)]
     Group(#[from] crate::group::GroupError),
     #[error(transparent)]

@@ -231,6 +231,8 @@ pub struct Run<'a> {
     session_start: Instant,
     elapsed_before: f64,
     faults: Faults,
+    /// Whether the last [`Trainer::step`] stopped at loading its batch (the model untouched).
+    load_failed: bool,
     notes: Vec<String>,
     group: Group,
     _lock: Option<RunLock>,
@@ -595,6 +597,7 @@ impl<'a> Run<'a> {
             session_start: Instant::now(),
             elapsed_before,
             faults: Faults::default(),
+            load_failed: false,
             notes,
             group,
             _lock: lock,
@@ -677,7 +680,9 @@ impl<'a> Run<'a> {
             }
         };
         let t_wait = Instant::now();
+        self.load_failed = true;
         let loaded = loader.next_batch()?;
+        self.load_failed = false;
         let data_wait_s = t_wait.elapsed().as_secs_f64();
         debug_assert_eq!(
             (loaded.epoch, loaded.step_in_epoch),
@@ -894,7 +899,10 @@ impl<'a> Run<'a> {
         // In a group, rank 0's clock decides the time budget and timed checkpoints.
         let mut finishing = self.leader_flags([self.finished(), false])?[0];
         while !finishing {
-            let record = self.step()?;
+            let record = match self.step() {
+                Ok(r) => r,
+                Err(e) => return Err(self.keep_work_on_data_error(e)),
+            };
             compute_sum += record.compute_s;
             wait_sum += record.data_wait_s;
             comm_sum += record.communication_s;
@@ -944,6 +952,36 @@ impl<'a> Run<'a> {
             mean_communication_s: comm_sum / n,
             mean_bytes_sent: (self.group.stats().bytes_sent - bytes_before) as f64 / n,
         })
+    }
+
+    /// A lone process whose loader met a bad frame holds a good model of its last step: it is
+    /// checkpointed (unless it is already), and the error says where. Anything else, or a
+    /// group (whose other ranks are mid-step), returns `e` as it is.
+    fn keep_work_on_data_error(&mut self, e: TrainError) -> TrainError {
+        let data = matches!(
+            e,
+            TrainError::Data(_) | TrainError::BadInput { .. } | TrainError::Io { .. }
+        );
+        if !self.load_failed || !data || self.group.nodes() > 1 {
+            return e;
+        }
+        let step = self.state.step;
+        let saved = checkpoint::step_dir(&self.run, step);
+        let checkpoint = if self.last_checkpoint.as_ref() == Some(&saved) {
+            saved
+        } else {
+            self.loader = None;
+            match self.checkpoint() {
+                Ok(dir) => dir,
+                Err(_) => return e,
+            }
+        };
+        TrainError::DataStopped {
+            source: Box::new(e),
+            step,
+            next: step + 1,
+            checkpoint,
+        }
     }
 
     /// `flags` as rank 0 has them (a lone process's own).
