@@ -335,3 +335,54 @@ fn a_disk_that_fills_under_the_depth_video_keeps_the_old_video_and_says_so() {
         assert!(left.is_empty(), "nothing is left beside it: {left:?}");
     }
 }
+
+#[cfg(target_os = "linux")]
+#[test]
+fn a_checkpoint_that_meets_a_full_disk_leaves_no_temporary_folder_behind() {
+    let dir = tempfile::tempdir().unwrap();
+    let (_, prepared) = common::tiny_world(dir.path());
+    let run = dir.path().join("run");
+    let train = |steps: &str| {
+        monoba(&[
+            "train",
+            "--data",
+            s(&prepared),
+            "--run",
+            s(&run),
+            "--width",
+            "48",
+            "--height",
+            "16",
+            "--channel-divisor",
+            "8",
+            "--batch-size",
+            "2",
+            "--max-steps",
+            steps,
+            "--checkpoint-every",
+            "1",
+        ])
+    };
+    ok(train("2"));
+    let weights = std::fs::metadata(run.join("checkpoints/step-00000002/model.bpk"))
+        .unwrap()
+        .len();
+    // The next checkpoint's weights outgrow what the disk still takes.
+    let mut c = train("4");
+    c.arg("--resume");
+    with_file_size_limit(&mut c, weights / 2);
+    let err = refused(c);
+    assert!(err.contains("File too large"), "{err}");
+    let left: Vec<_> = std::fs::read_dir(run.join("checkpoints"))
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .filter(|n| n.starts_with('.'))
+        .collect();
+    assert!(left.is_empty(), "no temporary checkpoint is left: {left:?}");
+    // With room again, `--resume` goes on from the last complete checkpoint.
+    let mut c = train("4");
+    c.arg("--resume");
+    let said = ok(c);
+    assert!(said.contains("step-00000002"), "{said}");
+    assert_eq!(common::latest_step(&run), 4);
+}

@@ -107,8 +107,13 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_default();
     let tmp = path.with_file_name(format!(".{name}.tmp"));
-    write_synced(&tmp, bytes)?;
-    std::fs::rename(&tmp, path).map_err(|e| TrainError::io("rename into", path, e))
+    let written = write_synced(&tmp, bytes).and_then(|()| {
+        std::fs::rename(&tmp, path).map_err(|e| TrainError::io("rename into", path, e))
+    });
+    if written.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    written
 }
 
 /// The checkpoints folder of a run.
@@ -143,18 +148,55 @@ pub fn save(
     if dir.is_dir() {
         return Ok(dir); // this step is already saved (e.g. periodic and final coincide)
     }
+    // An earlier write that failed (a full disk) or crashed left its temporary folder: it
+    // holds the space this one needs.
+    clear_leftovers(&folder)?;
     let tmp = folder.join(format!(".{name}.tmp"));
-    if tmp.exists() {
-        std::fs::remove_dir_all(&tmp).map_err(|e| TrainError::io("clear", &tmp, e))?;
-    }
     std::fs::create_dir(&tmp).map_err(|e| TrainError::io("create", &tmp, e))?;
-    let model_bytes = weight_bytes(model, &dir, "the model")?;
+    let written = write_into(&tmp, &dir, model, average, optimizer, state, config);
+    if written.is_err() {
+        let _ = std::fs::remove_dir_all(&tmp);
+    }
+    written?;
+    std::fs::rename(&tmp, &dir).map_err(|e| TrainError::io("rename into", &dir, e))?;
+    write_atomic(&folder.join(LATEST_FILE), format!("{name}\n").as_bytes())?;
+    sync_dir(&folder)?;
+    prune(&folder, keep, &name)?;
+    Ok(dir)
+}
+
+/// Removes what an unfinished save or deletion left in the checkpoints `folder`: temporary
+/// `.step-*.tmp` folders and half-deleted `.trash-*` ones.
+fn clear_leftovers(folder: &Path) -> Result<()> {
+    for e in std::fs::read_dir(folder).map_err(|e| TrainError::io("read", folder, e))? {
+        let path = e.map_err(|e| TrainError::io("read", folder, e))?.path();
+        let name = path.file_name().map(|n| n.to_string_lossy().into_owned());
+        if name.is_some_and(|n| {
+            n.starts_with(".trash-") || (n.starts_with(".step-") && n.ends_with(".tmp"))
+        }) {
+            std::fs::remove_dir_all(&path).map_err(|e| TrainError::io("clear", &path, e))?;
+        }
+    }
+    Ok(())
+}
+
+/// Writes a checkpoint's files into the temporary folder `tmp` (of the checkpoint `dir`).
+fn write_into(
+    tmp: &Path,
+    dir: &Path,
+    model: &MonobaModel,
+    average: Option<&MonobaModel>,
+    optimizer: &ModuleOptimizer,
+    state: &TrainState,
+    config: &TrainConfig,
+) -> Result<()> {
+    let model_bytes = weight_bytes(model, dir, "the model")?;
     let average_bytes = average
-        .map(|a| weight_bytes(a, &dir, "the weights' average"))
+        .map(|a| weight_bytes(a, dir, "the weights' average"))
         .transpose()?;
     let optim_bytes = optimizer
         .into_bytes()
-        .map_err(|e| TrainError::checkpoint(&dir, format!("serialising the optimiser: {e}")))?;
+        .map_err(|e| TrainError::checkpoint(dir, format!("serialising the optimiser: {e}")))?;
     write_synced(&tmp.join(MODEL_FILE), &model_bytes)?;
     write_synced(&tmp.join(OPTIMIZER_FILE), &optim_bytes)?;
     if let Some(bytes) = &average_bytes {
@@ -173,12 +215,7 @@ pub fn save(
             .expect("serialisable")
             .as_bytes(),
     )?;
-    sync_dir(&tmp)?;
-    std::fs::rename(&tmp, &dir).map_err(|e| TrainError::io("rename into", &dir, e))?;
-    write_atomic(&folder.join(LATEST_FILE), format!("{name}\n").as_bytes())?;
-    sync_dir(&folder)?;
-    prune(&folder, keep, &name)?;
-    Ok(dir)
+    sync_dir(tmp)
 }
 
 fn weight_bytes(model: &MonobaModel, dir: &Path, what: &str) -> Result<Bytes> {
@@ -269,16 +306,6 @@ fn prune(folder: &Path, keep: usize, newest: &str) -> Result<()> {
         let trash = folder.join(format!(".trash-{name}"));
         std::fs::rename(&d, &trash).map_err(|e| TrainError::io("rename", &d, e))?;
         std::fs::remove_dir_all(&trash).map_err(|e| TrainError::io("remove", &trash, e))?;
-    }
-    // Leftovers of a crash: unfinished temporary checkpoints and half-deleted old ones.
-    for e in std::fs::read_dir(folder).map_err(|e| TrainError::io("read", folder, e))? {
-        let path = e.map_err(|e| TrainError::io("read", folder, e))?.path();
-        let name = path.file_name().map(|n| n.to_string_lossy().into_owned());
-        if name.is_some_and(|n| {
-            n.starts_with(".trash-") || (n.starts_with(".step-") && n.ends_with(".tmp"))
-        }) {
-            let _ = std::fs::remove_dir_all(&path);
-        }
     }
     Ok(())
 }
