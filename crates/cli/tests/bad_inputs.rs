@@ -386,3 +386,70 @@ fn a_checkpoint_that_meets_a_full_disk_leaves_no_temporary_folder_behind() {
     assert!(said.contains("step-00000002"), "{said}");
     assert_eq!(common::latest_step(&run), 4);
 }
+
+#[cfg(target_os = "linux")]
+#[test]
+fn predict_on_a_full_disk_leaves_its_earlier_outputs_whole_and_no_half_files() {
+    let dir = tempfile::tempdir().unwrap();
+    let (world, prepared) = common::tiny_world(dir.path());
+    let run = dir.path().join("run");
+    ok(monoba(&[
+        "train",
+        "--data",
+        s(&prepared),
+        "--run",
+        s(&run),
+        "--width",
+        "48",
+        "--height",
+        "16",
+        "--channel-divisor",
+        "8",
+        "--batch-size",
+        "2",
+        "--max-steps",
+        "1",
+    ]));
+    let frames = world.join("2011_09_26/2011_09_26_drive_0001_sync/image_02/data");
+    let out = dir.path().join("pred");
+    let predict = |what: &[&str]| {
+        let mut c = monoba(&["predict", "--checkpoint", s(&run), "--input", s(&frames)]);
+        c.args(["--out", s(&out)]).args(what);
+        c
+    };
+    ok(predict(&[]));
+    let snapshot = || {
+        let mut files: Vec<(String, Vec<u8>)> = std::fs::read_dir(&out)
+            .unwrap()
+            .map(|e| e.unwrap().path())
+            .map(|p| {
+                (
+                    p.file_name().unwrap().to_string_lossy().into_owned(),
+                    std::fs::read(p).unwrap(),
+                )
+            })
+            .collect();
+        files.sort();
+        files
+    };
+    let before = snapshot();
+    assert!(before.iter().any(|(n, _)| n == "disparities.npy"));
+    // Each kind of output in turn meets a disk that takes only part of it.
+    for what in [
+        &["--npy", "false", "--stack", "false"][..],
+        &["--png", "false", "--stack", "false"][..],
+        &["--png", "false", "--npy", "false"][..],
+    ] {
+        let mut c = predict(what);
+        with_file_size_limit(&mut c, 200);
+        let err = refused(c);
+        assert!(
+            err.contains("writing") && err.contains("File too large"),
+            "{err}"
+        );
+        assert!(
+            snapshot() == before,
+            "the earlier outputs are whole, nothing else is left ({what:?})"
+        );
+    }
+}

@@ -28,3 +28,18 @@ pub fn create_parent(path: &Path) -> Result<()> {
         None => Ok(()),
     }
 }
+
+/// Writes `path` by `write` into a temporary sibling, then renames it into place: a write that
+/// fails (a full disk) leaves an earlier file of that name as it was, nothing half-written
+/// under it, and no temporary file.
+pub fn replace_file<T>(path: &Path, write: impl FnOnce(&Path) -> Result<T>) -> Result<T> {
+    let tmp = monoba_eval::arrays::temp_path_for(path);
+    let written = write(&tmp).and_then(|v| {
+        std::fs::rename(&tmp, path).with_context(|| format!("renaming into {}", path.display()))?;
+        Ok(v)
+    });
+    if written.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    written.with_context(|| format!("writing {}", path.display()))
+}

@@ -90,7 +90,7 @@ fn check_unbroken(split: &Path) -> Result<()> {
 
 fn write(path: &Path, text: &str) -> Result<()> {
     create_parent(path)?;
-    std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))
+    super::replace_file(path, |tmp| Ok(std::fs::write(tmp, text)?))
 }
 
 pub fn run(args: Args) -> Result<()> {
@@ -172,7 +172,7 @@ pub fn run(args: Args) -> Result<()> {
         let arr = ndarray::Array3::from_shape_vec((next_from_current.len(), 4, 4), values)
             .expect("N-1 x 4 x 4 values");
         create_parent(p)?;
-        ndarray_npy::write_npy(p, &arr).with_context(|| format!("writing {}", p.display()))?;
+        super::replace_file(p, |tmp| Ok(ndarray_npy::write_npy(tmp, &arr)?))?;
         wrote.push(p.display().to_string());
     }
     if let Some(dir) = &args.snippets {

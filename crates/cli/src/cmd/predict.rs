@@ -3,6 +3,8 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
+
+use super::replace_file;
 use image::RgbImage;
 use monoba_data::prepare::scale_intrinsics;
 use monoba_data::sources::read_intrinsics;
@@ -299,9 +301,9 @@ pub fn run(args: Args) -> Result<()> {
                 let colours = colorize_inverse_depth(&disp.resized(h, w));
                 if args.png {
                     let p = args.out.join(format!("{name}_disp.png"));
-                    colours
-                        .save(&p)
-                        .with_context(|| format!("writing {}", p.display()))?;
+                    replace_file(&p, |tmp| {
+                        Ok(colours.save_with_format(tmp, image::ImageFormat::Png)?)
+                    })?;
                 }
                 if let Some((out, rate)) = &video_out {
                     if depth_video.is_none() {
@@ -331,13 +333,12 @@ pub fn run(args: Args) -> Result<()> {
                 let p = args.out.join(format!("{name}_depth.npy"));
                 let arr = ndarray::Array2::from_shape_vec((h, w), depth.data.clone())
                     .expect("h x w values");
-                ndarray_npy::write_npy(&p, &arr)
-                    .with_context(|| format!("writing {}", p.display()))?;
+                replace_file(&p, |tmp| Ok(ndarray_npy::write_npy(tmp, &arr)?))?;
             }
             if args.ply {
                 let k = k.as_ref().expect("clap requires --intrinsics");
                 let p = args.out.join(format!("{name}.ply"));
-                points += write_ply(&p, &depth, img, k)
+                points += replace_file(&p, |tmp| Ok(write_ply(tmp, &depth, img, k)?))
                     .with_context(|| format!("point cloud of {source}"))?;
             }
             if args.stack {
@@ -360,17 +361,17 @@ pub fn run(args: Args) -> Result<()> {
         let data: Vec<f32> = stack.iter().flat_map(|m| m.data.iter().copied()).collect();
         let arr = Array3::from_shape_vec((stack.len(), h, w), data).expect("N x h x w values");
         let p = args.out.join("disparities.npy");
-        ndarray_npy::write_npy(&p, &arr).with_context(|| format!("writing {}", p.display()))?;
+        replace_file(&p, |tmp| Ok(ndarray_npy::write_npy(tmp, &arr)?))?;
     }
     if !metric.is_empty() {
         let (h, w) = (metric[0].height, metric[0].width);
         let data: Vec<f32> = metric.iter().flat_map(|m| m.data.iter().copied()).collect();
         let arr = Array3::from_shape_vec((metric.len(), h, w), data).expect("N x h x w values");
         let p = args.out.join("depths.npy");
-        ndarray_npy::write_npy(&p, &arr).with_context(|| format!("writing {}", p.display()))?;
+        replace_file(&p, |tmp| Ok(ndarray_npy::write_npy(tmp, &arr)?))?;
         let p = args.out.join("scales.txt");
         let lines = oxts.as_ref().map_or(&scales, |(_, lines)| lines);
-        std::fs::write(&p, lines).with_context(|| format!("writing {}", p.display()))?;
+        replace_file(&p, |tmp| Ok(std::fs::write(tmp, lines)?))?;
     }
     println!(
         "predicted {} images with {} into {} in {:.2} s{video_note}{}",
