@@ -453,3 +453,35 @@ fn predict_on_a_full_disk_leaves_its_earlier_outputs_whole_and_no_half_files() {
         );
     }
 }
+
+#[cfg(target_os = "linux")]
+#[test]
+fn prepare_on_a_full_disk_says_write_and_leaves_no_half_frame() {
+    let dir = tempfile::tempdir().unwrap();
+    let world = dir.path().join("world");
+    monoba_testkit::tiny_world(&world);
+    let out = dir.path().join("prepared");
+    // Frames of the world's own size: a few KB each, more than the disk still takes.
+    let mut c = monoba(&["prepare", "--kitti-raw", s(&world), "--out", s(&out)]);
+    c.args(["--width", "128", "--height", "40"]);
+    with_file_size_limit(&mut c, 2000);
+    let err = refused(c);
+    assert!(
+        err.contains("cannot write") && err.contains("File too large") && !err.contains("decode"),
+        "{err}"
+    );
+    fn frames(d: &Path, found: &mut Vec<std::path::PathBuf>) {
+        for e in std::fs::read_dir(d).unwrap() {
+            let p = e.unwrap().path();
+            if p.is_dir() {
+                frames(&p, found);
+            } else if p.extension().is_some_and(|x| x == "png") {
+                found.push(p);
+            }
+        }
+    }
+    let mut written = Vec::new();
+    frames(&out, &mut written);
+    let half: Vec<_> = written.iter().filter(|p| image::open(p).is_err()).collect();
+    assert!(half.is_empty(), "half-written frames: {half:?}");
+}

@@ -15,6 +15,8 @@ pub enum DataError {
     },
     #[error("{}: cannot decode image: {message}", path.display())]
     Image { path: PathBuf, message: String },
+    #[error("cannot write {}: {message}", path.display())]
+    Write { path: PathBuf, message: String },
     #[error("invalid {name} = {value}: {reason}")]
     BadOption {
         name: &'static str,

@@ -419,10 +419,14 @@ pub fn prepare(
                 } else {
                     resized.save(&path)
                 };
-                saved.map_err(|e| DataError::Image {
-                    path: path.clone(),
-                    message: format!("cannot write: {e}"),
-                })?;
+                if let Err(e) = saved {
+                    // No half frame is left under its name (the folder stays marked partial).
+                    let _ = std::fs::remove_file(&path);
+                    return Err(DataError::Write {
+                        path: path.clone(),
+                        message: e.to_string(),
+                    });
+                }
                 on_frame();
                 Ok(Written {
                     thumb: keep_thumbnails.then(|| {
