@@ -485,3 +485,48 @@ fn prepare_on_a_full_disk_says_write_and_leaves_no_half_frame() {
     let half: Vec<_> = written.iter().filter(|p| image::open(p).is_err()).collect();
     assert!(half.is_empty(), "half-written frames: {half:?}");
 }
+
+#[test]
+fn prepare_frames_reports_a_gap_in_the_numbers_and_counts_what_it_wrote() {
+    let dir = tempfile::tempdir().unwrap();
+    let world = dir.path().join("world");
+    monoba_testkit::tiny_world(&world);
+    let source = world.join("2011_09_26/2011_09_26_drive_0001_sync/image_02/data");
+    // Frames 0-2 and 5-7 of the drive: 3 and 4 are missing.
+    let frames = dir.path().join("frames");
+    std::fs::create_dir_all(&frames).unwrap();
+    for i in [0, 1, 2, 5, 6, 7] {
+        let name = format!("{i:010}.png");
+        std::fs::copy(source.join(&name), frames.join(&name)).unwrap();
+    }
+    let k = dir.path().join("K.txt");
+    std::fs::write(&k, "100 100 64 20\n").unwrap();
+    let out = dir.path().join("prepared");
+    let said = ok(monoba(&[
+        "prepare",
+        "--frames",
+        s(&frames),
+        "--intrinsics",
+        s(&k),
+        "--out",
+        s(&out),
+        "--width",
+        "48",
+        "--height",
+        "16",
+        "--val-percent",
+        "0",
+    ]));
+    assert!(said.contains("frames 3-4 missing"), "{said}");
+    assert!(
+        said.contains("6 frames written, 0 static removed, 2 train"),
+        "{said}"
+    );
+    let train = std::fs::read_to_string(out.join("train.txt")).unwrap();
+    assert!(
+        train
+            .lines()
+            .all(|l| !(l.contains("0000000002") && l.contains("0000000005"))),
+        "no snippet spans the gap: {train}"
+    );
+}

@@ -442,7 +442,6 @@ pub fn prepare(
                 })
             })
             .collect::<Result<_>>()?;
-        summary.frames_written += written.len();
         // Static frames, by the most reliable rule available for this sequence.
         let mut keep = vec![true; seq.frames.len()];
         match static_by {
@@ -476,7 +475,9 @@ pub fn prepare(
             }
         }
         for (i, wr) in written.iter().enumerate() {
-            if !keep[i] {
+            if keep[i] {
+                summary.frames_written += 1;
+            } else {
                 std::fs::remove_file(&wr.path).map_err(|e| DataError::io("remove", &wr.path, e))?;
                 summary.static_frames_removed += 1;
             }
@@ -510,8 +511,7 @@ pub fn prepare(
     if train.is_empty() {
         return Err(DataError::NoSnippets(format!(
             "{} frames kept but no {}-frame snippet left for training",
-            summary.frames_written - summary.static_frames_removed,
-            config.snippet_frames
+            summary.frames_written, config.snippet_frames
         )));
     }
     summary.train_snippets = train.len();

@@ -304,16 +304,39 @@ pub fn folder_sequence_with(dir: &Path, camera: &Camera) -> Result<Sequence> {
         intrinsics: camera.at(width, height),
         width,
         height,
-        frames: images
-            .into_iter()
-            .enumerate()
-            .map(|(i, image)| Frame {
-                id: i as u32,
-                image,
-                speed_mps: None,
-            })
-            .collect(),
+        frames: {
+            let ids = numbered_ids(&images).unwrap_or_else(|| (0..images.len() as u32).collect());
+            images
+                .into_iter()
+                .zip(ids)
+                .map(|(image, id)| Frame {
+                    id,
+                    image,
+                    speed_mps: None,
+                })
+                .collect()
+        },
     })
+}
+
+/// The frames' numbers, when every name (sorted) ends in one and they count up by one with
+/// gaps (`0000.png … 0009.png, 0013.png …`): a missing number is then a gap no snippet may
+/// span, as in a KITTI drive. `None` (number them in name order) for names without numbers,
+/// numbers out of name order, or frames numbered in steps (a folder of every other frame).
+fn numbered_ids(images: &[PathBuf]) -> Option<Vec<u32>> {
+    let ids: Vec<u32> = images
+        .iter()
+        .map(|p| {
+            let stem = p.file_stem()?.to_str()?;
+            let digits = stem.len() - stem.trim_end_matches(|c: char| c.is_ascii_digit()).len();
+            stem[stem.len() - digits..].parse().ok()
+        })
+        .collect::<Option<_>>()?;
+    let steps: Vec<u32> = ids
+        .windows(2)
+        .map(|w| w[1].checked_sub(w[0]))
+        .collect::<Option<_>>()?;
+    (steps.iter().all(|&d| d >= 1) && steps.iter().min().is_none_or(|&d| d == 1)).then_some(ids)
 }
 
 /// How `prepare --video` picks which decoded frames become the sequence.
@@ -660,4 +683,28 @@ pub fn parse_cityscapes_camera(path: &Path, text: &str) -> Result<[f64; 9]> {
     };
     let (fx, fy, u0, v0) = (get("fx")?, get("fy")?, get("u0")?, get("v0")?);
     Ok([fx, 0.0, u0, 0.0, fy, v0, 0.0, 0.0, 1.0])
+}
+
+#[cfg(test)]
+mod tests {
+    use super::numbered_ids;
+    use std::path::PathBuf;
+
+    fn names(n: &[&str]) -> Vec<PathBuf> {
+        n.iter()
+            .map(|s| PathBuf::from(format!("/f/{s}.png")))
+            .collect()
+    }
+
+    #[test]
+    fn numbered_frames_keep_their_numbers_so_a_gap_shows() {
+        let with_gap = names(&["frame_0008", "frame_0009", "frame_0013", "frame_0014"]);
+        assert_eq!(numbered_ids(&with_gap), Some(vec![8, 9, 13, 14]));
+        // Every other frame of a video, or names without numbers: numbered in name order.
+        assert_eq!(numbered_ids(&names(&["0000", "0002", "0004"])), None);
+        assert_eq!(numbered_ids(&names(&["a", "b"])), None);
+        // Numbers out of name order (`10` sorts before `9`) are no frame order.
+        assert_eq!(numbered_ids(&names(&["f10", "f9"])), None);
+        assert_eq!(numbered_ids(&names(&["7"])), Some(vec![7]));
+    }
 }
