@@ -530,3 +530,50 @@ fn prepare_frames_reports_a_gap_in_the_numbers_and_counts_what_it_wrote() {
         "no snippet spans the gap: {train}"
     );
 }
+
+#[cfg(target_os = "linux")]
+#[test]
+fn export_on_a_full_disk_keeps_the_old_model_and_leaves_no_temporary_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let (_, prepared) = common::tiny_world(dir.path());
+    let run = dir.path().join("run");
+    ok(monoba(&[
+        "train",
+        "--data",
+        s(&prepared),
+        "--run",
+        s(&run),
+        "--width",
+        "48",
+        "--height",
+        "16",
+        "--channel-divisor",
+        "8",
+        "--batch-size",
+        "2",
+        "--max-steps",
+        "1",
+    ]));
+    let onnx = dir.path().join("depth.onnx");
+    let export = || monoba(&["export", "--checkpoint", s(&run), "--onnx", s(&onnx)]);
+    ok(export());
+    let before = std::fs::read(&onnx).unwrap();
+    let mut c = export();
+    with_file_size_limit(&mut c, before.len() as u64 / 2);
+    let err = refused(c);
+    assert!(
+        err.contains("depth.onnx") && err.contains("File too large"),
+        "{err}"
+    );
+    assert_eq!(
+        std::fs::read(&onnx).unwrap(),
+        before,
+        "the old model is intact"
+    );
+    let left: Vec<_> = std::fs::read_dir(dir.path())
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .filter(|n| n.contains("onnx") && n != "depth.onnx")
+        .collect();
+    assert!(left.is_empty(), "no temporary file is left: {left:?}");
+}
