@@ -577,3 +577,50 @@ fn export_on_a_full_disk_keeps_the_old_model_and_leaves_no_temporary_file() {
         .collect();
     assert!(left.is_empty(), "no temporary file is left: {left:?}");
 }
+
+#[test]
+fn a_latest_file_that_points_out_of_the_run_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let (_, prepared) = common::tiny_world(dir.path());
+    let run = dir.path().join("run");
+    ok(monoba(&[
+        "train",
+        "--data",
+        s(&prepared),
+        "--run",
+        s(&run),
+        "--width",
+        "48",
+        "--height",
+        "16",
+        "--channel-divisor",
+        "8",
+        "--batch-size",
+        "2",
+        "--max-steps",
+        "1",
+    ]));
+    // A copy of the checkpoint outside the run, which `latest` must not reach.
+    let outside = dir.path().join("step-00000001");
+    std::fs::create_dir_all(&outside).unwrap();
+    for e in std::fs::read_dir(run.join("checkpoints/step-00000001")).unwrap() {
+        let p = e.unwrap().path();
+        std::fs::copy(&p, outside.join(p.file_name().unwrap())).unwrap();
+    }
+    for name in ["../../step-00000001", &outside.display().to_string()] {
+        std::fs::write(run.join("checkpoints/latest"), format!("{name}\n")).unwrap();
+        let err = refused(monoba(&[
+            "predict",
+            "--checkpoint",
+            s(&run),
+            "--input",
+            s(&prepared.join("2011_09_26_drive_0001_sync_02/0000000000.png")),
+            "--out",
+            s(&dir.path().join("pred")),
+        ]));
+        assert!(
+            err.contains("latest") && err.contains("not a `step-*` checkpoint folder of this run"),
+            "{err}"
+        );
+    }
+}

@@ -250,7 +250,24 @@ pub fn list(run: &Path) -> Result<Vec<PathBuf>> {
 pub fn latest_dir(run: &Path) -> Result<Option<PathBuf>> {
     let latest = checkpoints_dir(run).join(LATEST_FILE);
     Ok(match std::fs::read_to_string(&latest) {
-        Ok(name) => Some(checkpoints_dir(run).join(name.trim())),
+        Ok(name) => {
+            let name = name.trim();
+            // Only a checkpoint of this run: one `step-*` folder name, no path that leaves it.
+            let one_step_folder = name.starts_with("step-")
+                && Path::new(name).components().count() == 1
+                && !name.contains(['/', '\\']);
+            if !one_step_folder {
+                return Err(TrainError::checkpoint(
+                    &latest,
+                    format!(
+                        "names `{name}`, not a `step-*` checkpoint folder of this run; write the \
+                         newest step folder's name into it, or delete it to resume from the \
+                         newest complete checkpoint"
+                    ),
+                ));
+            }
+            Some(checkpoints_dir(run).join(name))
+        }
         Err(_) => list(run)?.pop(),
     })
 }
