@@ -8,7 +8,7 @@ mod cmd;
 mod device;
 mod progress;
 
-use clap::{Parser, Subcommand};
+use clap::{CommandFactory, FromArgMatches, Parser, Subcommand};
 
 #[derive(Parser)]
 #[command(
@@ -62,7 +62,10 @@ fn quiet_on_closed_pipe() {
 }
 
 fn main() {
-    let cli = Cli::parse();
+    // A negative value is read as a value (`--learning-rate -1`), to be refused by its meaning
+    // as `--learning-rate=-1` is, not as an unknown flag.
+    let command = Cli::command().mut_subcommands(|c| c.allow_negative_numbers(true));
+    let cli = Cli::from_arg_matches(&command.get_matches()).unwrap_or_else(|e| e.exit());
     // The commands that pipe frames into ffmpeg keep SIGPIPE ignored: an encoder that stops
     // reading (a full disk) is then an error that quotes it, not a silent death by signal.
     if !matches!(cli.command, Command::Predict(_) | Command::Demo(_)) {

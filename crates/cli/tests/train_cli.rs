@@ -442,8 +442,15 @@ fn objective_weights_are_flags_and_bad_ones_are_named_before_anything_is_read() 
     for (flag, name) in [
         ("--depth-consistency-weight=-1", "depth consistency weight"),
         ("--smoothness-weight=NaN", "smoothness weight"),
+        // A negative value after a space is a value too, refused by its meaning.
+        ("--learning-rate -1", "learning rate"),
+        (
+            "--depth-consistency-weight -0.5",
+            "depth consistency weight",
+        ),
     ] {
-        let out = monoba(&["train", "--data", s(&missing), "--run", s(&run), flag])
+        let out = monoba(&["train", "--data", s(&missing), "--run", s(&run)])
+            .args(flag.split(' '))
             .output()
             .unwrap();
         let err = String::from_utf8_lossy(&out.stderr);

@@ -372,8 +372,16 @@ impl TrainConfig {
             value: format!("{path}={value}"),
             reason,
         };
-        let parsed: Value =
-            serde_json::from_str(value).unwrap_or_else(|_| Value::String(value.to_string()));
+        let parsed: Value = match serde_json::from_str(value) {
+            Ok(v) => v,
+            // A number JSON cannot hold (`1e400`) is said so, not taken for a string.
+            Err(_) if value.trim().parse::<f64>().is_ok_and(f64::is_infinite) => {
+                return Err(bad_key(format!(
+                    "`{value}` is beyond the range of a 64-bit float"
+                )))
+            }
+            Err(_) => Value::String(value.to_string()),
+        };
         let mut tree = serde_json::to_value(&*self).expect("a config always serialises");
         let mut slot = &mut tree;
         let mut walked = Vec::new();
@@ -393,9 +401,24 @@ impl TrainConfig {
             })?;
             walked.push(key);
         }
+        let group = slot.is_object().then(|| {
+            let keys: Vec<String> = slot
+                .as_object()
+                .map(|o| o.keys().cloned().collect())
+                .unwrap_or_default();
+            keys.join(", ")
+        });
+        let not_an_object = !parsed.is_object();
         *slot = parsed;
-        *self = serde_json::from_value(tree)
-            .map_err(|e| bad_key(format!("the value does not fit the setting: {e}")))?;
+        *self =
+            serde_json::from_value(tree).map_err(|e| match group.filter(|_| not_an_object) {
+                // serde names the settings group by an internal type: say what it holds instead.
+                Some(keys) => bad_key(format!(
+                    "`{path}` is a group of settings ({keys}): give a JSON object of them, or set \
+                 one as `{path}.<setting>=<value>`"
+                )),
+                None => bad_key(format!("the value does not fit the setting: {e}")),
+            })?;
         Ok(())
     }
 }
@@ -862,5 +885,21 @@ mod tests {
         assert!(misfit.contains("batch_size"), "{misfit}");
         let into_value = c.set("seed.x", "1").unwrap_err().to_string();
         assert!(into_value.contains("seed"), "{into_value}");
+        // A group given a plain value names what it holds, not serde's internal type.
+        let group = c.set("objective", "5").unwrap_err().to_string();
+        assert!(
+            group.contains("group of settings") && group.contains("clip_loss"),
+            "{group}"
+        );
+        assert!(!group.contains("Serde"), "{group}");
+        // A number beyond f64 is said to be one, not taken for a string.
+        let huge = c
+            .set("schedule.learning_rate", "1e400")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            huge.contains("beyond the range of a 64-bit float"),
+            "{huge}"
+        );
     }
 }
