@@ -1239,3 +1239,69 @@ fn a_frame_that_turns_unreadable_mid_run_stops_training_with_a_checkpoint_to_res
     );
     assert_eq!(latest_step(&run), 40);
 }
+
+#[test]
+fn resume_refuses_a_budget_behind_the_run_and_other_data() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (world, prepared) = world(tmp.path());
+    let run = tmp.path().join("run");
+    ok(monoba(&train_args(&prepared, &run, "6")));
+    let saved = std::fs::read_to_string(run.join("config.json")).unwrap();
+    let mut behind = train_args(&prepared, &run, "3");
+    behind.push("--resume");
+    let out = monoba(&behind).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("--max-steps") && err.contains("at step 6 already"),
+        "{err}"
+    );
+    assert_eq!(
+        std::fs::read_to_string(run.join("config.json")).unwrap(),
+        saved
+    );
+    // The same world prepared with another split: other snippets, another epoch.
+    let other = tmp.path().join("other");
+    ok(monoba(&[
+        "prepare",
+        "--kitti-raw",
+        s(&world),
+        "--out",
+        s(&other),
+        "--width",
+        "48",
+        "--height",
+        "16",
+        "--val-percent",
+        "50",
+    ]));
+    let mut moved = train_args(&other, &run, "8");
+    moved.push("--resume");
+    let out = monoba(&moved).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("train.txt") && err.contains("--resume takes the run's own --data"),
+        "{err}"
+    );
+    assert_eq!(latest_step(&run), 6, "nothing was trained");
+    // The run's own data resumes.
+    let mut own = train_args(&prepared, &run, "8");
+    own.push("--resume");
+    ok(monoba(&own));
+    assert_eq!(latest_step(&run), 8);
+}
+
+#[test]
+fn a_train_that_fails_at_its_start_leaves_no_run_folder() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (_, prepared) = world(tmp.path());
+    // Snippets too small for the network's input: refused once the data is read.
+    std::fs::write(prepared.join("train.txt"), "").unwrap();
+    let run = tmp.path().join("run");
+    let out = monoba(&train_args(&prepared, &run, "2")).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(err.contains("train.txt"), "{err}");
+    assert!(!run.exists(), "the run folder it made is gone: {err}");
+}

@@ -52,6 +52,11 @@ pub struct TrainState {
     pub elapsed_seconds: f64,
     /// The objective of the last step (none before the first).
     pub last_loss: Option<f64>,
+    /// The training snippets the run draws its batches from (checked on resume: another
+    /// number changes the epochs' length and order); `None` in checkpoints written before
+    /// it was kept.
+    #[serde(default)]
+    pub train_snippets: Option<usize>,
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize)]

@@ -316,7 +316,26 @@ impl<'a> Run<'a> {
         Ok(())
     }
 
+    /// [`Self::start_in`], and a run folder this start created is removed again when the
+    /// start fails: a failed start leaves no folder of a lock and a config behind.
     fn start(
+        config: &TrainConfig,
+        data: &Path,
+        run: &Path,
+        eval: Option<&'a EvalSet>,
+        device: &Device,
+        weights: Option<&Checkpoint>,
+        group: Group,
+    ) -> Result<Self> {
+        let created = group.is_leader() && !run.exists();
+        let started = Self::start_in(config, data, run, eval, device, weights, group);
+        if started.is_err() && created {
+            let _ = std::fs::remove_dir_all(run);
+        }
+        started
+    }
+
+    fn start_in(
         config: &TrainConfig,
         data: &Path,
         run: &Path,
@@ -360,6 +379,7 @@ impl<'a> Run<'a> {
             seed: config.seed,
             elapsed_seconds: 0.0,
             last_loss: None,
+            train_snippets: None,
         };
         let average = config.schedule.weight_average_decay.map(|_| model.clone());
         let start = Start {
@@ -477,7 +497,7 @@ impl<'a> Run<'a> {
             model,
             average,
             optim,
-            state,
+            mut state,
             resumed_from,
             lock,
             notes: start_notes,
@@ -491,12 +511,6 @@ impl<'a> Run<'a> {
                     config.batch_size
                 ),
             });
-        }
-        if group.is_leader() {
-            write_atomic(
-                &run.join(checkpoint::CONFIG_FILE),
-                config.to_json().as_bytes(),
-            )?;
         }
         let cache = config.system.cache_mib;
         let train_set = Arc::new(SnippetDataset::open(data, "train.txt", cache)?);
@@ -565,6 +579,37 @@ impl<'a> Run<'a> {
         }
         let budget = &config.budget;
         let total_steps = (budget.epochs * per_epoch).min(budget.max_steps.unwrap_or(usize::MAX));
+        if let Some(n) = state.train_snippets.filter(|&n| n != train_set.len()) {
+            return Err(TrainError::bad_input(
+                &data.join("train.txt"),
+                format!(
+                    "{} training snippets, and the run resumed trained on {n}: --resume takes \
+                     the run's own --data (to train on other data, start a new run with \
+                     --init-from {})",
+                    train_set.len(),
+                    run.display()
+                ),
+            ));
+        }
+        if state.step > 0 && budget.max_steps.is_some_and(|m| m < state.step) {
+            return Err(TrainError::BadConfig {
+                name: "--max-steps",
+                value: budget.max_steps.unwrap_or(0).to_string(),
+                reason: format!(
+                    "the run is at step {} already: give more steps, or none to keep its budget",
+                    state.step
+                ),
+            });
+        }
+        state.train_snippets = Some(train_set.len());
+        // Written once the data and the budget are known to fit: a start that fails leaves the
+        // saved config as it was.
+        if group.is_leader() {
+            write_atomic(
+                &run.join(checkpoint::CONFIG_FILE),
+                config.to_json().as_bytes(),
+            )?;
+        }
         let log = if group.is_leader() {
             let (log, log_note) = RunLog::open(run, resumed_from.as_ref().map(|_| state.step))?;
             notes.extend(log_note);
