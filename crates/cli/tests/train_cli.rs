@@ -1305,3 +1305,41 @@ fn a_train_that_fails_at_its_start_leaves_no_run_folder() {
     assert!(err.contains("train.txt"), "{err}");
     assert!(!run.exists(), "the run folder it made is gone: {err}");
 }
+
+#[test]
+fn a_config_missing_a_part_is_refused_naming_it() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (_, prepared) = world(tmp.path());
+    let run = tmp.path().join("run");
+    ok(monoba(&train_args(&prepared, &run, "1")));
+    let saved: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(run.join("config.json")).unwrap()).unwrap();
+    let mut partial = saved.clone();
+    partial.as_object_mut().unwrap().remove("objective");
+    let file = tmp.path().join("partial.json");
+    std::fs::write(&file, partial.to_string()).unwrap();
+    let again = tmp.path().join("again");
+    let train = |config: &Path| {
+        monoba(&[
+            "train",
+            "--data",
+            s(&prepared),
+            "--run",
+            s(&again),
+            "--config",
+            s(config),
+            "--max-steps",
+            "1",
+        ])
+    };
+    let out = train(&file).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("partial.json") && err.contains("no `objective` part"),
+        "{err}"
+    );
+    assert!(!again.exists());
+    // The whole config trains.
+    ok(train(&run.join("config.json")));
+}
