@@ -198,16 +198,49 @@ pub fn parse_intrinsics(path: &Path, text: &str) -> Result<[f64; 9]> {
             message: format!("{} = {} is not a finite number", NAMES[i], k[i]),
         });
     }
+    let bad = |message: String| DataError::BadInput {
+        path: path.to_path_buf(),
+        message,
+    };
     if !(k[0] > 0.0 && k[4] > 0.0) {
+        return Err(bad(format!(
+            "focal lengths must be positive, got fx = {}, fy = {}{}",
+            k[0],
+            k[4],
+            if numbers.len() == 4 {
+                " (4 numbers are read as `fx fy cx cy`)"
+            } else {
+                ""
+            }
+        )));
+    }
+    // A pinhole camera matrix's last row is (0, 0, 1) and its k10 is 0 (Hartley & Zisserman,
+    // Sec. 6.1); anything else is another matrix, or one scaled as a whole.
+    for (i, want) in [(3, 0.0), (6, 0.0), (7, 0.0), (8, 1.0)] {
+        if (k[i] - want).abs() > 1e-9 {
+            return Err(bad(format!(
+                "{} = {} where a camera matrix has {want} (rows `fx s cx`, `0 fy cy`, `0 0 1`)",
+                NAMES[i], k[i]
+            )));
+        }
+    }
+    Ok(k)
+}
+
+/// Refuses intrinsics whose principal point lies outside `width x height` frames: intrinsics
+/// of another image size, most often (`path` is the calibration, for the message).
+pub fn check_principal_point(path: &Path, k: &[f64; 9], width: u32, height: u32) -> Result<()> {
+    let (cx, cy) = (k[2], k[5]);
+    if !(cx > 0.0 && cx < width as f64 && cy > 0.0 && cy < height as f64) {
         return Err(DataError::BadInput {
             path: path.to_path_buf(),
             message: format!(
-                "focal lengths must be positive, got fx = {}, fy = {}",
-                k[0], k[4]
+                "the principal point (cx, cy) = ({cx}, {cy}) lies outside the {width}x{height} \
+                 frames: intrinsics of another image size? (give them at the frames' size)"
             ),
         });
     }
-    Ok(k)
+    Ok(())
 }
 
 /// Image extensions of a custom frame folder.
@@ -301,7 +334,11 @@ pub fn folder_sequence_with(dir: &Path, camera: &Camera) -> Result<Sequence> {
             .to_string_lossy()
             .to_string(),
         drive: None,
-        intrinsics: camera.at(width, height),
+        intrinsics: {
+            let k = camera.at(width, height);
+            check_principal_point(dir, &k, width, height)?;
+            k
+        },
         width,
         height,
         frames: {
@@ -502,6 +539,7 @@ pub fn video_sequence(
         change_by_step,
         kept: kept.len(),
     };
+    check_principal_point(video, &camera.at(width, height), width, height)?;
     let k = crate::prepare::scale_intrinsics(&camera.at(width, height), (width, height), size);
     Ok((
         Sequence {
@@ -694,6 +732,42 @@ mod tests {
         n.iter()
             .map(|s| PathBuf::from(format!("/f/{s}.png")))
             .collect()
+    }
+
+    #[test]
+    fn intrinsics_that_cannot_be_a_camera_are_refused_naming_the_entry() {
+        use super::{check_principal_point, parse_intrinsics};
+        let p = std::path::Path::new("K.txt");
+        let k = parse_intrinsics(p, "100 0 50 0 100 20 0 0 1").unwrap();
+        check_principal_point(p, &k, 104, 32).unwrap();
+        let scaled = parse_intrinsics(p, "200 0 100 0 200 40 0 0 2")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            scaled.contains("k22 = 2") && scaled.contains("K.txt"),
+            "{scaled}"
+        );
+        let row = parse_intrinsics(p, "100 0 50 0 100 20 0.1 0 1")
+            .unwrap_err()
+            .to_string();
+        assert!(row.contains("k20 = 0.1"), "{row}");
+        // A 2x2 matrix: four numbers, read as fx fy cx cy.
+        let two = parse_intrinsics(p, "100 0\n0 100\n")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            two.contains("fy = 0") && two.contains("read as `fx fy cx cy`"),
+            "{two}"
+        );
+        // The principal point of a 1242x375 calibration on 104x32 frames.
+        let kitti = parse_intrinsics(p, "721.5 721.5 609.6 172.9").unwrap();
+        let off = check_principal_point(p, &kitti, 104, 32)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            off.contains("(609.6, 172.9) lies outside the 104x32 frames"),
+            "{off}"
+        );
     }
 
     #[test]

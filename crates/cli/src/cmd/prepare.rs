@@ -165,9 +165,13 @@ pub fn run(args: Args) -> Result<()> {
         anyhow::bail!("--frame-step 0: keep at least every frame (1)");
     }
     if let Some(fov) = args.horizontal_fov {
+        // A pinhole camera cannot see 180°, and past 170° its focal length is under 5 % of the
+        // frame's width (w / 2 / tan 85°): a lens that wide is a fisheye, which needs its
+        // calibration; below 1° no dashcam or phone lens.
         anyhow::ensure!(
-            fov.is_finite() && fov > 0.0 && fov < 180.0,
-            "--horizontal-fov {fov}: a field of view between 0 and 180 degrees"
+            fov.is_finite() && (1.0..=170.0).contains(&fov),
+            "--horizontal-fov {fov}: a pinhole camera's field of view, 1 to 170 degrees (a wider \
+             lens is a fisheye: give its calibration with --intrinsics)"
         );
     }
     // A video's frames are staged at the training size beside --out, then removed.
