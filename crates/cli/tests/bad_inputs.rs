@@ -624,3 +624,61 @@ fn a_latest_file_that_points_out_of_the_run_is_refused() {
         );
     }
 }
+
+#[test]
+fn messages_name_the_real_fault() {
+    let dir = tempfile::tempdir().unwrap();
+    let world = dir.path().join("world");
+    monoba_testkit::tiny_world(&world);
+    let frames = world.join("2011_09_26/2011_09_26_drive_0001_sync/image_02/data");
+    let out = dir.path().join("prepared");
+    // An OpenCV calibration without its camera matrix.
+    let yaml = dir.path().join("calib.yaml");
+    std::fs::write(
+        &yaml,
+        "%YAML:1.0\n---\nimage_width: 128\nimage_height: 40\n",
+    )
+    .unwrap();
+    let err = refused(monoba(&[
+        "prepare",
+        "--frames",
+        s(&frames),
+        "--intrinsics",
+        s(&yaml),
+        "--out",
+        s(&out),
+    ]));
+    assert!(
+        err.contains("calib.yaml") && err.contains("no `camera_matrix`"),
+        "{err}"
+    );
+    // A .npy where a text trajectory belongs.
+    let gt = dir.path().join("gt.txt");
+    std::fs::write(&gt, "1 0 0 0 0 1 0 0 0 0 1 0\n1 0 0 1 0 1 0 0 0 0 1 0\n").unwrap();
+    let npy = dir.path().join("poses.npy");
+    std::fs::write(&npy, monoba_testkit::npy_f4_bytes("(1, 4)", &[0u8; 16])).unwrap();
+    let err = refused(monoba(&["eval-pose", "--gt", s(&gt), "--pred", s(&npy)]));
+    assert!(
+        err.contains("poses.npy") && err.contains("not a text trajectory"),
+        "{err}"
+    );
+    // Frames too few for a validation snippet: prepare says so.
+    let k = dir.path().join("K.txt");
+    std::fs::write(&k, "100 100 64 20\n").unwrap();
+    let said = ok(monoba(&[
+        "prepare",
+        "--frames",
+        s(&frames),
+        "--intrinsics",
+        s(&k),
+        "--out",
+        s(&out),
+        "--width",
+        "48",
+        "--height",
+        "16",
+        "--val-percent",
+        "1",
+    ]));
+    assert!(said.contains("drew no validation snippet"), "{said}");
+}

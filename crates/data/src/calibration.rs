@@ -58,8 +58,21 @@ pub struct Calibration {
 /// Whether `text` is a YAML calibration (OpenCV's FileStorage or ROS's camera_info) rather
 /// than a plain list of numbers.
 pub fn is_yaml_calibration(text: &str) -> bool {
-    text.lines()
-        .any(|l| l.trim_start().starts_with("camera_matrix:"))
+    // OpenCV's header, or a key that OpenCV's calibration sample and ROS's camera_info write
+    // (a KITTI `P_rect_02:` line is a list of numbers, not one of these).
+    const KEYS: [&str; 7] = [
+        "camera_matrix:",
+        "image_width:",
+        "image_height:",
+        "camera_name:",
+        "distortion_model:",
+        "distortion_coefficients:",
+        "projection_matrix:",
+    ];
+    text.lines().any(|l| {
+        let l = l.trim_start();
+        l.starts_with("%YAML") || KEYS.iter().any(|k| l.starts_with(k))
+    })
 }
 
 fn bad(path: &Path, message: String) -> DataError {

@@ -26,7 +26,15 @@ pub const SNIPPET_LENGTH: usize = 5;
 fn read_text(path: &Path) -> Result<String> {
     std::fs::read_to_string(path).map_err(|e| EvalError::Read {
         path: path.to_path_buf(),
-        message: e.to_string(),
+        message: match e.kind() {
+            // A binary file where a text trajectory belongs: say what was expected.
+            std::io::ErrorKind::InvalidData => format!(
+                "not a text trajectory ({e}): the pose protocols read KITTI odometry poses \
+                 (12 numbers a line) or TUM lines (`t tx ty tz qx qy qz qw`), as \
+                 `monoba odometry` writes them; a .npy of poses is not one"
+            ),
+            _ => e.to_string(),
+        },
     })
 }
 

@@ -92,7 +92,10 @@ impl SnippetDataset {
         if snippets.is_empty() {
             return Err(TrainError::bad_input(
                 &root.join(list),
-                "holds no snippet (too few moving frames?)",
+                match list {
+                    "val.txt" => "holds no snippet: `prepare --val-percent` drew none from these frames",
+                    _ => "holds no snippet (too few moving frames, or all of them drawn for validation?)",
+                },
             ));
         }
         let mut frame_index: HashMap<(String, u32), usize> = HashMap::new();

@@ -114,6 +114,15 @@ fn oxts_scales(
     for entry in &list.entries {
         let drive = entry.drive_in(root);
         let camera = entry.side.camera();
+        let oxts_dir = drive.dir().join("oxts/data");
+        if !oxts_dir.is_dir() {
+            bail!(
+                "--scale-from-oxts: {} has no oxts ({} is missing); give --camera-height or \
+                 --scale instead",
+                entry.drive,
+                oxts_dir.display()
+            );
+        }
         let next = entry.frame + 1;
         let (a, b) = if drive.image(camera, next).is_ok() && drive.oxts(next).is_file() {
             (entry.frame, next)

@@ -269,5 +269,12 @@ pub fn run(args: Args) -> Result<()> {
     for gap in &summary.gaps {
         println!("gap: {gap}; no snippet spans it");
     }
+    if summary.val_snippets == 0 && config.val_percent > 0 {
+        println!(
+            "note: --val-percent {} drew no validation snippet from {} snippets: training will \
+             report no validation loss (validation on ground truth, --eval-*, is unaffected)",
+            config.val_percent, summary.train_snippets
+        );
+    }
     Ok(())
 }
