@@ -682,3 +682,51 @@ fn messages_name_the_real_fault() {
     ]));
     assert!(said.contains("drew no validation snippet"), "{said}");
 }
+
+#[test]
+fn a_second_prepare_into_a_folder_being_written_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let (world, prepared) = common::tiny_world(dir.path());
+    let before = std::fs::read_to_string(prepared.join("train.txt")).unwrap();
+    // Another prepare holds the folder's lock (as a running one does).
+    let lock = dir.path().join(".prepared.prepare-lock");
+    let held = std::fs::File::create(&lock).unwrap();
+    held.try_lock().unwrap();
+    let err = refused(monoba(&[
+        "prepare",
+        "--kitti-raw",
+        s(&world),
+        "--out",
+        s(&prepared),
+        "--width",
+        "48",
+        "--height",
+        "16",
+        "--force",
+    ]));
+    assert!(
+        err.contains("another `monoba prepare` is writing this folder"),
+        "{err}"
+    );
+    assert_eq!(
+        std::fs::read_to_string(prepared.join("train.txt")).unwrap(),
+        before
+    );
+    drop(held);
+    ok(monoba(&[
+        "prepare",
+        "--kitti-raw",
+        s(&world),
+        "--out",
+        s(&prepared),
+        "--width",
+        "48",
+        "--height",
+        "16",
+        "--force",
+    ]));
+    assert!(
+        !lock.exists(),
+        "the lock goes with the prepare that held it"
+    );
+}

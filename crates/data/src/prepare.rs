@@ -245,6 +245,47 @@ fn consecutive_runs(name: &str, frames: &[Frame]) -> (Vec<std::ops::Range<usize>
     (runs, gaps)
 }
 
+/// The lock of one `prepare` writing `out`: a file beside it (`.<name>.prepare-lock`, since
+/// `--force` clears `out` itself), held for the whole write and removed after.
+struct OutputLock {
+    path: PathBuf,
+    _file: std::fs::File,
+}
+
+impl OutputLock {
+    fn take(out: &Path) -> Result<Self> {
+        let name = out.file_name().unwrap_or_default().to_string_lossy();
+        let path = out.with_file_name(format!(".{name}.prepare-lock"));
+        if let Some(parent) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
+            std::fs::create_dir_all(parent).map_err(|e| DataError::io("create", parent, e))?;
+        }
+        let file = std::fs::OpenOptions::new()
+            .create(true)
+            .truncate(false)
+            .write(true)
+            .open(&path)
+            .map_err(|e| DataError::io("open", &path, e))?;
+        match file.try_lock() {
+            Ok(()) => Ok(Self { path, _file: file }),
+            Err(std::fs::TryLockError::WouldBlock) => Err(DataError::BadInput {
+                path: out.to_path_buf(),
+                message: format!(
+                    "another `monoba prepare` is writing this folder (it holds {}); wait for \
+                     it to end (nothing was changed)",
+                    path.display()
+                ),
+            }),
+            Err(std::fs::TryLockError::Error(e)) => Err(DataError::io("lock", &path, e)),
+        }
+    }
+}
+
+impl Drop for OutputLock {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_file(&self.path);
+    }
+}
+
 fn check_output(out: &Path, force: bool) -> Result<()> {
     if out.exists() {
         let non_empty = std::fs::read_dir(out)
@@ -341,6 +382,7 @@ pub fn prepare(
             sequences.len()
         )));
     }
+    let _lock = OutputLock::take(out)?;
     check_output(out, config.force)?;
     let (w, h) = (config.width, config.height);
     let ext = if config.jpeg { "jpg" } else { "png" };
