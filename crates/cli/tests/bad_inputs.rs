@@ -730,3 +730,62 @@ fn a_second_prepare_into_a_folder_being_written_is_refused() {
         "the lock goes with the prepare that held it"
     );
 }
+
+#[test]
+fn a_checkpoint_with_another_models_config_or_no_state_is_named_in_a_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let (_, prepared) = common::tiny_world(dir.path());
+    let train = |run: &Path, divisor: &str| {
+        ok(monoba(&[
+            "train",
+            "--data",
+            s(&prepared),
+            "--run",
+            s(run),
+            "--width",
+            "48",
+            "--height",
+            "16",
+            "--channel-divisor",
+            divisor,
+            "--batch-size",
+            "2",
+            "--max-steps",
+            "1",
+        ]))
+    };
+    let (a, b) = (dir.path().join("a"), dir.path().join("b"));
+    train(&a, "8");
+    train(&b, "4");
+    let ckpt = a.join("checkpoints/step-00000001");
+    std::fs::copy(
+        b.join("checkpoints/step-00000001/config.json"),
+        ckpt.join("config.json"),
+    )
+    .unwrap();
+    let image = prepared.join("2011_09_26_drive_0001_sync_02/0000000000.png");
+    let predict = || {
+        monoba(&[
+            "predict",
+            "--checkpoint",
+            s(&ckpt),
+            "--input",
+            s(&image),
+            "--out",
+            s(&dir.path().join("pred")),
+        ])
+    };
+    let err = refused(predict());
+    assert!(
+        err.contains("do not fit the networks its config.json describes"),
+        "{err}"
+    );
+    assert!(
+        err.len() < 600,
+        "one line, not every tensor: {} bytes",
+        err.len()
+    );
+    std::fs::remove_file(ckpt.join("state.json")).unwrap();
+    let err = refused(predict());
+    assert!(err.contains("holds model.bpk but not state.json"), "{err}");
+}

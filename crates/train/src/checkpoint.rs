@@ -332,6 +332,28 @@ fn prune(folder: &Path, keep: usize, newest: &str) -> Result<()> {
     Ok(())
 }
 
+/// burn's record error of weights that do not fit the config's networks lists every tensor:
+/// the count, the first, and what usually causes it.
+fn misfit_summary(error: &str) -> String {
+    let misfits: Vec<&str> = error
+        .split("\", \"")
+        .filter(|p| p.contains("mismatch") || p.contains("missing"))
+        .collect();
+    match misfits.first() {
+        None => error.to_string(),
+        Some(first) => {
+            let first = first
+                .trim_start_matches(|c: char| c != '"')
+                .trim_matches(|c: char| c == '"' || c == '[' || c == ']');
+            format!(
+                "its weights do not fit the networks its config.json describes: {} tensors \
+                 differ, the first {first}. Is the config.json beside them another model's?",
+                misfits.len()
+            )
+        }
+    }
+}
+
 /// A checkpoint read from disk, verified against its digests.
 pub struct Checkpoint {
     pub dir: PathBuf,
@@ -446,6 +468,16 @@ impl Checkpoint {
         if path.join(STATE_FILE).is_file() {
             return Self::read(path, with_optimizer);
         }
+        if path.join(MODEL_FILE).is_file() {
+            return Err(TrainError::checkpoint(
+                path,
+                format!(
+                    "holds {MODEL_FILE} but not {STATE_FILE}, which records the weights' digests \
+                     and the step: an incomplete or damaged checkpoint, whose weights cannot be \
+                     verified (use another checkpoint of the run)"
+                ),
+            ));
+        }
         Self::latest(path, with_optimizer)?
             .ok_or_else(|| TrainError::checkpoint(path, format!("no checkpoint here ({TAKES})")))
     }
@@ -481,9 +513,9 @@ impl Checkpoint {
         let record = ModuleRecord::from_bytes(Bytes::from_bytes_vec(bytes.to_vec()))
             .map_err(|e| TrainError::checkpoint(&self.dir.join(file), e.to_string()))?;
         let fresh = MonobaModel::new(&self.config.model, device);
-        fresh
-            .try_load_record(record)
-            .map_err(|e| TrainError::checkpoint(&self.dir.join(file), e.to_string()))
+        fresh.try_load_record(record).map_err(|e| {
+            TrainError::checkpoint(&self.dir.join(file), misfit_summary(&e.to_string()))
+        })
     }
 
     /// `optimizer` with the checkpoint's state loaded.
