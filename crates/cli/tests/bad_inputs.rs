@@ -789,3 +789,36 @@ fn a_checkpoint_with_another_models_config_or_no_state_is_named_in_a_line() {
     let err = refused(predict());
     assert!(err.contains("holds model.bpk but not state.json"), "{err}");
 }
+
+#[test]
+fn a_yaml_calibration_of_another_image_size_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let world = dir.path().join("world");
+    monoba_testkit::tiny_world(&world);
+    let frames = world.join("2011_09_26/2011_09_26_drive_0001_sync/image_02/data");
+    let yaml = dir.path().join("camera_info.yaml");
+    // A ROS camera_info of 256x80 images; the frames are 128x40 (its principal point still
+    // falls inside them).
+    std::fs::write(
+        &yaml,
+        "image_width: 256\nimage_height: 80\ncamera_matrix:\n  rows: 3\n  cols: 3\n  \
+         data: [100, 0, 60, 0, 100, 30, 0, 0, 1]\n",
+    )
+    .unwrap();
+    let out = dir.path().join("prepared");
+    let err = refused(monoba(&[
+        "prepare",
+        "--frames",
+        s(&frames),
+        "--intrinsics",
+        s(&yaml),
+        "--out",
+        s(&out),
+    ]));
+    assert!(
+        err.contains("camera_info.yaml")
+            && err.contains("calibrated for 256x80 images, and the frames are 128x40"),
+        "{err}"
+    );
+    assert!(!out.exists());
+}

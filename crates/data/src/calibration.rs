@@ -53,6 +53,26 @@ impl Distortion {
 pub struct Calibration {
     pub intrinsics: [f64; 9],
     pub distortion: Option<Distortion>,
+    /// The image size a YAML calibration states (`image_width`, `image_height`), which the
+    /// frames must have; `None` when it states none.
+    pub image_size: Option<(u32, u32)>,
+}
+
+impl Calibration {
+    /// Refuses frames of another size than the one the calibration states (`path` is the
+    /// calibration, for the message): its intrinsics would be another image's.
+    pub fn check_frame_size(&self, path: &Path, width: u32, height: u32) -> Result<()> {
+        match self.image_size {
+            Some((w, h)) if (w, h) != (width, height) => Err(bad(
+                path,
+                format!(
+                    "calibrated for {w}x{h} images, and the frames are {width}x{height}: \
+                     calibrate at the frames' size, or resize the frames to {w}x{h}"
+                ),
+            )),
+            _ => Ok(()),
+        }
+    }
 }
 
 /// Whether `text` is a YAML calibration (OpenCV's FileStorage or ROS's camera_info) rather
@@ -210,9 +230,23 @@ pub fn parse_yaml_calibration(path: &Path, text: &str) -> Result<Calibration> {
             (!c.is_zero()).then_some(c)
         }
     };
+    let size = |key: &str| -> Result<Option<u32>> {
+        scalar(text, key)
+            .map(|v| {
+                v.parse::<u32>().ok().filter(|&n| n > 0).ok_or_else(|| {
+                    bad(path, format!("`{key}: {v}` is not an image size in pixels"))
+                })
+            })
+            .transpose()
+    };
+    let image_size = match (size("image_width")?, size("image_height")?) {
+        (Some(w), Some(h)) => Some((w, h)),
+        _ => None,
+    };
     Ok(Calibration {
         intrinsics: k,
         distortion,
+        image_size,
     })
 }
 
@@ -265,7 +299,9 @@ mod tests {
         assert!(is_yaml_calibration(OPENCV) && is_yaml_calibration(ROS));
         let a = parse_yaml_calibration(p, OPENCV).unwrap();
         let b = parse_yaml_calibration(p, ROS).unwrap();
-        assert_eq!(a, b);
+        assert_eq!((a.intrinsics, a.distortion), (b.intrinsics, b.distortion));
+        // The size is kept where both sides of it are stated (ROS); OpenCV's sample gives one.
+        assert_eq!((a.image_size, b.image_size), (None, Some((200, 150))));
         assert_eq!(
             a.intrinsics,
             [120.0, 0.0, 99.5, 0.0, 120.0, 74.5, 0.0, 0.0, 1.0]

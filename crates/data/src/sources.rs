@@ -157,6 +157,7 @@ pub fn parse_calibration(path: &Path, text: &str) -> Result<Calibration> {
     Ok(Calibration {
         intrinsics: parse_intrinsics(path, text)?,
         distortion: None,
+        image_size: None,
     })
 }
 

@@ -186,13 +186,24 @@ pub fn run(args: Args) -> Result<()> {
         cityscapes_sequences(root, &args.cityscapes_split)
             .with_context(|| format!("reading Cityscapes under {}", root.display()))?
     } else {
-        let camera = match (&args.intrinsics, args.horizontal_fov) {
-            (Some(k), _) => Camera::from(read_calibration(k)?),
+        let calibration = args
+            .intrinsics
+            .as_deref()
+            .map(read_calibration)
+            .transpose()?;
+        let camera = match (&calibration, args.horizontal_fov) {
+            (Some(c), _) => Camera::from(c.clone()),
             (None, Some(fov)) => Camera::HorizontalFov(fov),
             (None, None) => unreachable!("clap requires --intrinsics or --horizontal-fov"),
         };
         let custom = match (&args.frames, &args.video) {
-            (Some(frames), _) => vec![folder_sequence_with(frames, &camera)?],
+            (Some(frames), _) => {
+                let seq = folder_sequence_with(frames, &camera)?;
+                if let (Some(c), Some(k)) = (&calibration, &args.intrinsics) {
+                    c.check_frame_size(k, seq.width, seq.height)?;
+                }
+                vec![seq]
+            }
             (None, Some(video)) => {
                 let step = args
                     .frame_step
