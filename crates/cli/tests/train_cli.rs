@@ -1343,3 +1343,145 @@ fn a_config_missing_a_part_is_refused_naming_it() {
     // The whole config trains.
     ok(train(&run.join("config.json")));
 }
+
+/// Why the `tensorboard` Python package cannot read event files here, if it cannot.
+fn tensorboard_missing() -> Option<String> {
+    let out = Command::new("python3")
+        .args([
+            "-c",
+            "from tensorboard.backend.event_processing import event_accumulator",
+        ])
+        .output();
+    match out {
+        Ok(o) if o.status.success() => None,
+        Ok(o) => Some(
+            String::from_utf8_lossy(&o.stderr)
+                .lines()
+                .last()
+                .unwrap_or("")
+                .to_string(),
+        ),
+        Err(e) => Some(format!("python3: {e}")),
+    }
+}
+
+#[test]
+fn tensorboard_reads_the_runs_events_as_its_log_with_one_value_per_step_after_a_resume() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (world, prepared) = world(tmp.path());
+    let split = tmp.path().join("split.txt");
+    std::fs::write(
+        &split,
+        "2011_09_26/2011_09_26_drive_0001_sync 0 l\n2011_09_26/2011_09_26_drive_0001_sync 3 l\n",
+    )
+    .unwrap();
+    let gt = tmp.path().join("gt.npz");
+    ok(export_gt(&world, &split, &gt));
+    let run = tmp.path().join("run");
+    let train = |steps: &str, extra: &[&str]| {
+        let mut a = train_args(&prepared, &run, steps);
+        let at = a.iter().position(|f| *f == "--checkpoint-every").unwrap();
+        a[at + 1] = "3";
+        let at = a.iter().position(|f| *f == "--validate-every").unwrap();
+        a[at + 1] = "2";
+        a.extend([
+            "--eval-kitti-raw",
+            s(&world),
+            "--eval-split",
+            s(&split),
+            "--eval-gt",
+            s(&gt),
+        ]);
+        a.extend(extra);
+        ok(monoba(&a));
+    };
+    train("6", &[]);
+    // Back to step 3: the second session logs steps 4-8, the first had logged 4-6.
+    let from = run.join("checkpoints/step-00000003");
+    train("8", &["--resume-from", s(&from)]);
+    let files = std::fs::read_dir(run.join("tensorboard")).unwrap().count();
+    assert_eq!(files, 2, "one event file per session");
+    if let Some(why) = tensorboard_missing() {
+        println!("SKIP the TensorBoard read-back: {why} (`pip install tensorboard`; .ci/run does)");
+        return;
+    }
+    let script = format!(
+        "import json\nfrom tensorboard.backend.event_processing import event_accumulator as ea\n\
+         acc = ea.EventAccumulator('{}', size_guidance={{ea.SCALARS: 0, ea.IMAGES: 0}})\nacc.Reload()\n\
+         tags = acc.Tags()\n\
+         print(json.dumps({{'scalars': {{t: [[e.step, e.value] for e in acc.Scalars(t)] for t in tags['scalars']}},\n\
+         'images': {{t: [[e.step, e.width, e.height, e.encoded_image_string[:8].hex()] for e in acc.Images(t)] for t in tags['images']}}}}))\n",
+        run.join("tensorboard").display()
+    );
+    let out = Command::new("python3")
+        .args(["-c", &script])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let seen: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let log = read(&run.join("log.jsonl")).unwrap();
+    let steps: Vec<_> = log
+        .iter()
+        .filter_map(|r| match r {
+            Record::Step(s) => Some(s),
+            _ => None,
+        })
+        .collect();
+    let loss = seen["scalars"]["train/loss"]
+        .as_array()
+        .expect("train/loss");
+    let got: Vec<(u64, f64)> = loss
+        .iter()
+        .map(|p| (p[0].as_u64().unwrap(), p[1].as_f64().unwrap()))
+        .collect();
+    assert_eq!(
+        got.iter().map(|p| p.0).collect::<Vec<_>>(),
+        (1..=8).collect::<Vec<u64>>(),
+        "one value per step"
+    );
+    for (s, (step, value)) in steps.iter().zip(&got) {
+        assert_eq!(s.step as u64, *step);
+        // The log's loss as the float32 TensorBoard keeps (to serde_json's parsing of the
+        // printed number, which is not always the nearest double).
+        let want = s.terms.total as f32 as f64;
+        assert!(
+            (value - want).abs() <= 1e-12 * want.abs(),
+            "step {step}: {value} against {want}"
+        );
+    }
+    let lr = seen["scalars"]["train/learning_rate"].as_array().unwrap();
+    assert_eq!(lr.len(), 8);
+    let abs_rel = seen["scalars"]["validation/metrics/abs_rel"]
+        .as_array()
+        .expect("abs_rel");
+    let vals: Vec<_> = log
+        .iter()
+        .filter_map(|r| match r {
+            Record::Validation(v) => Some(v),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(abs_rel.len(), vals.len(), "{abs_rel:?}");
+    for (v, p) in vals.iter().zip(abs_rel) {
+        assert_eq!(p[0].as_u64().unwrap(), v.step as u64);
+        let want = v.metrics.as_ref().unwrap().abs_rel as f32 as f64;
+        assert!(
+            (p[1].as_f64().unwrap() - want).abs() <= 1e-12 * want,
+            "{p:?} against {want}"
+        );
+    }
+    let depth = seen["images"]["validation/inverse_depth"]
+        .as_array()
+        .expect("images");
+    assert_eq!(depth.len(), vals.len());
+    for im in depth {
+        assert_eq!(im[3].as_str().unwrap(), "89504e470d0a1a0a", "a PNG");
+    }
+    assert!(seen["images"]["validation/input"]
+        .as_array()
+        .is_some_and(|a| !a.is_empty()));
+}

@@ -179,6 +179,9 @@ pub struct SystemConfig {
     /// Decoded frames kept in memory when the whole set fits in this many MiB.
     #[config(default = 2048)]
     pub cache_mib: usize,
+    /// TensorBoard event files in `RUN/tensorboard/` (rank 0), beside `log.jsonl`.
+    #[config(default = true)]
+    pub tensorboard: bool,
 }
 
 /// The own-clip preset's epochs: the synthetic demo's budget in passes over its data

@@ -29,6 +29,7 @@ pub mod legacy_config;
 pub mod loader;
 pub mod log;
 pub mod rng;
+pub mod tensorboard;
 pub mod trainer;
 pub mod validation;
 pub mod visual;

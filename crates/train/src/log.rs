@@ -68,6 +68,8 @@ impl Record {
 pub struct RunLog {
     path: PathBuf,
     file: File,
+    /// The TensorBoard event file each record also goes to, when the run keeps one.
+    events: Option<crate::tensorboard::EventWriter>,
 }
 
 impl RunLog {
@@ -114,7 +116,40 @@ impl RunLog {
             .append(true)
             .open(&path)
             .map_err(|e| TrainError::io("open", &path, e))?;
-        Ok((Self { path, file }, note))
+        Ok((
+            Self {
+                path,
+                file,
+                events: None,
+            },
+            note,
+        ))
+    }
+
+    /// Also writes every record, and the images given to [`Self::image`], as TensorBoard
+    /// events in `RUN/tensorboard/` (a new file for this session; `resumed_at`: the first step
+    /// a resumed session logs, from which an earlier file's records are superseded).
+    pub fn with_tensorboard(mut self, run: &Path, resumed_at: Option<usize>) -> Result<Self> {
+        self.events = Some(crate::tensorboard::EventWriter::create(run, resumed_at)?);
+        Ok(self)
+    }
+
+    /// A PNG image (RGB, `width x height`) for TensorBoard at `step`; nothing without it.
+    pub fn image(
+        &mut self,
+        step: usize,
+        tag: &str,
+        png: Vec<u8>,
+        width: u32,
+        height: u32,
+    ) -> Result<()> {
+        match &mut self.events {
+            Some(e) => {
+                e.image(step, tag, png, width, height)?;
+                e.flush()
+            }
+            None => Ok(()),
+        }
     }
 
     pub fn write(&mut self, record: &Record) -> Result<()> {
@@ -123,7 +158,17 @@ impl RunLog {
         self.file
             .write_all(line.as_bytes())
             .and_then(|_| self.file.flush())
-            .map_err(|e| TrainError::io("append to", &self.path, e))
+            .map_err(|e| TrainError::io("append to", &self.path, e))?;
+        if let Some(events) = &mut self.events {
+            let (prefix, step) = match record {
+                Record::Step(r) => ("train", r.step),
+                Record::Validation(r) => ("validation", r.step),
+            };
+            let json = serde_json::to_value(record).expect("serialisable");
+            events.scalars(step, &crate::tensorboard::scalars_of(prefix, &json))?;
+            events.flush()?;
+        }
+        Ok(())
     }
 
     pub fn path(&self) -> &Path {

@@ -233,6 +233,8 @@ pub struct Run<'a> {
     faults: Faults,
     /// Whether the last [`Trainer::step`] stopped at loading its batch (the model untouched).
     load_failed: bool,
+    /// Whether this session's event file has the validation input image.
+    input_logged: bool,
     notes: Vec<String>,
     group: Group,
     _lock: Option<RunLock>,
@@ -611,7 +613,12 @@ impl<'a> Run<'a> {
             )?;
         }
         let log = if group.is_leader() {
-            let (log, log_note) = RunLog::open(run, resumed_from.as_ref().map(|_| state.step))?;
+            let resumed_at = resumed_from.as_ref().map(|_| state.step);
+            let (log, log_note) = RunLog::open(run, resumed_at)?;
+            let log = match config.system.tensorboard {
+                true => log.with_tensorboard(run, resumed_at.map(|s| s + 1))?,
+                false => log,
+            };
             notes.extend(log_note);
             Some(log)
         } else {
@@ -643,6 +650,7 @@ impl<'a> Run<'a> {
             elapsed_before,
             faults: Faults::default(),
             load_failed: false,
+            input_logged: false,
             notes,
             group,
             _lock: lock,
@@ -838,8 +846,28 @@ impl<'a> Run<'a> {
         let validated = self.prediction_model();
         let predictor = DepthPredictor::new(&validated.depth, self.config.model.clone());
         let report = self.eval.map(|e| e.evaluate(&predictor)).transpose()?;
+        let mut sample = None;
         if let Some(e) = self.eval {
-            write_sample(&predictor, e, &self.run.join("samples"), self.state.step)?;
+            let png = write_sample(&predictor, e, &self.run.join("samples"), self.state.step)?;
+            if self.log.is_some() {
+                let bytes = std::fs::read(&png).map_err(|err| TrainError::io("read", &png, err))?;
+                let (w, h) = image::image_dimensions(&png)
+                    .map_err(|err| TrainError::bad_input(&png, err.to_string()))?;
+                let mut images = vec![("validation/inverse_depth", bytes, w, h)];
+                // The input does not change: once per session.
+                if !self.input_logged {
+                    let input = &e.images[0];
+                    let mut encoded = Vec::new();
+                    image::DynamicImage::ImageRgb8(input.clone())
+                        .write_to(
+                            &mut std::io::Cursor::new(&mut encoded),
+                            image::ImageFormat::Png,
+                        )
+                        .map_err(|err| TrainError::bad_input(&png, err.to_string()))?;
+                    images.push(("validation/input", encoded, input.width(), input.height()));
+                }
+                sample = Some(images);
+            }
         }
         let val_loss = match &self.val_set {
             Some(v) => {
@@ -857,6 +885,10 @@ impl<'a> Run<'a> {
         };
         if let Some(log) = &mut self.log {
             log.write(&Record::Validation(record.clone()))?;
+            for (tag, png, w, h) in sample.into_iter().flatten() {
+                log.image(record.step, tag, png, w, h)?;
+                self.input_logged |= tag == "validation/input";
+            }
         }
         Ok(record)
     }

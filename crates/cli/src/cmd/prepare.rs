@@ -192,7 +192,7 @@ pub fn run(args: Args) -> Result<()> {
             .map(read_calibration)
             .transpose()?;
         let camera = match (&calibration, args.horizontal_fov) {
-            (Some(c), _) => Camera::from(c.clone()),
+            (Some(c), _) => Camera::from(*c),
             (None, Some(fov)) => Camera::HorizontalFov(fov),
             (None, None) => unreachable!("clap requires --intrinsics or --horizontal-fov"),
         };

@@ -163,6 +163,10 @@ pub struct TrainFlags {
     /// Steps between validations.
     #[arg(long, help_heading = "Run")]
     pub validate_every: Option<usize>,
+    /// TensorBoard event files in RUN/tensorboard/ (`tensorboard --logdir RUN`): every logged
+    /// number and the validation images [default: true].
+    #[arg(long, action = clap::ArgAction::Set, help_heading = "Run")]
+    pub tensorboard: Option<bool>,
     /// Steps between checkpoints (also every --checkpoint-minutes).
     #[arg(long, help_heading = "Run")]
     pub checkpoint_every: Option<usize>,
@@ -276,6 +280,7 @@ impl TrainFlags {
         set!(self.saturation, c.augment.saturation);
         set!(self.hue, c.augment.hue);
         set!(self.validate_every, c.validation.every_steps);
+        set!(self.tensorboard, c.system.tensorboard);
         set!(self.checkpoint_every, c.checkpoints.every_steps);
         set!(self.checkpoint_minutes, c.checkpoints.every_minutes);
         set!(self.step_threads, c.system.step_threads);
