@@ -450,23 +450,27 @@ pub fn prepare(
                     image::imageops::crop_imm(&resized, 0, 0, w, h).to_image()
                 };
                 let path = dir.join(format!("{:010}.{ext}", f.id));
-                let saved = if config.jpeg {
-                    let file = std::fs::File::create(&path)
-                        .map_err(|e| DataError::io("write", &path, e))?;
-                    image::codecs::jpeg::JpegEncoder::new_with_quality(
-                        std::io::BufWriter::new(file),
-                        95,
-                    )
-                    .encode_image(&resized)
+                // Encoded in memory, then written in one call whose every error is seen (a
+                // buffered encoder's last flush, where a full disk shows, can pass unseen).
+                let mut bytes = Vec::new();
+                let encoded = if config.jpeg {
+                    image::codecs::jpeg::JpegEncoder::new_with_quality(&mut bytes, 95)
+                        .encode_image(&resized)
                 } else {
-                    resized.save(&path)
+                    resized.write_to(
+                        &mut std::io::Cursor::new(&mut bytes),
+                        image::ImageFormat::Png,
+                    )
                 };
-                if let Err(e) = saved {
+                let saved = encoded
+                    .map_err(|e| e.to_string())
+                    .and_then(|()| std::fs::write(&path, &bytes).map_err(|e| e.to_string()));
+                if let Err(message) = saved {
                     // No half frame is left under its name (the folder stays marked partial).
                     let _ = std::fs::remove_file(&path);
                     return Err(DataError::Write {
                         path: path.clone(),
-                        message: e.to_string(),
+                        message,
                     });
                 }
                 on_frame();

@@ -100,10 +100,22 @@ pub fn write_sample(
     std::fs::create_dir_all(dir).map_err(|err| TrainError::io("create", dir, err))?;
     let disp = predictor.inverse_depth(&set.images[..1], 1);
     let png = dir.join(format!("step-{step:08}.png"));
-    colorize_inverse_depth(&disp[0])
-        .save(&png)
-        .map_err(|err| TrainError::bad_input(&png, err.to_string()))?;
-    Ok(png)
+    // Through a temporary name: a full disk leaves no half image under the step's name.
+    let tmp = dir.join(format!(".step-{step:08}.png.tmp"));
+    let saved = colorize_inverse_depth(&disp[0])
+        .save_with_format(&tmp, image::ImageFormat::Png)
+        .map_err(|err| TrainError::Io {
+            action: "write",
+            path: png.clone(),
+            source: std::io::Error::other(err.to_string()),
+        })
+        .and_then(|()| {
+            std::fs::rename(&tmp, &png).map_err(|e| TrainError::io("rename into", &png, e))
+        });
+    if saved.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    saved.map(|()| png)
 }
 
 /// Mean objective of `config` over the first `count` snippets of `dataset` (no augmentation,

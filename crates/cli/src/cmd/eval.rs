@@ -98,8 +98,7 @@ pub fn run(args: Args) -> Result<()> {
     });
     println!("JSON: {means}");
     if let Some(path) = &args.json {
-        std::fs::write(path, report.to_json())
-            .with_context(|| format!("writing {}", path.display()))?;
+        super::replace_file(path, |tmp| Ok(std::fs::write(tmp, report.to_json())?))?;
     }
     Ok(())
 }

@@ -277,6 +277,10 @@ pub fn run(args: Args) -> Result<()> {
         let disps = predictor.inverse_depth(&images, args.batch);
         for (((name, source), img), disp) in labels.iter().zip(&images).zip(disps) {
             let (w, h) = (img.width() as usize, img.height() as usize);
+            if let (Some(k), Some(path)) = (&k, &args.intrinsics) {
+                monoba_data::sources::check_principal_point(path, k, w as u32, h as u32)
+                    .with_context(|| format!("the intrinsics for {source}"))?;
+            }
             let scale = match args.camera_height {
                 Some(camera_height) => {
                     let k = k.as_ref().expect("clap requires --intrinsics");
@@ -310,9 +314,11 @@ pub fn run(args: Args) -> Result<()> {
                 let colours = colorize_inverse_depth(&disp.resized(h, w));
                 if args.png {
                     let p = args.out.join(format!("{name}_disp.png"));
-                    replace_file(&p, |tmp| {
-                        Ok(colours.save_with_format(tmp, image::ImageFormat::Png)?)
-                    })?;
+                    // Encoded in memory, so that the file write's every error is seen.
+                    let mut png = Vec::new();
+                    colours
+                        .write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)?;
+                    replace_file(&p, |tmp| Ok(std::fs::write(tmp, &png)?))?;
                 }
                 if let Some((out, rate)) = &video_out {
                     if depth_video.is_none() {

@@ -579,8 +579,8 @@ fn eval_flags(args: &Args) -> Result<EvalFlags> {
             "gt": args.eval.eval_gt,
             "stride": args.eval.eval_stride,
         });
-        std::fs::write(&path, serde_json::to_string_pretty(&json)?)
-            .with_context(|| format!("writing {}", path.display()))?;
+        let text = serde_json::to_string_pretty(&json)?;
+        super::replace_file(&path, |tmp| Ok(std::fs::write(tmp, &text)?))?;
         return Ok(args.eval.clone());
     }
     if (args.resume || args.resume_from.is_some()) && path.is_file() {
