@@ -102,13 +102,15 @@ pub fn write_sample(
     let png = dir.join(format!("step-{step:08}.png"));
     // Through a temporary name: a full disk leaves no half image under the step's name.
     let tmp = dir.join(format!(".step-{step:08}.png.tmp"));
-    let saved = colorize_inverse_depth(&disp[0])
-        .save_with_format(&tmp, image::ImageFormat::Png)
-        .map_err(|err| TrainError::Io {
-            action: "write",
-            path: png.clone(),
-            source: std::io::Error::other(err.to_string()),
-        })
+    let mut bytes = Vec::new();
+    colorize_inverse_depth(&disp[0])
+        .write_to(
+            &mut std::io::Cursor::new(&mut bytes),
+            image::ImageFormat::Png,
+        )
+        .map_err(|err| TrainError::bad_input(&png, format!("encoding PNG: {err}")))?;
+    let saved = std::fs::write(&tmp, &bytes)
+        .map_err(|e| TrainError::io("write", &png, e))
         .and_then(|()| {
             std::fs::rename(&tmp, &png).map_err(|e| TrainError::io("rename into", &png, e))
         });
