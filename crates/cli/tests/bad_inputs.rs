@@ -272,23 +272,7 @@ fn a_disk_that_fills_under_the_depth_video_keeps_the_old_video_and_says_so() {
     let dir = tempfile::tempdir().unwrap();
     let (world, prepared) = common::tiny_world(dir.path());
     let run = dir.path().join("run");
-    ok(monoba(&[
-        "train",
-        "--data",
-        s(&prepared),
-        "--run",
-        s(&run),
-        "--width",
-        "48",
-        "--height",
-        "16",
-        "--channel-divisor",
-        "8",
-        "--batch-size",
-        "2",
-        "--max-steps",
-        "1",
-    ]));
+    ok(common::tiny_train(&prepared, &run, "1", &[]));
     let frames = world.join("2011_09_26/2011_09_26_drive_0001_sync/image_02/data");
     let out = dir.path().join("pred");
     let predict = || {
@@ -342,27 +326,8 @@ fn a_checkpoint_that_meets_a_full_disk_leaves_no_temporary_folder_behind() {
     let dir = tempfile::tempdir().unwrap();
     let (_, prepared) = common::tiny_world(dir.path());
     let run = dir.path().join("run");
-    let train = |steps: &str| {
-        monoba(&[
-            "train",
-            "--data",
-            s(&prepared),
-            "--run",
-            s(&run),
-            "--width",
-            "48",
-            "--height",
-            "16",
-            "--channel-divisor",
-            "8",
-            "--batch-size",
-            "2",
-            "--max-steps",
-            steps,
-            "--checkpoint-every",
-            "1",
-        ])
-    };
+    let train =
+        |steps: &str| common::tiny_train(&prepared, &run, steps, &["--checkpoint-every", "1"]);
     ok(train("2"));
     let weights = std::fs::metadata(run.join("checkpoints/step-00000002/model.bpk"))
         .unwrap()
@@ -393,23 +358,7 @@ fn predict_on_a_full_disk_leaves_its_earlier_outputs_whole_and_no_half_files() {
     let dir = tempfile::tempdir().unwrap();
     let (world, prepared) = common::tiny_world(dir.path());
     let run = dir.path().join("run");
-    ok(monoba(&[
-        "train",
-        "--data",
-        s(&prepared),
-        "--run",
-        s(&run),
-        "--width",
-        "48",
-        "--height",
-        "16",
-        "--channel-divisor",
-        "8",
-        "--batch-size",
-        "2",
-        "--max-steps",
-        "1",
-    ]));
+    ok(common::tiny_train(&prepared, &run, "1", &[]));
     let frames = world.join("2011_09_26/2011_09_26_drive_0001_sync/image_02/data");
     let out = dir.path().join("pred");
     let predict = |what: &[&str]| {
@@ -537,23 +486,7 @@ fn export_on_a_full_disk_keeps_the_old_model_and_leaves_no_temporary_file() {
     let dir = tempfile::tempdir().unwrap();
     let (_, prepared) = common::tiny_world(dir.path());
     let run = dir.path().join("run");
-    ok(monoba(&[
-        "train",
-        "--data",
-        s(&prepared),
-        "--run",
-        s(&run),
-        "--width",
-        "48",
-        "--height",
-        "16",
-        "--channel-divisor",
-        "8",
-        "--batch-size",
-        "2",
-        "--max-steps",
-        "1",
-    ]));
+    ok(common::tiny_train(&prepared, &run, "1", &[]));
     let onnx = dir.path().join("depth.onnx");
     let export = || monoba(&["export", "--checkpoint", s(&run), "--onnx", s(&onnx)]);
     ok(export());
@@ -583,23 +516,7 @@ fn a_latest_file_that_points_out_of_the_run_is_refused() {
     let dir = tempfile::tempdir().unwrap();
     let (_, prepared) = common::tiny_world(dir.path());
     let run = dir.path().join("run");
-    ok(monoba(&[
-        "train",
-        "--data",
-        s(&prepared),
-        "--run",
-        s(&run),
-        "--width",
-        "48",
-        "--height",
-        "16",
-        "--channel-divisor",
-        "8",
-        "--batch-size",
-        "2",
-        "--max-steps",
-        "1",
-    ]));
+    ok(common::tiny_train(&prepared, &run, "1", &[]));
     // A copy of the checkpoint outside the run, which `latest` must not reach.
     let outside = dir.path().join("step-00000001");
     std::fs::create_dir_all(&outside).unwrap();

@@ -318,8 +318,8 @@ impl<'a> Run<'a> {
         Ok(())
     }
 
-    /// [`Self::start_in`], and a run folder this start created is removed again when the
-    /// start fails: a failed start leaves no folder of a lock and a config behind.
+    /// Starts a run; a run folder this start created is removed again when the start fails, so
+    /// a failed start leaves no folder of a lock and a config behind.
     fn start(
         config: &TrainConfig,
         data: &Path,
@@ -330,70 +330,60 @@ impl<'a> Run<'a> {
         group: Group,
     ) -> Result<Self> {
         let created = group.is_leader() && !run.exists();
-        let started = Self::start_in(config, data, run, eval, device, weights, group);
+        let started = (|| -> Result<Self> {
+            let lock = if group.is_leader() {
+                std::fs::create_dir_all(run).map_err(|e| TrainError::io("create", run, e))?;
+                let lock = RunLock::take(run)?;
+                if let Some(dir) = checkpoint::latest_dir(run)? {
+                    return Err(TrainError::checkpoint(
+                        &dir,
+                        "the run folder already holds checkpoints: pass --resume to continue it, \
+                         or choose another folder (nothing was changed)",
+                    ));
+                }
+                Some(lock)
+            } else {
+                None
+            };
+            config.validate()?;
+            device.seed(config.seed);
+            let (model, notes) = match weights {
+                None => (MonobaModel::new(&config.model, device), Vec::new()),
+                Some(c) => (
+                    c.model(device)?,
+                    vec![format!(
+                        "networks initialised from {} (step {} of its run); optimiser and schedule \
+                         start afresh",
+                        c.dir.display(),
+                        c.state.step
+                    )],
+                ),
+            };
+            let state = TrainState {
+                step: 0,
+                epoch: 0,
+                step_in_epoch: 0,
+                seed: config.seed,
+                elapsed_seconds: 0.0,
+                last_loss: None,
+                train_snippets: None,
+            };
+            let average = config.schedule.weight_average_decay.map(|_| model.clone());
+            let start = Start {
+                model,
+                average,
+                optim: adam(config),
+                state,
+                resumed_from: None,
+                lock,
+                notes,
+            };
+            Self::open(config.clone(), data, run, eval, device, start, group)
+        })();
         if started.is_err() && created {
             let _ = std::fs::remove_dir_all(run);
         }
         started
-    }
-
-    fn start_in(
-        config: &TrainConfig,
-        data: &Path,
-        run: &Path,
-        eval: Option<&'a EvalSet>,
-        device: &Device,
-        weights: Option<&Checkpoint>,
-        group: Group,
-    ) -> Result<Self> {
-        let lock = if group.is_leader() {
-            std::fs::create_dir_all(run).map_err(|e| TrainError::io("create", run, e))?;
-            let lock = RunLock::take(run)?;
-            if let Some(dir) = checkpoint::latest_dir(run)? {
-                return Err(TrainError::checkpoint(
-                    &dir,
-                    "the run folder already holds checkpoints: pass --resume to continue it, \
-                     or choose another folder (nothing was changed)",
-                ));
-            }
-            Some(lock)
-        } else {
-            None
-        };
-        config.validate()?;
-        device.seed(config.seed);
-        let (model, notes) = match weights {
-            None => (MonobaModel::new(&config.model, device), Vec::new()),
-            Some(c) => (
-                c.model(device)?,
-                vec![format!(
-                    "networks initialised from {} (step {} of its run); optimiser and schedule \
-                     start afresh",
-                    c.dir.display(),
-                    c.state.step
-                )],
-            ),
-        };
-        let state = TrainState {
-            step: 0,
-            epoch: 0,
-            step_in_epoch: 0,
-            seed: config.seed,
-            elapsed_seconds: 0.0,
-            last_loss: None,
-            train_snippets: None,
-        };
-        let average = config.schedule.weight_average_decay.map(|_| model.clone());
-        let start = Start {
-            model,
-            average,
-            optim: adam(config),
-            state,
-            resumed_from: None,
-            lock,
-            notes,
-        };
-        Self::open(config.clone(), data, run, eval, device, start, group)
     }
 
     /// Continues the run in `run` from its latest checkpoint, or from `from` (an earlier

@@ -72,3 +72,27 @@ pub fn latest_step(run: &Path) -> usize {
         .and_then(|t| t.trim().strip_prefix("step-").and_then(|n| n.parse().ok()))
         .unwrap_or(0)
 }
+
+/// `monoba train` on a [`tiny_world`]'s snippets at 48x16, with narrow networks and batch 2,
+/// for `steps`, then `extra` flags.
+pub fn tiny_train(prepared: &Path, run: &Path, steps: &str, extra: &[&str]) -> Command {
+    let mut c = monoba(&[
+        "train",
+        "--data",
+        s(prepared),
+        "--run",
+        s(run),
+        "--width",
+        "48",
+        "--height",
+        "16",
+        "--channel-divisor",
+        "8",
+        "--batch-size",
+        "2",
+        "--max-steps",
+        steps,
+    ]);
+    c.args(extra);
+    c
+}
