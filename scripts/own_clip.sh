@@ -5,7 +5,7 @@
 #   bash scripts/own_clip.sh RUN_DIR [monoba train flags...]
 # KITTI_RAW (default ../shared/data/kitti_raw_sample) and DRIVE (2011_09_26_drive_0000_sync) pick
 # the clip; PRESET (own-clip) the preset; STEPS the steps (default: the preset's budget); SIZE=WxH
-# (104x32) the input.
+# (104x32) the input; PREPARE_FLAGS extra `prepare` flags (snippets into their own folder).
 # The clip's ground truth and snippets are made once, beside RUN_DIR's parent, and reused.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -30,9 +30,11 @@ if [ ! -f "$split" ]; then
   done > "$split"
 fi
 [ -f "$base/gt.npz" ] || "$monoba" export-gt --kitti-raw "$raw" --split "$split" --out "$base/gt.npz" >/dev/null
-prepared=$base/prepared-$size
+prepare_flags=${PREPARE_FLAGS:-}
+prepared=$base/prepared-$size${prepare_flags:+-$(printf '%s' "$prepare_flags" | tr -c 'a-z0-9' '-')}
+# shellcheck disable=SC2086 # the flags are meant to split into words
 [ -f "$prepared/prepare.json" ] || "$monoba" prepare --kitti-raw "$raw" --drive "$drive" --out "$prepared" \
-  --width "${size%x*}" --height "${size#*x}" --force | tail -n 1
+  --width "${size%x*}" --height "${size#*x}" --force $prepare_flags | tail -n 1
 # A folder whose training still runs (it holds the run's lock) is not this script's to delete.
 if [ -e "$run/train.lock" ] && ! flock -n "$run/train.lock" true; then
   echo "own_clip.sh: $run is in use by a running training (its train.lock is held); not replacing it" >&2

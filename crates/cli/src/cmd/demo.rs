@@ -24,11 +24,12 @@ pub struct Args {
     /// run prints its expected length after its first steps).
     #[arg(long)]
     minutes: Option<f64>,
-    /// Training input width and height (the cpu-demo preset's network at this size).
-    #[arg(long, default_value_t = 104)]
-    width: usize,
-    #[arg(long, default_value_t = 32)]
-    height: usize,
+    /// Training input width and height [default: the preset's: cpu-demo's 104x32 on the
+    /// built-in world, own-clip's on a real clip].
+    #[arg(long)]
+    width: Option<usize>,
+    #[arg(long)]
+    height: Option<usize>,
     /// Seed of the world and of training.
     #[arg(long, default_value_t = 0)]
     seed: u64,
@@ -117,7 +118,12 @@ pub fn run(args: Args) -> Result<()> {
     // The training flags are checked before the minutes of synthesis and preparation.
     let steps = args.steps.unwrap_or(SYNTHETIC_STEPS);
     let mut planned = monoba_train::TrainConfig::cpu_demo();
-    planned.model = planned.model.at_size(args.height, args.width);
+    let input = &planned.model.input;
+    let (width, height) = (
+        args.width.unwrap_or(input.width),
+        args.height.unwrap_or(input.height),
+    );
+    planned.model = planned.model.at_size(height, width);
     planned.budget.max_steps = Some(steps);
     planned.budget.max_minutes = args.minutes;
     planned
@@ -161,7 +167,7 @@ pub fn run(args: Args) -> Result<()> {
         ]),
         super::export_gt::run,
     )?;
-    let (w, h) = (args.width.to_string(), args.height.to_string());
+    let (w, h) = (width.to_string(), height.to_string());
     step::<super::prepare::Args>(
         "3. training snippets (test drive excluded)",
         "prepare",

@@ -216,14 +216,20 @@ pub struct ClipRun<'a> {
     /// Training steps; `None`: the own-clip preset's epochs decide.
     pub steps: Option<usize>,
     pub minutes: Option<f64>,
-    pub width: usize,
-    pub height: usize,
+    /// Training input size; `None`: the own-clip preset's.
+    pub width: Option<usize>,
+    pub height: Option<usize>,
     pub seed: u64,
 }
 
 pub fn run(a: ClipRun<'_>) -> Result<()> {
     let mut planned = monoba_train::TrainConfig::own_clip();
-    planned.model = planned.model.at_size(a.height, a.width);
+    let input = &planned.model.input;
+    let (width, height) = (
+        a.width.unwrap_or(input.width),
+        a.height.unwrap_or(input.height),
+    );
+    planned.model = planned.model.at_size(height, width);
     planned.budget.max_steps = a.steps;
     planned.budget.max_minutes = a.minutes;
     planned
@@ -277,7 +283,7 @@ pub fn run(a: ClipRun<'_>) -> Result<()> {
             "\n== 2. no ground truth: metrics are skipped; the depth video still shows the result"
         );
     }
-    let (w, h) = (a.width.to_string(), a.height.to_string());
+    let (w, h) = (width.to_string(), height.to_string());
     step::<super::prepare::Args>(
         "3. training snippets of the clip (its own frames, no labels)",
         "prepare",
