@@ -251,6 +251,9 @@ impl TrainConfig {
     /// change and the study behind it.
     pub fn own_clip() -> Self {
         let mut c = Self::cpu_demo();
+        // Twice cpu-demo's size: a slow car's frames differ by a fraction of a pixel at 104x32,
+        // and a clip's few hundred steps leave the time for it.
+        c.model = c.model.at_size(64, 208);
         // A short clip is a few dozen snippets: mirroring doubles the views the depth net must
         // agree on, so it learns each frame's depth by heart later (monodepth2's flip).
         c.augment.horizontal_flip = true;
@@ -615,7 +618,7 @@ mod tests {
     }
 
     #[test]
-    fn the_own_clip_preset_is_cpu_demo_with_a_flip_and_an_epoch_budget() {
+    fn the_own_clip_preset_is_cpu_demo_at_208x64_with_a_flip_and_an_epoch_budget() {
         let (o, d) = (TrainConfig::own_clip(), TrainConfig::cpu_demo());
         o.validate().unwrap();
         assert!(o.augment.horizontal_flip && !d.augment.horizontal_flip);
@@ -623,8 +626,13 @@ mod tests {
         // 1e-3 for epochs 0-24, 1e-4 for the last 8 of 33.
         assert_eq!(o.learning_rate_at(24, 0, 0.0), 1e-3);
         assert_eq!(o.learning_rate_at(25, 0, 0.0), 1e-4);
-        // Everything else is the demo's: the same network, objective and unit.
-        assert_eq!(o.model.to_string(), d.model.to_string());
+        // Everything else is the demo's: the same network at twice the size, the same
+        // objective and unit.
+        assert_eq!((o.model.input.height, o.model.input.width), (64, 208));
+        assert_eq!(
+            o.model.to_string(),
+            d.model.clone().at_size(64, 208).to_string()
+        );
         assert_eq!(o.objective.to_string(), d.objective.to_string());
         assert_eq!(o.batch_size, d.batch_size);
     }
