@@ -44,6 +44,10 @@ pub struct Args {
     /// The drive of --kitti-raw, e.g. `2011_09_26_drive_0013_sync`.
     #[arg(long, requires = "kitti_raw")]
     drive: Option<String>,
+    /// With --kitti-raw: score only the drive's frames in this split list (e.g. the Eigen
+    /// split's test files) instead of every frame with a velodyne scan.
+    #[arg(long, requires = "kitti_raw")]
+    split: Option<PathBuf>,
 }
 
 /// The synthetic demo's steps: where the validation curve on the world's test drive levels off
@@ -113,6 +117,7 @@ pub fn run(args: Args) -> Result<()> {
             width: args.width,
             height: args.height,
             seed: args.seed,
+            split: args.split.as_deref(),
         });
     }
     // The training flags are checked before the minutes of synthesis and preparation.

@@ -134,6 +134,41 @@ pub fn find_clip(root: &Path, drive: &str, snippet_frames: usize) -> Result<Clip
     })
 }
 
+/// The left-camera frames of `clip`'s drive that the split list `split` names (e.g. the Eigen
+/// test files), each of which must have a velodyne scan.
+fn frames_of_split(split: &Path, clip: &Clip) -> Result<Vec<u32>> {
+    let list = monoba_kitti::splits::SplitList::read(split)?;
+    let mut frames: Vec<u32> = list
+        .entries
+        .iter()
+        .filter(|e| e.drive == clip.drive.drive && e.side == monoba_kitti::splits::Side::Left)
+        .map(|e| e.frame)
+        .collect();
+    frames.sort_unstable();
+    frames.dedup();
+    if frames.is_empty() {
+        bail!(
+            "--split {}: names no left-camera frame of {}",
+            split.display(),
+            clip.drive.drive
+        );
+    }
+    if let Some(why) = &clip.no_truth {
+        bail!("--split {}: nothing to score: {why}", split.display());
+    }
+    if let Some(f) = frames
+        .iter()
+        .find(|f| clip.scanned.binary_search(f).is_err())
+    {
+        bail!(
+            "--split {}: frame {f} of {} has no image and velodyne scan to score",
+            split.display(),
+            clip.drive.drive
+        );
+    }
+    Ok(frames)
+}
+
 /// A split list of `frames` of the drive, left camera (the monodepth2 grammar).
 fn split_text(drive: &Drive, frames: &[u32]) -> String {
     frames
@@ -220,6 +255,8 @@ pub struct ClipRun<'a> {
     pub width: Option<usize>,
     pub height: Option<usize>,
     pub seed: u64,
+    /// Score only the frames of this split list that belong to the drive.
+    pub split: Option<&'a Path>,
 }
 
 pub fn run(a: ClipRun<'_>) -> Result<()> {
@@ -236,7 +273,10 @@ pub fn run(a: ClipRun<'_>) -> Result<()> {
         .validate()
         .context("demo: bad --steps, --minutes, --width or --height")?;
     let snippet_frames = monoba_data::prepare::PrepareConfig::default().snippet_frames;
-    let clip = find_clip(a.root, a.drive, snippet_frames)?;
+    let mut clip = find_clip(a.root, a.drive, snippet_frames)?;
+    if let Some(split) = a.split {
+        clip.scanned = frames_of_split(split, &clip)?;
+    }
     let start = Instant::now();
     let out = a.out.join(a.drive);
     std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
@@ -534,6 +574,25 @@ mod tests {
             split_text(&c.drive, &c.scanned[..1]),
             "2011_09_26/2011_09_26_drive_0001_sync 0000000000 l\n"
         );
+    }
+
+    #[test]
+    fn a_split_picks_the_drives_scanned_frames_it_names() {
+        let t = tree(5, 3, true);
+        let c = find_clip(t.path(), "2011_09_26_drive_0001_sync", 3).unwrap();
+        let split = t.path().join("split.txt");
+        let write = |text: &str| std::fs::write(&split, text).unwrap();
+        write("2011_09_26/2011_09_26_drive_0001_sync 2 l\n2011_09_26/2011_09_26_drive_0001_sync 1 l\n2011_09_26/2011_09_26_drive_0009_sync 1 l\n");
+        assert_eq!(frames_of_split(&split, &c).unwrap(), vec![1, 2]);
+        write("2011_09_26/2011_09_26_drive_0001_sync 4 l\n");
+        let e = frames_of_split(&split, &c).unwrap_err().to_string();
+        assert!(
+            e.contains("frame 4") && e.contains("no image and velodyne scan"),
+            "{e}"
+        );
+        write("2011_09_26/2011_09_26_drive_0009_sync 1 l\n");
+        let e = frames_of_split(&split, &c).unwrap_err().to_string();
+        assert!(e.contains("names no left-camera frame"), "{e}");
     }
 
     #[test]
