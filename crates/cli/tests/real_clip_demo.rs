@@ -1,6 +1,8 @@
 //! `monoba demo --kitti-raw --drive` end to end on the real 78-frame KITTI clip in
-//! `../shared/data`, for a few steps: the own-clip path a user takes with a drive they
-//! downloaded. Skips with a printed reason when `../shared/data` is absent.
+//! `../shared/data`: the own-clip path a user takes with a drive they downloaded, with the
+//! preset's whole budget, so that it must learn the clip's depth (below a constant depth by a
+//! margin); and a clip without velodyne. Skips with a printed reason when `../shared/data` is
+//! absent.
 
 use std::path::Path;
 
@@ -39,8 +41,6 @@ fn the_real_clip_demo_trains_scores_and_films_the_clip() {
         s(&raw),
         "--drive",
         DRIVE,
-        "--steps",
-        "6",
         "--out",
         s(dir.path()),
     ]));
@@ -61,9 +61,12 @@ fn the_real_clip_demo_trains_scores_and_films_the_clip() {
     );
     let (untrained, trained) = (abs_rel_of(&out, "untrained"), abs_rel_of(&out, "trained"));
     assert!(untrained > 0.2 && untrained < 0.6, "{out}");
+    // Three seeds of the preset end at 0.264-0.266 (experiments/2026-12-24-own-clip-recipe.md);
+    // a run that does not learn stays at the constant's 0.335, and the old recipe ended at 0.40.
     assert!(
-        trained.is_finite() && trained > 0.0 && trained < 1.0,
-        "{out}"
+        trained < 0.30 && trained < 0.9 * constant,
+        "the own-clip preset must learn the clip's depth: {trained} against a constant's \
+         {constant}\n{out}"
     );
     assert!(
         out.contains("abs_rel by depth, trained vs constant: < 5 m (16 %): "),
