@@ -61,8 +61,8 @@ fn the_real_clip_demo_trains_scores_and_films_the_clip() {
     );
     let (untrained, trained) = (abs_rel_of(&out, "untrained"), abs_rel_of(&out, "trained"));
     assert!(untrained > 0.2 && untrained < 0.6, "{out}");
-    // Three seeds of the preset end at 0.264-0.266 (experiments/2026-12-24-own-clip-recipe.md);
-    // a run that does not learn stays at the constant's 0.335, and the old recipe ended at 0.40.
+    // A run that does not learn stays at the constant's score; the preset's seeds end well
+    // below the bound (experiments/2026-12-24-own-clip-recipe.md).
     assert!(
         trained < 0.30 && trained < 0.9 * constant,
         "the own-clip preset must learn the clip's depth: {trained} against a constant's \

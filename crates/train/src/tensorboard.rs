@@ -6,8 +6,8 @@
 //! protobuf (`tensorflow/core/util/event.proto`, `framework/summary.proto`). Only the messages
 //! written here are declared, with prost (as `monoba_core::onnx` declares ONNX's); every tag is
 //! those files' field number. The one Rust crate for it, `tensorboard-rs`, is no longer kept
-//! (its repository says so; last release March 2022) and brings protobuf 2 with it; the
-//! CRC-32C is the `crc32c` crate's.
+//! (its repository says so) and brings protobuf 2 with it; the CRC-32C is the `crc32c`
+//! crate's.
 //!
 //! A resumed run opens a new file that starts with `SessionLog.START` at its first step: on
 //! reading, TensorBoard drops what an earlier file logged from that step on (the interrupted
