@@ -1481,6 +1481,24 @@ fn tensorboard_reads_the_runs_events_as_its_log_with_one_value_per_step_after_a_
     for im in depth {
         assert_eq!(im[3].as_str().unwrap(), "89504e470d0a1a0a", "a PNG");
     }
+    let by_range: Vec<&String> = seen["scalars"]
+        .as_object()
+        .unwrap()
+        .keys()
+        .filter(|k| k.starts_with("validation/abs_rel_by_depth/"))
+        .collect();
+    assert!(
+        !by_range.is_empty(),
+        "abs_rel by depth range: {:?}",
+        seen["scalars"]
+    );
+    for tag in by_range {
+        assert_eq!(
+            seen["scalars"][tag].as_array().unwrap().len(),
+            vals.len(),
+            "{tag}"
+        );
+    }
     assert!(seen["images"]["validation/input"]
         .as_array()
         .is_some_and(|a| !a.is_empty()));

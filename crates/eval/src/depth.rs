@@ -11,7 +11,7 @@
 //! Medians follow numpy (the mean of the two middle values for an even count).
 
 use rayon::prelude::*;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::resize::BilinearSampler;
 use crate::{DepthMap, EvalError, Result};
@@ -275,7 +275,7 @@ pub struct RangeSum {
 
 /// abs_rel of one depth range over a split, pooled over its pixels (images hold different
 /// shares of each range, and some none).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct RangeResult {
     /// Ground-truth depth bounds, metres: `min ≤ gt < max`.
     pub min: f64,

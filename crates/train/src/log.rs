@@ -42,6 +42,10 @@ pub struct ValidationRecord {
     pub elapsed_s: f64,
     /// Eigen-protocol means on the evaluation split (absent without ground truth).
     pub metrics: Option<monoba_eval::depth::DepthMetrics>,
+    /// abs_rel by ground-truth depth range (absent without ground truth, and in logs written
+    /// before it was kept).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub by_range: Option<Vec<monoba_eval::depth::RangeResult>>,
     pub images: usize,
     /// Mean objective over the validation snippets (absent without them).
     pub val_loss: Option<f64>,
@@ -165,7 +169,20 @@ impl RunLog {
                 Record::Validation(r) => ("validation", r.step),
             };
             let json = serde_json::to_value(record).expect("serialisable");
-            events.scalars(step, &crate::tensorboard::scalars_of(prefix, &json))?;
+            let mut scalars = crate::tensorboard::scalars_of(prefix, &json);
+            if let Record::Validation(ValidationRecord {
+                by_range: Some(ranges),
+                ..
+            }) = record
+            {
+                scalars.extend(ranges.iter().filter_map(|r| {
+                    Some((
+                        format!("validation/abs_rel_by_depth/{}-{} m", r.min, r.max),
+                        r.abs_rel?,
+                    ))
+                }));
+            }
+            events.scalars(step, &scalars)?;
             events.flush()?;
         }
         Ok(())

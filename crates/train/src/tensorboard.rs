@@ -258,7 +258,9 @@ pub fn scalars_of(prefix: &str, json: &serde_json::Value) -> Vec<(String, f64)> 
             }
             serde_json::Value::Object(o) => {
                 for (k, v) in o {
-                    if k == "step" || k == "kind" {
+                    // The step is the event's; by-range lists are tagged by their ranges
+                    // (crate::log::RunLog::write).
+                    if k == "step" || k == "kind" || k == "by_range" {
                         continue;
                     }
                     walk(&format!("{at}/{k}"), v, out);

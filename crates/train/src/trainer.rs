@@ -869,6 +869,7 @@ impl<'a> Run<'a> {
             step: self.state.step,
             elapsed_s: elapsed,
             images: report.as_ref().map_or(0, |r| r.images),
+            by_range: report.as_ref().map(|r| r.by_range.clone()),
             metrics: report.map(|r| r.mean),
             val_loss,
             seconds: t0.elapsed().as_secs_f64(),
