@@ -24,7 +24,8 @@ struct Cli {
 #[derive(Subcommand)]
 enum Command {
     /// The whole job on the built-in synthetic world: synth, ground truth, prepare, train,
-    /// predict, evaluate (the training budget is --steps; --minutes adds a time limit).
+    /// predict, evaluate (the training budget is --steps; --minutes adds a time limit); or, with
+    /// --kitti-raw and --drive, on a real KITTI raw drive, trained on its own frames.
     Demo(cmd::demo::Args),
     /// Generate the built-in synthetic street world in KITTI raw layout (exact depth and pose truth).
     Synth(cmd::synth::Args),
