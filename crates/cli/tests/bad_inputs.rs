@@ -251,21 +251,10 @@ fn eval_refuses_a_huge_declared_array_as_prediction_or_inside_the_ground_truth()
     );
 }
 
-/// Whether the `ffmpeg` and `ffprobe` programs run here (the depth-video tests skip, saying
-/// so, without them).
-fn has_ffmpeg() -> bool {
-    ["ffmpeg", "ffprobe"].iter().all(|p| {
-        Command::new(p)
-            .arg("-version")
-            .output()
-            .is_ok_and(|o| o.status.success())
-    })
-}
-
 #[cfg(target_os = "linux")]
 #[test]
 fn a_disk_that_fills_under_the_depth_video_keeps_the_old_video_and_says_so() {
-    if !has_ffmpeg() {
+    if !common::has_ffmpeg() {
         println!("SKIP: no ffmpeg/ffprobe on PATH (.ci/run installs them)");
         return;
     }
@@ -609,18 +598,21 @@ fn a_second_prepare_into_a_folder_being_written_is_refused() {
     let lock = dir.path().join(".prepared.prepare-lock");
     let held = std::fs::File::create(&lock).unwrap();
     held.try_lock().unwrap();
-    let err = refused(monoba(&[
-        "prepare",
-        "--kitti-raw",
-        s(&world),
-        "--out",
-        s(&prepared),
-        "--width",
-        "48",
-        "--height",
-        "16",
-        "--force",
-    ]));
+    let prepare = || {
+        monoba(&[
+            "prepare",
+            "--kitti-raw",
+            s(&world),
+            "--out",
+            s(&prepared),
+            "--width",
+            "48",
+            "--height",
+            "16",
+            "--force",
+        ])
+    };
+    let err = refused(prepare());
     assert!(
         err.contains("another `monoba prepare` is writing this folder"),
         "{err}"
@@ -630,18 +622,7 @@ fn a_second_prepare_into_a_folder_being_written_is_refused() {
         before
     );
     drop(held);
-    ok(monoba(&[
-        "prepare",
-        "--kitti-raw",
-        s(&world),
-        "--out",
-        s(&prepared),
-        "--width",
-        "48",
-        "--height",
-        "16",
-        "--force",
-    ]));
+    ok(prepare());
     assert!(
         !lock.exists(),
         "the lock goes with the prepare that held it"

@@ -11,13 +11,6 @@ use common::{monoba, ok, s};
 
 const DRIVE: &str = "2011_09_26_drive_0000_sync";
 
-fn ffmpeg_runs() -> bool {
-    std::process::Command::new("ffmpeg")
-        .arg("-version")
-        .output()
-        .is_ok_and(|o| o.status.success())
-}
-
 /// The abs_rel of a table row of the demo's result (`| label | step | abs_rel | ...`).
 fn abs_rel_of(stdout: &str, label: &str) -> f64 {
     let line = stdout
@@ -80,7 +73,7 @@ fn the_real_clip_demo_trains_scores_and_films_the_clip() {
             .count(),
         78
     );
-    if ffmpeg_runs() {
+    if common::has_ffmpeg() {
         let video = clip.join("video/depth.mp4");
         let mut frames = monoba_data::video::VideoFrames::open(&video).unwrap();
         let mut n = 0;
@@ -137,7 +130,7 @@ fn a_clip_without_velodyne_still_trains_and_a_wrong_drive_is_named() {
     ]));
     assert!(out.contains("no metrics: no velodyne scans"), "{out}");
     assert!(out.contains("== result: no metrics"), "{out}");
-    if ffmpeg_runs() {
+    if common::has_ffmpeg() {
         assert!(dir
             .path()
             .join("out")

@@ -10,11 +10,7 @@ mod common;
 use common::monoba;
 
 fn python_with_numpy_cv2() -> bool {
-    Command::new("python3")
-        .args(["-c", "import numpy, cv2"])
-        .output()
-        .map(|o| o.status.success())
-        .unwrap_or(false)
+    common::python_missing("numpy, cv2").is_none()
 }
 
 fn repo_root() -> PathBuf {

@@ -94,15 +94,6 @@ fn export_gt(root: &Path, split: &Path, gt: &Path) -> Command {
     ])
 }
 
-/// Whether the `ffmpeg` program runs here (the video tests skip, saying so, without it).
-fn has_ffmpeg() -> bool {
-    Command::new("ffmpeg")
-        .arg("-version")
-        .stdout(Stdio::null())
-        .status()
-        .is_ok_and(|s| s.success())
-}
-
 /// `frames/%010d.png` at 10 frames/s as a lossless (FFV1, RGB) video `video`, through the
 /// ffmpeg video filter `filter`.
 fn lossless_video(frames: &Path, filter: &str, video: &Path) {
@@ -350,7 +341,7 @@ fn predict_reads_a_video_frame_by_frame_like_its_extracted_frames() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success());
     assert!(err.contains("drive.mkv") && err.contains("ffmpeg"), "{err}");
-    if !has_ffmpeg() {
+    if !common::has_ffmpeg() {
         println!("SKIP video decoding: no `ffmpeg` on PATH (.ci/run installs it)");
         return;
     }
@@ -743,7 +734,7 @@ fn the_ground_plane_of_the_worlds_true_depth_gives_its_camera_height() {
 
 #[test]
 fn a_video_prepares_into_the_snippets_of_its_frame_folder() {
-    if !has_ffmpeg() {
+    if !common::has_ffmpeg() {
         println!("SKIP video preparation: no `ffmpeg` on PATH (.ci/run installs it)");
         return;
     }
@@ -982,14 +973,7 @@ fn cityscapes_prepares_as_sfmlearner_does_frames_two_apart_and_the_bonnet_cut_of
 
 /// Why ONNX Runtime cannot run here, if it cannot (the ONNX checks skip, saying so).
 fn onnx_runtime_missing() -> Option<String> {
-    let out = Command::new("python3")
-        .args(["-c", "import onnxruntime, numpy"])
-        .output();
-    match out {
-        Err(e) => Some(format!("python3 not runnable: {e}")),
-        Ok(o) if !o.status.success() => Some("python3 cannot import onnxruntime".into()),
-        Ok(_) => None,
-    }
+    common::python_missing("onnxruntime, numpy")
 }
 
 #[test]
@@ -1346,23 +1330,7 @@ fn a_config_missing_a_part_is_refused_naming_it() {
 
 /// Why the `tensorboard` Python package cannot read event files here, if it cannot.
 fn tensorboard_missing() -> Option<String> {
-    let out = Command::new("python3")
-        .args([
-            "-c",
-            "from tensorboard.backend.event_processing import event_accumulator",
-        ])
-        .output();
-    match out {
-        Ok(o) if o.status.success() => None,
-        Ok(o) => Some(
-            String::from_utf8_lossy(&o.stderr)
-                .lines()
-                .last()
-                .unwrap_or("")
-                .to_string(),
-        ),
-        Err(e) => Some(format!("python3: {e}")),
-    }
+    common::python_missing("tensorboard.backend.event_processing.event_accumulator")
 }
 
 #[test]

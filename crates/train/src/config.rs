@@ -321,7 +321,43 @@ impl TrainConfig {
     /// flat one); errors name the file.
     pub fn read(path: &std::path::Path) -> Result<Self> {
         let text = std::fs::read_to_string(path).map_err(|e| TrainError::io("read", path, e))?;
-        let config = Self::from_json(&text)
+        Self::parse_file(path, &text)
+    }
+
+    /// [`Self::read`] of a config a person gives (`train --config`): it must name every part
+    /// of the config, since a part left out would silently take the defaults (the paper's),
+    /// where a key no part has is refused. A flat config of an earlier version, which names
+    /// every setting flatly, is converted as [`Self::read`] converts it.
+    pub fn read_complete(path: &std::path::Path) -> Result<Self> {
+        let text = std::fs::read_to_string(path).map_err(|e| TrainError::io("read", path, e))?;
+        let config = Self::parse_file(path, &text)?;
+        let given: Value = serde_json::from_str(&text).expect("parsed above");
+        let full = serde_json::to_value(Self::new()).expect("a config serialises");
+        if let (Some(given), Some(full)) = (given.as_object(), full.as_object()) {
+            if given.values().any(Value::is_object) {
+                let missing: Vec<&str> = full
+                    .iter()
+                    .filter(|(k, v)| v.is_object() && !given.contains_key(*k))
+                    .map(|(k, _)| k.as_str())
+                    .collect();
+                if !missing.is_empty() {
+                    return Err(TrainError::bad_input(
+                        path,
+                        format!(
+                            "no `{}` part; a --config names every part (a run's config.json \
+                             does), so that none silently takes the defaults: add it, or start \
+                             from a --preset and change settings with --set",
+                            missing.join("`, `")
+                        ),
+                    ));
+                }
+            }
+        }
+        Ok(config)
+    }
+
+    fn parse_file(path: &std::path::Path, text: &str) -> Result<Self> {
+        let config = Self::from_json(text)
             .map_err(|e| TrainError::bad_input(path, format!("not a training config: {e}")))?;
         config.validate()?;
         Ok(config)

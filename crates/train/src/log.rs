@@ -169,20 +169,7 @@ impl RunLog {
                 Record::Validation(r) => ("validation", r.step),
             };
             let json = serde_json::to_value(record).expect("serialisable");
-            let mut scalars = crate::tensorboard::scalars_of(prefix, &json);
-            if let Record::Validation(ValidationRecord {
-                by_range: Some(ranges),
-                ..
-            }) = record
-            {
-                scalars.extend(ranges.iter().filter_map(|r| {
-                    Some((
-                        format!("validation/abs_rel_by_depth/{}-{} m", r.min, r.max),
-                        r.abs_rel?,
-                    ))
-                }));
-            }
-            events.scalars(step, &scalars)?;
+            events.scalars(step, &crate::tensorboard::scalars_of(prefix, &json))?;
             events.flush()?;
         }
         Ok(())

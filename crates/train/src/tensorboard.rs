@@ -247,7 +247,8 @@ impl EventWriter {
 }
 
 /// The scalars of a run-log record's JSON: every number, nested ones by their path, under
-/// `prefix/` (`train/loss`, `validation/abs_rel`); the step itself left out.
+/// `prefix/` (`train/loss`, `validation/metrics/abs_rel`), and abs_rel by depth range as
+/// `prefix/abs_rel_by_depth/<min>-<max> m`; the step itself left out.
 pub fn scalars_of(prefix: &str, json: &serde_json::Value) -> Vec<(String, f64)> {
     fn walk(at: &str, v: &serde_json::Value, out: &mut Vec<(String, f64)>) {
         match v {
@@ -258,9 +259,7 @@ pub fn scalars_of(prefix: &str, json: &serde_json::Value) -> Vec<(String, f64)> 
             }
             serde_json::Value::Object(o) => {
                 for (k, v) in o {
-                    // The step is the event's; by-range lists are tagged by their ranges
-                    // (crate::log::RunLog::write).
-                    if k == "step" || k == "kind" || k == "by_range" {
+                    if k == "step" || k == "kind" {
                         continue;
                     }
                     walk(&format!("{at}/{k}"), v, out);
@@ -271,6 +270,14 @@ pub fn scalars_of(prefix: &str, json: &serde_json::Value) -> Vec<(String, f64)> 
     }
     let mut out = Vec::new();
     walk(prefix, json, &mut out);
+    // The by-range list (`by_range`, an array) is tagged by its ranges, not its indices.
+    for r in json["by_range"].as_array().into_iter().flatten() {
+        if let (Some(min), Some(max), Some(v)) =
+            (r["min"].as_f64(), r["max"].as_f64(), r["abs_rel"].as_f64())
+        {
+            out.push((format!("{prefix}/abs_rel_by_depth/{min}-{max} m"), v));
+        }
+    }
     out
 }
 
@@ -349,12 +356,15 @@ mod tests {
     #[test]
     fn a_records_numbers_become_scalars_by_their_path() {
         let v = serde_json::json!({"step": 3, "kind": "validation", "val_loss": 0.25,
-            "metrics": {"abs_rel": 0.1, "a1": 0.9}, "images": 4, "note": "x"});
+            "metrics": {"abs_rel": 0.1, "a1": 0.9}, "images": 4, "note": "x",
+            "by_range": [{"min": 5.0, "max": 10.0, "abs_rel": 0.2, "share": 0.5},
+                         {"min": 10.0, "max": 20.0, "abs_rel": null, "share": 0.0}]});
         let mut s = scalars_of("validation", &v);
         s.sort_by(|a, b| a.0.cmp(&b.0));
         assert_eq!(
             s,
             vec![
+                ("validation/abs_rel_by_depth/5-10 m".to_string(), 0.2),
                 ("validation/images".to_string(), 4.0),
                 ("validation/metrics/a1".to_string(), 0.9),
                 ("validation/metrics/abs_rel".to_string(), 0.1),

@@ -838,22 +838,29 @@ impl<'a> Run<'a> {
         let report = self.eval.map(|e| e.evaluate(&predictor)).transpose()?;
         let mut sample = None;
         if let Some(e) = self.eval {
-            let png = write_sample(&predictor, e, &self.run.join("samples"), self.state.step)?;
+            let written = write_sample(&predictor, e, &self.run.join("samples"), self.state.step)?;
             if self.log.is_some() {
-                let bytes = std::fs::read(&png).map_err(|err| TrainError::io("read", &png, err))?;
-                let (w, h) = image::image_dimensions(&png)
-                    .map_err(|err| TrainError::bad_input(&png, err.to_string()))?;
-                let mut images = vec![("validation/inverse_depth", bytes, w, h)];
+                let mut images = vec![(
+                    "validation/inverse_depth",
+                    written.png,
+                    written.width,
+                    written.height,
+                )];
                 // The input does not change: once per session.
                 if !self.input_logged {
                     let input = &e.images[0];
                     let mut encoded = Vec::new();
-                    image::DynamicImage::ImageRgb8(input.clone())
+                    input
                         .write_to(
                             &mut std::io::Cursor::new(&mut encoded),
                             image::ImageFormat::Png,
                         )
-                        .map_err(|err| TrainError::bad_input(&png, err.to_string()))?;
+                        .map_err(|err| {
+                            TrainError::bad_input(
+                                &e.split,
+                                format!("its first frame as PNG: {err}"),
+                            )
+                        })?;
                     images.push(("validation/input", encoded, input.width(), input.height()));
                 }
                 sample = Some(images);
@@ -1022,15 +1029,11 @@ impl<'a> Run<'a> {
         })
     }
 
-    /// A lone process whose loader met a bad frame holds a good model of its last step: it is
-    /// checkpointed (unless it is already), and the error says where. Anything else, or a
+    /// A lone process whose loader failed (a bad frame) holds a good model of its last step: it
+    /// is checkpointed (unless it is already), and the error says where. Any other error, or a
     /// group (whose other ranks are mid-step), returns `e` as it is.
     fn keep_work_on_data_error(&mut self, e: TrainError) -> TrainError {
-        let data = matches!(
-            e,
-            TrainError::Data(_) | TrainError::BadInput { .. } | TrainError::Io { .. }
-        );
-        if !self.load_failed || !data || self.group.nodes() > 1 {
+        if !self.load_failed || self.group.nodes() > 1 {
             return e;
         }
         let step = self.state.step;

@@ -90,34 +90,37 @@ impl EvalSet {
     }
 }
 
-/// Writes the inverse depth of the set's first image as `DIR/step-NNNNNNNN.png` (magma).
+/// A validation sample as written: its file and its PNG bytes.
+pub struct Sample {
+    pub path: PathBuf,
+    pub png: Vec<u8>,
+    pub width: u32,
+    pub height: u32,
+}
+
+/// Writes the inverse depth of the set's first image as `DIR/step-NNNNNNNN.png` (magma),
+/// through a temporary name, so a full disk leaves no half image under the step's name.
 pub fn write_sample(
     predictor: &DepthPredictor,
     set: &EvalSet,
     dir: &Path,
     step: usize,
-) -> Result<PathBuf> {
+) -> Result<Sample> {
     std::fs::create_dir_all(dir).map_err(|err| TrainError::io("create", dir, err))?;
     let disp = predictor.inverse_depth(&set.images[..1], 1);
-    let png = dir.join(format!("step-{step:08}.png"));
-    // Through a temporary name: a full disk leaves no half image under the step's name.
-    let tmp = dir.join(format!(".step-{step:08}.png.tmp"));
-    let mut bytes = Vec::new();
-    colorize_inverse_depth(&disp[0])
-        .write_to(
-            &mut std::io::Cursor::new(&mut bytes),
-            image::ImageFormat::Png,
-        )
-        .map_err(|err| TrainError::bad_input(&png, format!("encoding PNG: {err}")))?;
-    let saved = std::fs::write(&tmp, &bytes)
-        .map_err(|e| TrainError::io("write", &png, e))
-        .and_then(|()| {
-            std::fs::rename(&tmp, &png).map_err(|e| TrainError::io("rename into", &png, e))
-        });
-    if saved.is_err() {
-        let _ = std::fs::remove_file(&tmp);
-    }
-    saved.map(|()| png)
+    let path = dir.join(format!("step-{step:08}.png"));
+    let image = colorize_inverse_depth(&disp[0]);
+    let mut png = Vec::new();
+    image
+        .write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
+        .map_err(|err| TrainError::bad_input(&path, format!("encoding PNG: {err}")))?;
+    crate::checkpoint::write_atomic(&path, &png)?;
+    Ok(Sample {
+        path,
+        png,
+        width: image.width(),
+        height: image.height(),
+    })
 }
 
 /// Mean objective of `config` over the first `count` snippets of `dataset` (no augmentation,

@@ -54,6 +54,44 @@ pub struct Args {
 /// (experiments/2026-12-15-demo-2600-steps.md).
 const SYNTHETIC_STEPS: usize = 2600;
 
+/// `preset` at the demo's input size (`(width, height)`, the preset's own where not given) and
+/// budget, checked before the minutes of the long steps.
+pub(super) fn planned(
+    preset: monoba_train::TrainConfig,
+    (width, height): (Option<usize>, Option<usize>),
+    steps: Option<usize>,
+    minutes: Option<f64>,
+) -> Result<monoba_train::TrainConfig> {
+    let mut c = preset;
+    let input = &c.model.input;
+    let (w, h) = (width.unwrap_or(input.width), height.unwrap_or(input.height));
+    c.model = c.model.at_size(h, w);
+    c.budget.max_steps = steps;
+    c.budget.max_minutes = minutes;
+    c.validate()
+        .context("demo: bad --steps, --minutes, --width or --height")?;
+    Ok(c)
+}
+
+/// Removes the demo's previous run in `run_dir`: the run folder is the demo's own, a fresh run
+/// each time.
+pub(super) fn clear_run(run_dir: &Path) -> Result<()> {
+    if run_dir.join("config.json").is_file() {
+        std::fs::remove_dir_all(run_dir)
+            .with_context(|| format!("clearing the previous demo run {}", run_dir.display()))?;
+    }
+    Ok(())
+}
+
+/// The train flags of the time limit: `--minutes`, or without it the preset's own limit
+/// lifted, so that the steps decide.
+pub(super) fn time_limit(minutes: Option<f64>) -> [String; 2] {
+    match minutes {
+        Some(m) => ["--max-minutes".to_string(), m.to_string()],
+        None => ["--set".to_string(), "budget.max_minutes=null".to_string()],
+    }
+}
+
 /// Parses `argv` as the flags of one subcommand.
 pub(super) fn parse<A: clap::Args + FromArgMatches>(
     name: &'static str,
@@ -122,18 +160,13 @@ pub fn run(args: Args) -> Result<()> {
     }
     // The training flags are checked before the minutes of synthesis and preparation.
     let steps = args.steps.unwrap_or(SYNTHETIC_STEPS);
-    let mut planned = monoba_train::TrainConfig::cpu_demo();
-    let input = &planned.model.input;
-    let (width, height) = (
-        args.width.unwrap_or(input.width),
-        args.height.unwrap_or(input.height),
-    );
-    planned.model = planned.model.at_size(height, width);
-    planned.budget.max_steps = Some(steps);
-    planned.budget.max_minutes = args.minutes;
-    planned
-        .validate()
-        .context("demo: bad --steps, --minutes, --width or --height")?;
+    let planned = planned(
+        monoba_train::TrainConfig::cpu_demo(),
+        (args.width, args.height),
+        Some(steps),
+        args.minutes,
+    )?;
+    let (width, height) = (planned.model.input.width, planned.model.input.height);
     let start = Instant::now();
     let out = &args.out;
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
@@ -189,16 +222,8 @@ pub fn run(args: Args) -> Result<()> {
         ]),
         super::prepare::run,
     )?;
-    // The run folder is the demo's own: a fresh run each time.
-    if run_dir.join("config.json").is_file() {
-        std::fs::remove_dir_all(&run_dir)
-            .with_context(|| format!("clearing the previous demo run {}", run_dir.display()))?;
-    }
-    // Without --minutes the preset's own time limit is lifted: the steps decide.
-    let time_limit = match args.minutes {
-        Some(m) => ["--max-minutes".to_string(), m.to_string()],
-        None => ["--set".to_string(), "budget.max_minutes=null".to_string()],
-    };
+    clear_run(&run_dir)?;
+    let time_limit = time_limit(args.minutes);
     let steps = steps.to_string();
     step::<super::train::Args>(
         "4. training (cpu-demo preset: the paper's objective with auto-masking, a forward start and α = 0.1, narrow network with resize-convolutions)",

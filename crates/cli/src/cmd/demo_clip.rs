@@ -10,7 +10,7 @@ use anyhow::{bail, Context, Result};
 use monoba_kitti::layout::Drive;
 use monoba_train::log::{read, Record, ValidationRecord};
 
-use super::demo::{argv, metrics_row, s, step};
+use super::demo::{argv, clear_run, metrics_row, planned, s, step, time_limit};
 
 /// KITTI raw's camera rate, frames per second (Geiger et al. 2013, "Vision meets robotics":
 /// the cameras are triggered at 10 Hz by the velodyne).
@@ -260,18 +260,13 @@ pub struct ClipRun<'a> {
 }
 
 pub fn run(a: ClipRun<'_>) -> Result<()> {
-    let mut planned = monoba_train::TrainConfig::own_clip();
-    let input = &planned.model.input;
-    let (width, height) = (
-        a.width.unwrap_or(input.width),
-        a.height.unwrap_or(input.height),
-    );
-    planned.model = planned.model.at_size(height, width);
-    planned.budget.max_steps = a.steps;
-    planned.budget.max_minutes = a.minutes;
-    planned
-        .validate()
-        .context("demo: bad --steps, --minutes, --width or --height")?;
+    let planned = planned(
+        monoba_train::TrainConfig::own_clip(),
+        (a.width, a.height),
+        a.steps,
+        a.minutes,
+    )?;
+    let (width, height) = (planned.model.input.width, planned.model.input.height);
     let snippet_frames = monoba_data::prepare::PrepareConfig::default().snippet_frames;
     let mut clip = find_clip(a.root, a.drive, snippet_frames)?;
     if let Some(split) = a.split {
@@ -342,14 +337,8 @@ pub fn run(a: ClipRun<'_>) -> Result<()> {
         ]),
         super::prepare::run,
     )?;
-    if run_dir.join("config.json").is_file() {
-        std::fs::remove_dir_all(&run_dir)
-            .with_context(|| format!("clearing the previous demo run {}", run_dir.display()))?;
-    }
-    let time_limit = match a.minutes {
-        Some(m) => ["--max-minutes".to_string(), m.to_string()],
-        None => ["--set".to_string(), "budget.max_minutes=null".to_string()],
-    };
+    clear_run(&run_dir)?;
+    let time_limit = time_limit(a.minutes);
     let seed = a.seed.to_string();
     let mut train = argv(&[
         "--data",

@@ -190,11 +190,7 @@ impl TrainFlags {
     /// (from the `paper` preset when `base` is `None` too).
     pub fn config_over(&self, base: Option<TrainConfig>) -> Result<TrainConfig> {
         let mut c = match (&self.config, self.preset, base) {
-            (Some(p), _, _) => {
-                let c = TrainConfig::read(p)?;
-                refuse_missing_parts(p)?;
-                c
-            }
+            (Some(p), _, _) => TrainConfig::read_complete(p)?,
             (None, None, Some(base)) => base,
             (None, preset, _) => match preset.unwrap_or(Preset::Paper) {
                 Preset::Paper => TrainConfig::paper_128x416(),
@@ -293,38 +289,6 @@ impl TrainFlags {
         c.validate()?;
         Ok(c)
     }
-}
-
-/// A `--config` file must name every part of the config: a part left out would silently
-/// take the defaults (the paper's), where a key no part has is refused.
-fn refuse_missing_parts(path: &std::path::Path) -> Result<()> {
-    let text =
-        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-    let given: serde_json::Value =
-        serde_json::from_str(&text).with_context(|| format!("parsing {}", path.display()))?;
-    let full = serde_json::to_value(TrainConfig::new()).expect("a config serialises");
-    let (Some(given), Some(full)) = (given.as_object(), full.as_object()) else {
-        return Ok(());
-    };
-    // A flat config of an earlier version names every setting flatly (legacy_config).
-    if !given.values().any(|v| v.is_object()) {
-        return Ok(());
-    }
-    let missing: Vec<&str> = full
-        .iter()
-        .filter(|(k, v)| v.is_object() && !given.contains_key(*k))
-        .map(|(k, _)| k.as_str())
-        .collect();
-    if !missing.is_empty() {
-        anyhow::bail!(
-            "{}: no `{}` part; a --config names every part (a run's config.json does), so \
-             that none silently takes the defaults: add it, or start from a --preset and change \
-             settings with --set",
-            path.display(),
-            missing.join("`, `")
-        );
-    }
-    Ok(())
 }
 
 /// Ground truth for validation during training.

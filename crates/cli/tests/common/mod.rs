@@ -96,3 +96,33 @@ pub fn tiny_train(prepared: &Path, run: &Path, steps: &str, extra: &[&str]) -> C
     c.args(extra);
     c
 }
+
+/// Whether the `ffmpeg` and `ffprobe` programs run here (the video tests skip, saying so,
+/// without them).
+pub fn has_ffmpeg() -> bool {
+    ["ffmpeg", "ffprobe"].iter().all(|p| {
+        Command::new(p)
+            .arg("-version")
+            .output()
+            .is_ok_and(|o| o.status.success())
+    })
+}
+
+/// Why `python3` cannot run `import <modules>` here, if it cannot (the tests against Python
+/// references skip, saying so).
+pub fn python_missing(modules: &str) -> Option<String> {
+    match Command::new("python3")
+        .args(["-c", &format!("import {modules}")])
+        .output()
+    {
+        Ok(o) if o.status.success() => None,
+        Ok(o) => Some(format!(
+            "python3 cannot import {modules}: {}",
+            String::from_utf8_lossy(&o.stderr)
+                .lines()
+                .last()
+                .unwrap_or("")
+        )),
+        Err(e) => Some(format!("python3 not runnable: {e}")),
+    }
+}
