@@ -720,3 +720,49 @@ fn a_yaml_calibration_of_another_image_size_is_refused() {
     );
     assert!(!out.exists());
 }
+
+#[test]
+fn prepare_drive_names_a_missing_drive_and_lists_the_ones_found() {
+    let dir = tempfile::tempdir().unwrap();
+    let world = dir.path().join("world");
+    monoba_testkit::tiny_world(&world);
+    let out = dir.path().join("prepared");
+    let err = refused(monoba(&[
+        "prepare",
+        "--kitti-raw",
+        s(&world),
+        "--drive",
+        "2011_09_26_drive_0009_sync",
+        "--out",
+        s(&out),
+    ]));
+    assert!(
+        err.contains("--drive 2011_09_26_drive_0009_sync: no such drive")
+            && err.contains("drives found: 2011_09_26_drive_0001_sync, 2011_09_26_drive_0002_sync"),
+        "{err}"
+    );
+    assert!(!out.exists(), "nothing is written");
+    // The drive it names is the only one prepared.
+    let said = ok(monoba(&[
+        "prepare",
+        "--kitti-raw",
+        s(&world),
+        "--drive",
+        "2011_09_26_drive_0001_sync",
+        "--out",
+        s(&out),
+        "--width",
+        "48",
+        "--height",
+        "16",
+    ]));
+    let train = std::fs::read_to_string(out.join("train.txt")).unwrap();
+    assert!(
+        !train.is_empty()
+            && train
+                .lines()
+                .all(|l| l.starts_with("2011_09_26_drive_0001_sync_")),
+        "{said}
+{train}"
+    );
+}

@@ -492,6 +492,8 @@ fn bad_flags_are_refused_before_any_work_naming_the_flag() {
         (predict(&["--scale", "0"]), "--scale"),
         (predict(&["--scale=-2"]), "--scale -2"),
         (predict(&["--scale", "NaN"]), "--scale NaN"),
+        (predict(&["--frame-rate", "0"]), "--frame-rate 0"),
+        (predict(&["--frame-rate", "-10"]), "--frame-rate -10"),
         (
             vec![
                 "train",
